@@ -1,0 +1,1 @@
+"""Importers and exporters: the project's ``.npz`` motion file, BVH, AMASS."""
