@@ -119,9 +119,7 @@ def matrix_to_quaternion(m: Tensor) -> Tensor:
     m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
     # 4*q_i^2 for w, x, y, z
-    sq = torch.stack(
-        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
-    )
+    sq = torch.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
     r = torch.sqrt(sq.clamp_min(1e-12))  # 2*|q_i|
     cand = torch.stack(
         [
@@ -155,9 +153,7 @@ def quaternion_slerp(q0: Tensor, q1: Tensor, t: Tensor | float) -> Tensor:
 
 
 def slerp_matrices(r0: Tensor, r1: Tensor, t: Tensor | float) -> Tensor:
-    return quaternion_to_matrix(
-        quaternion_slerp(matrix_to_quaternion(r0), matrix_to_quaternion(r1), t)
-    )
+    return quaternion_to_matrix(quaternion_slerp(matrix_to_quaternion(r0), matrix_to_quaternion(r1), t))
 
 
 # --- 6D -------------------------------------------------------------------------------

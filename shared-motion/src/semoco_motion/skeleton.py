@@ -218,9 +218,7 @@ def _soma77_spec() -> list[tuple[str, str | None, tuple[float, float, float]]]:
         ]
         for finger, (bx, by, bz), fractions in fingers:
             base = (s * bx * hand, by * hand, bz * hand)
-            names, offsets = _finger(
-                f"{side_name}Hand{finger}", s, base, [f * hand for f in fractions]
-            )
+            names, offsets = _finger(f"{side_name}Hand{finger}", s, base, [f * hand for f in fractions])
             parent = f"{side_name}Hand"
             for n, o in zip(names, offsets, strict=True):
                 spec.append((n, parent, o))
@@ -287,9 +285,7 @@ def get_skeleton(name_or_path: str | Path) -> Skeleton:
         return BUILTIN_SKELETONS[key]()
     if key.endswith(".json") or Path(key).exists():
         return Skeleton.load_json(key)
-    raise MotionInputError(
-        f"unknown skeleton {key!r}: use one of {sorted(BUILTIN_SKELETONS)} or a JSON file"
-    )
+    raise MotionInputError(f"unknown skeleton {key!r}: use one of {sorted(BUILTIN_SKELETONS)} or a JSON file")
 
 
 # --- named joint subsets of SOMA77 (reference.md) ----------------------------------
@@ -306,3 +302,33 @@ EVALUATOR30: tuple[int, ...] = (
 KEY_JOINTS8: tuple[int, ...] = (3, 6, 14, 42, 69, 70, 74, 75)
 #: The 4 foot-contact joints: LeftFoot, LeftToeBase, RightFoot, RightToeBase.
 CONTACT_JOINTS4: tuple[int, ...] = (69, 70, 74, 75)
+
+
+# Per-skeleton roles that the UMR layout and canonicalisation need, by joint name
+# so that they survive re-ordering; other skeletons pass them explicitly.
+_ROLES: dict[str, dict[str, tuple[str, ...]]] = {
+    "soma77": {
+        "key": ("Chest", "Head", "LeftHand", "RightHand", "LeftFoot", "LeftToeBase", "RightFoot",
+                "RightToeBase"),
+        "contact": ("LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"),
+        # left thigh, right thigh, left upper arm, right upper arm
+        "facing": ("LeftLeg", "RightLeg", "LeftArm", "RightArm"),
+    },
+    "smpl22": {
+        "key": ("spine3", "head", "left_wrist", "right_wrist", "left_ankle", "left_foot", "right_ankle",
+                "right_foot"),
+        "contact": ("left_ankle", "left_foot", "right_ankle", "right_foot"),
+        "facing": ("left_hip", "right_hip", "left_shoulder", "right_shoulder"),
+    },
+}  # fmt: skip
+
+
+def joint_role(skeleton: Skeleton, role: str) -> tuple[int, ...]:
+    """Indices of the ``key`` (8), ``contact`` (4) or ``facing`` (4) joints of a known skeleton."""
+    names = _ROLES.get(skeleton.name, {}).get(role)
+    if names is None:
+        raise MotionInputError(
+            f"skeleton {skeleton.name!r} has no built-in {role!r} joints; pass them explicitly "
+            f"(known skeletons: {sorted(_ROLES)})"
+        )
+    return tuple(skeleton.indices(names))
