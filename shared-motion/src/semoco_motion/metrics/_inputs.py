@@ -64,6 +64,9 @@ def as_clips(x: ClipsLike, name: str) -> list[Tensor]:
         clips = list(t.reshape(-1, *t.shape[-3:]).unbind(0))
     if not clips:
         raise MotionInputError(f"{name}: no clips")
+    for i, c in enumerate(clips):
+        if c.shape[0] == 0 or c.shape[1] == 0:
+            raise MotionInputError(f"{name}[{i}]: shape {tuple(c.shape)} has no frames or no joints")
     return clips
 
 
@@ -78,7 +81,7 @@ def paired_clips(pred: ClipsLike, target: ClipsLike) -> list[tuple[Tensor, Tenso
             raise MotionInputError(
                 f"clip {i}: pred shape {tuple(a.shape)} differs from target shape {tuple(b.shape)}"
             )
-    return list(zip(p, t, strict=True))
+    return [(a, b.to(a.device)) for a, b in zip(p, t, strict=True)]
 
 
 def joint_index(joints: Sequence[int] | Tensor | None, num_joints: int, name: str = "joints") -> Tensor | None:

@@ -1,0 +1,217 @@
+"""``semoco-motion``: import, convert, inspect and render motion; build corpora; text and retrieval.
+
+Every command reads and writes the project's ``.npz`` motion file
+(:mod:`semoco_motion.io.npz`) unless it says otherwise, and writes its outputs
+atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from semoco_motion.errors import MotionInputError
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from semoco_motion.canonical import standardize
+    from semoco_motion.io.bvh import read_bvh
+    from semoco_motion.io.npz import save_motion
+    from semoco_motion.resample import resample
+    from semoco_motion.retarget import get_joint_map, retarget_to_soma77
+
+    path = Path(args.file)
+    if path.suffix.lower() != ".bvh":
+        raise MotionInputError(f"{path}: import reads .bvh files (AMASS and corpora: `semoco-motion corpus build`)")
+    motion = read_bvh(path, scale=args.scale)
+    if args.map != "none":
+        motion, report = retarget_to_soma77(motion, get_joint_map(args.map))
+        print(
+            f"retargeted {path.name} to SOMA77 with map {args.map!r}: mean bone-direction error "
+            f"{report.mean_bone_direction_error_deg:.2f} deg over {len(report.mapped)} mapped joints"
+        )
+    if args.raw:
+        motion = resample(motion, args.fps)
+    else:
+        motion, _ = standardize(motion, args.fps)
+    save_motion(motion, args.out)
+    print(f"wrote {args.out}: {motion.num_frames} frames at {motion.fps:g} fps, skeleton {motion.skeleton.name}")
+    return 0
+
+
+def _cmd_export_bvh(args: argparse.Namespace) -> int:
+    from semoco_motion.io.bvh import write_bvh
+    from semoco_motion.io.npz import load_motion
+
+    motion = load_motion(args.file)
+    write_bvh(motion, args.out, order=args.order)
+    print(f"wrote {args.out}: {motion.num_frames} frames, {motion.skeleton.num_joints} joints, order {args.order}")
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from semoco_motion.io.npz import load_motion
+    from semoco_motion.render import render_motions
+
+    motions = [load_motion(f) for f in args.files]
+    for m, label in zip(motions, args.labels or [], strict=False):
+        m.source = label
+    out = render_motions(motions, args.out, title=args.title, max_frames=args.max_frames)
+    print(f"wrote {out}")
+    return 0
+
+
+def motion_info(path: str | Path) -> dict:
+    """Frames, fps, seconds, skeleton and UMR feature dimension of a motion file."""
+    from semoco_motion.io.npz import load_motion
+    from semoco_motion.umr import UMRLayout
+
+    m = load_motion(path)
+    try:
+        dim = UMRLayout.for_skeleton(m.skeleton).dim
+    except MotionInputError:
+        dim = None  # a skeleton without built-in key/contact joints has no default layout
+    return {
+        "file": str(path),
+        "frames": m.num_frames,
+        "fps": m.fps,
+        "seconds": round(m.seconds, 4),
+        "skeleton": m.skeleton.name,
+        "joints": m.skeleton.num_joints,
+        "feature_dim": dim,
+        "captions": m.captions,
+        "source": m.source,
+    }
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    info = motion_info(args.file)
+    if args.json:
+        print(json.dumps(info, indent=1))
+    else:
+        for k, v in info.items():
+            print(f"{k:12s} {v}")
+    return 0
+
+
+def _cmd_umr_encode(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from semoco_motion.atomic import atomic_path
+    from semoco_motion.canonical import standardize
+    from semoco_motion.io.npz import load_motion
+    from semoco_motion.umr import encode_umr
+
+    motion, _ = standardize(load_motion(args.file))
+    clip = encode_umr(motion)
+    with atomic_path(args.out, suffix=".npz") as tmp:
+        np.savez(
+            tmp,
+            format=np.array("semoco-umr/1"),
+            skeleton=np.array(motion.skeleton.name),
+            records=clip.records.numpy(),
+            anchor=clip.anchor.numpy(),
+            fps=np.array(clip.fps),
+        )
+    print(f"wrote {args.out}: records {tuple(clip.records.shape)}, anchor {tuple(clip.anchor.shape)}")
+    return 0
+
+
+def _cmd_umr_decode(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from semoco_motion.io.npz import save_motion
+    from semoco_motion.skeleton import get_skeleton
+    from semoco_motion.umr import materialize_motion
+
+    path = Path(args.file)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            records, anchor = torch.from_numpy(z["records"]), torch.from_numpy(z["anchor"])
+            skeleton, fps = get_skeleton(str(z["skeleton"])), float(z["fps"])
+    except (OSError, KeyError, ValueError) as e:
+        raise MotionInputError(f"{path}: not a semoco-umr/1 file ({e})") from None
+    try:
+        motion = materialize_motion(records, anchor, skeleton, fps)
+    except MotionInputError as e:
+        raise MotionInputError(f"{path}: {e}") from None
+    motion.source = path.name
+    save_motion(motion, args.out)
+    print(f"wrote {args.out}: {motion.num_frames} frames")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="semoco-motion", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("import", help="BVH -> SOMA77 motion .npz (retargeted, 50 fps, canonical)")
+    s.add_argument("file", help="input .bvh")
+    s.add_argument("--out", required=True, help="output motion .npz")
+    s.add_argument("--map", default="cmu", help="joint map: cmu, lafan1, mixamo, boxing, a JSON file, or none")
+    s.add_argument("--scale", type=float, default=1.0, help="file units -> metres before retargeting")
+    s.add_argument("--fps", type=float, default=50.0, help="output frame rate")
+    s.add_argument("--raw", action="store_true", help="resample only; keep the world placement")
+    s.set_defaults(func=_cmd_import)
+
+    s = sub.add_parser("export-bvh", help="motion .npz -> BVH")
+    s.add_argument("file")
+    s.add_argument("--out", required=True)
+    s.add_argument("--order", default="ZYX", help="Euler channel order of the written joints")
+    s.set_defaults(func=_cmd_export_bvh)
+
+    s = sub.add_parser("render", help="motion .npz files -> GIF / MP4, side by side")
+    s.add_argument("files", nargs="+")
+    s.add_argument("--out", required=True, help=".gif or .mp4")
+    s.add_argument("--title", default=None)
+    s.add_argument("--labels", nargs="*", help="one label per file (default: the file's source)")
+    s.add_argument("--max-frames", type=int, default=None)
+    s.set_defaults(func=_cmd_render)
+
+    s = sub.add_parser("info", help="frames, fps, seconds, skeleton, feature dim of a motion .npz")
+    s.add_argument("file")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_info)
+
+    umr = sub.add_parser("umr", help="UMR records: encode a motion, materialise records back").add_subparsers(
+        dest="umr_command", required=True
+    )
+    s = umr.add_parser("encode", help="motion .npz -> records [N-1, D] + anchor (.npz)")
+    s.add_argument("file")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_umr_encode)
+    s = umr.add_parser("decode", help="records + anchor (.npz) -> motion .npz")
+    s.add_argument("file")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_umr_decode)
+
+    _add_optional_commands(sub)
+    return p
+
+
+def _add_optional_commands(sub: argparse._SubParsersAction) -> None:
+    """Corpus, text and retrieval commands live with their modules."""
+    import importlib  # TEMPORARY while the modules are written
+
+    for mod, fn in (("semoco_motion.corpus.cli", "add_corpus_commands"), ("semoco_motion.text.cli", "add_text_commands"),
+                    ("semoco_motion.retrieval.cli", "add_retrieval_commands")):
+        try:
+            getattr(importlib.import_module(mod), fn)(sub)
+        except (ImportError, AttributeError):
+            pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MotionInputError as e:
+        print(f"semoco-motion: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

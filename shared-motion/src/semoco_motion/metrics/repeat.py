@@ -1,0 +1,97 @@
+"""Repeated evaluation over random subsets: mean and standard deviation.
+
+The TMR-SOMA tables report every metric as mean +- std over 30 repeats with
+256 clips per repeat (paper, sup:evaluation "TMR-SOMA repeats"; reference.md
+"Evaluation protocols"). :func:`repeat_metric` draws, for each repeat, a
+subset of clip indices without replacement and evaluates a metric on it.
+
+The std is the population standard deviation of the per-repeat values
+(``ddof = 0``, numpy's ``np.std`` default as used by the common
+text-to-motion evaluation scripts); ``MeanStd.ci95`` gives the usual
+``1.96 * std / sqrt(n)`` interval half-width.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from semoco_motion.errors import MotionInputError
+
+__all__ = ["MeanStd", "mean_std", "repeat_metric", "repeat_metrics"]
+
+
+class MeanStd(NamedTuple):
+    """Mean and population std of ``n`` repeated values."""
+
+    mean: float
+    std: float
+    n: int
+
+    @property
+    def ci95(self) -> float:
+        """Half-width of the normal-approximation 95% confidence interval of the mean."""
+        return 1.96 * self.std / math.sqrt(self.n) if self.n else float("nan")
+
+    def format(self, digits: int = 3) -> str:
+        return f"{self.mean:.{digits}f} ± {self.std:.{digits}f}"
+
+
+def mean_std(values: list[float] | Tensor) -> MeanStd:
+    """``MeanStd`` of a list of values (population std)."""
+    v = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
+    if v.numel() == 0:
+        raise MotionInputError("mean_std of no values")
+    return MeanStd(float(v.mean()), float(v.std(correction=0)), v.numel())
+
+
+def _subsets(n_items: int, repeats: int, sample_size: int, seed: int) -> list[Tensor]:
+    if repeats < 1:
+        raise MotionInputError(f"repeats must be >= 1, got {repeats}")
+    if not 1 <= sample_size <= n_items:
+        raise MotionInputError(f"sample_size {sample_size} must be between 1 and n_items = {n_items}")
+    g = torch.Generator().manual_seed(seed)
+    return [torch.randperm(n_items, generator=g)[:sample_size] for _ in range(repeats)]
+
+
+def repeat_metric(
+    fn: Callable[[Tensor], float | Tensor],
+    n_items: int,
+    repeats: int = 30,
+    sample_size: int = 256,
+    seed: int = 0,
+) -> MeanStd:
+    """Mean and std of ``fn`` over ``repeats`` random subsets of ``range(n_items)``.
+
+    Args:
+        fn: maps a long tensor of ``sample_size`` distinct item indices, in
+            random order, to a scalar metric value.
+        n_items: number of items (clips, or text-motion pairs) to draw from.
+        repeats: number of subsets (30 in the paper).
+        sample_size: items per subset (256 in the paper's provenance tables).
+        seed: seed of the subset draws; the same seed gives the same subsets.
+    """
+    values = [float(fn(idx)) for idx in _subsets(n_items, repeats, sample_size, seed)]
+    return mean_std(values)
+
+
+def repeat_metrics(
+    fn: Callable[[Tensor], Mapping[str, float | Tensor]],
+    n_items: int,
+    repeats: int = 30,
+    sample_size: int = 256,
+    seed: int = 0,
+) -> dict[str, MeanStd]:
+    """:func:`repeat_metric` for a ``fn`` that returns several named metrics at once."""
+    per_key: dict[str, list[float]] = {}
+    for r, idx in enumerate(_subsets(n_items, repeats, sample_size, seed)):
+        result = fn(idx)
+        if r > 0 and set(result) != set(per_key):
+            raise MotionInputError("fn returned different metric names in different repeats")
+        for key, value in result.items():
+            per_key.setdefault(key, []).append(float(value))
+    return {key: mean_std(values) for key, values in per_key.items()}

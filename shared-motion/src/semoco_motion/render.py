@@ -1,0 +1,845 @@
+"""Stick-figure animations of motion clips: GIF, MP4 and PNG stills, drawn with pillow.
+
+One or more clips are drawn side by side in panels of equal size (for
+example ground truth beside a reconstruction), each under its label and
+wrapped caption, with an optional shared title across the top. Clips of
+different lengths share one timeline; a clip that has ended holds its last
+frame.
+
+Scene conventions (all panels use the same camera, so figure sizes compare):
+
+* World: metres, y up, floor at y = 0. Joint 0 is the root.
+* Camera: a perspective camera at a fixed world direction, in front of and
+  to the right of a figure that faces +Z (the project's rest-pose facing:
+  azimuth 30 degrees from +Z towards -X), 15 degrees above the horizontal.
+  It keeps that direction and distance and follows the root: its target is
+  the root's floor position (x, z) averaged over a centred one-second
+  window, at a fixed height, so steps and sway do not shake the view while
+  walks and runs stay centred. Distance and focal length come from one
+  reference figure height shared by every panel (the tallest clip's median
+  standing extent, at least 1.75 m).
+* Floor: grid lines every metre within a few metres of the camera target,
+  fading out with floor distance from the target. The root's floor path up
+  to the current frame is drawn over it (the trail fades the same way).
+* Figure: bones are lines from parent to child, thicker when nearer the
+  camera, drawn far to near together with dots at the joints. Sides: a
+  joint whose name contains "left" or "right" (any case) is on that side;
+  without names, the sign of its x offset from the root in the first frame
+  decides (+x is the character's left when the clip starts facing +Z), and
+  joints within 2 cm of the root's x are central. Left bones are red,
+  right bones blue, central bones the clip's colour. Bones shorter than
+  5 cm in the first frame (fingers) are thin and get no joint dots, which
+  would blur into a blob at this size.
+* Drawing is done at twice the output size and box-filtered down, which
+  gives antialiased lines with pillow's aliased primitives.
+
+Output: ``.gif`` (pillow, one shared adaptive palette, loops forever; by
+default frames are subsampled to at most 25 fps), ``.mp4`` (H.264, yuv420p,
+through imageio-ffmpeg's bundled ffmpeg binary) and still images
+(``.png``, ``.jpg``). The canvas is always of even width and height (H.264
+needs it). Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from PIL import Image, ImageChops, ImageDraw, ImageFont
+
+from semoco_motion.atomic import atomic_path
+from semoco_motion.errors import MotionInputError
+from semoco_motion.motion import Motion
+
+if TYPE_CHECKING:
+    from torch import Tensor
+
+RGB = tuple[int, int, int]
+
+__all__ = [
+    "GIF_MAX_FPS",
+    "RenderClip",
+    "render_frame",
+    "render_motions",
+    "save_still",
+]
+
+#: Frame-rate ceiling of GIFs when no stride is given.
+GIF_MAX_FPS = 25.0
+VIDEO_SUFFIXES = (".gif", ".mp4")
+STILL_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+_SUPERSAMPLE = 2
+_AZIMUTH = math.radians(30.0)
+_ELEVATION = math.radians(15.0)
+_REFERENCE_HEIGHT = 1.75
+_DISTANCE_PER_HEIGHT = 2.6  # camera distance in reference heights
+_VIEW_SPAN_PER_HEIGHT = 1.6  # vertical view span at the target, in reference heights
+_TARGET_HEIGHT_PER_HEIGHT = 0.42
+_GRID_RADIUS = 4.0  # metres; reduced when the camera is closer than this allows
+_GRID_STRENGTH = 0.6
+_TRAIL_STRENGTH = 0.9
+_CENTRE_TOLERANCE = 0.02
+_SHORT_BONE = 0.05
+_MAX_CAPTION_LINES = 4
+
+_BACKGROUND_TOP: RGB = (248, 249, 251)
+_BACKGROUND_BOTTOM: RGB = (226, 229, 234)
+_GRID_COLOR: RGB = (120, 126, 138)
+_LEFT_COLOR: RGB = (208, 56, 48)
+_RIGHT_COLOR: RGB = (38, 98, 204)
+_CENTRE_COLOR: RGB = (52, 54, 64)
+_TEXT_COLOR: RGB = (30, 30, 36)
+_CAPTION_COLOR: RGB = (88, 90, 100)
+_DIVIDER_COLOR: RGB = (190, 193, 200)
+_HEADER_BACKGROUND: RGB = (255, 255, 255)
+
+
+@dataclass
+class RenderClip:
+    """One clip to draw.
+
+    Attributes:
+        positions: ``[N, J, 3]`` joint positions (numpy array or torch
+            tensor), metres, y up, floor at y = 0; joint 0 is the root.
+        parents: ``J`` parent indices, ``-1`` for a root (no bone drawn).
+        fps: frames per second of ``positions``.
+        caption: text shown under the label (wrapped to the panel width).
+        label: short name shown in bold-ish dark text, e.g. "ground truth";
+            also names the clip in error messages.
+        color: RGB colour of the central bones and the trail (default dark
+            grey); left and right bones keep their red and blue.
+        joint_names: optional names; used to tell the left side from the right.
+    """
+
+    positions: np.ndarray | Tensor
+    parents: tuple[int, ...]
+    fps: float
+    caption: str = ""
+    label: str = ""
+    color: RGB | None = None
+    joint_names: tuple[str, ...] | None = None
+
+    @classmethod
+    def from_motion(
+        cls,
+        motion: Motion,
+        *,
+        caption: str | None = None,
+        label: str | None = None,
+        color: RGB | None = None,
+    ) -> RenderClip:
+        """Joint positions by forward kinematics; caption and label default to the
+        motion's first caption and its source."""
+        positions = motion.joints().detach().cpu().numpy()
+        return cls(
+            positions=positions,
+            parents=tuple(motion.skeleton.parents),
+            fps=float(motion.fps),
+            caption=caption if caption is not None else (motion.captions[0] if motion.captions else ""),
+            label=label if label is not None else motion.source,
+            color=color,
+            joint_names=tuple(motion.skeleton.joint_names),
+        )
+
+
+ClipLike = RenderClip | Motion
+
+
+# --- public API ---------------------------------------------------------------------
+
+
+def render_motions(
+    clips: Sequence[RenderClip] | Sequence[Motion] | RenderClip | Motion,
+    out_path: str | Path,
+    fps: float | None = None,
+    size: tuple[int, int] = (360, 360),
+    title: str | None = None,
+    max_frames: int | None = None,
+    stride: int | None = None,
+) -> Path:
+    """Render clips side by side into an animated ``.gif`` or an ``.mp4``.
+
+    Args:
+        clips: one clip or several (``RenderClip`` or ``Motion``), one panel each.
+        out_path: target file; its extension picks the format.
+        fps: timeline frame rate; default the highest clip frame rate. Clips
+            at other rates show their nearest earlier frame.
+        size: ``(width, height)`` in pixels of each panel's drawing area;
+            labels, captions and the title add rows above it.
+        title: shared title across the top.
+        max_frames: keep at most this many output frames (from the start).
+        stride: draw every ``stride``-th timeline frame; the output plays at
+            ``fps / stride``. Default 1 for MP4 and the smallest stride that
+            keeps a GIF at or under 25 fps.
+
+    Returns:
+        ``out_path`` as a ``Path``. A GIF of a scene that stands still for a
+        while has fewer frames than drawn: pillow merges identical
+        consecutive frames and adds up their durations.
+
+    Raises:
+        MotionInputError: unknown extension (naming the path); a clip that
+            is empty, of the wrong shape or not finite (naming the clip).
+        RuntimeError: MP4 requested without imageio-ffmpeg, or ffmpeg failed.
+    """
+    out_path = Path(out_path)
+    suffix = out_path.suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        raise MotionInputError(
+            f"{out_path}: cannot render to {suffix or 'a file without extension'!r}; "
+            f"use one of {', '.join(VIDEO_SUFFIXES)} (or save_still for {', '.join(STILL_SUFFIXES)})"
+        )
+    ffmpeg = _ffmpeg_exe() if suffix == ".mp4" else None
+    if max_frames is not None and max_frames < 1:
+        raise MotionInputError(f"{out_path}: max_frames must be at least 1, got {max_frames}")
+    scene = _Scene(_as_clips(clips), fps, size, title)
+    if stride is None:
+        stride = max(1, math.ceil(scene.fps / GIF_MAX_FPS - 1e-9)) if suffix == ".gif" else 1
+    if stride < 1:
+        raise MotionInputError(f"{out_path}: stride must be at least 1, got {stride}")
+    indices = list(range(0, scene.num_frames, stride))
+    if max_frames is not None:
+        indices = indices[:max_frames]
+    out_fps = scene.fps / stride
+    frames = (scene.frame(k) for k in indices)
+    with atomic_path(out_path, suffix) as tmp:
+        if suffix == ".gif":
+            _write_gif(frames, tmp, out_fps)
+        else:
+            assert ffmpeg is not None
+            _write_mp4(frames, tmp, out_fps, scene.canvas_size, ffmpeg)
+    return out_path
+
+
+def render_frame(
+    clips: Sequence[RenderClip] | Sequence[Motion] | RenderClip | Motion,
+    frame_index: int = 0,
+    fps: float | None = None,
+    size: tuple[int, int] = (360, 360),
+    title: str | None = None,
+) -> Image.Image:
+    """One frame of the animation :func:`render_motions` would draw, as an RGB image.
+
+    ``frame_index`` counts timeline frames (at ``fps``, default the highest
+    clip frame rate); negative values count from the end. The image has the
+    same size as the animation's frames: ``(n_panels * width, height + text
+    rows)``, rounded up to even numbers.
+    """
+    scene = _Scene(_as_clips(clips), fps, size, title)
+    k = frame_index + scene.num_frames if frame_index < 0 else frame_index
+    if not 0 <= k < scene.num_frames:
+        raise MotionInputError(
+            f"frame {frame_index} is outside the timeline of {scene.num_frames} frames"
+        )
+    return scene.frame(k)
+
+
+def save_still(
+    clips: Sequence[RenderClip] | Sequence[Motion] | RenderClip | Motion,
+    out_png: str | Path,
+    frame_index: int = 0,
+    fps: float | None = None,
+    size: tuple[int, int] = (360, 360),
+    title: str | None = None,
+) -> Path:
+    """Write :func:`render_frame` to a ``.png`` (or ``.jpg``) atomically; returns the path."""
+    out_png = Path(out_png)
+    suffix = out_png.suffix.lower()
+    if suffix not in STILL_SUFFIXES:
+        raise MotionInputError(
+            f"{out_png}: cannot save a still as {suffix or 'a file without extension'!r}; "
+            f"use one of {', '.join(STILL_SUFFIXES)}"
+        )
+    image = render_frame(clips, frame_index, fps=fps, size=size, title=title)
+    with atomic_path(out_png, suffix) as tmp:
+        if suffix == ".png":
+            image.save(tmp, format="PNG", optimize=True)
+        else:
+            image.save(tmp, format="JPEG", quality=92)
+    return out_png
+
+
+# --- input checking -----------------------------------------------------------------
+
+
+@dataclass
+class _Clip:
+    """A validated clip: float64 positions ``[N, J, 3]`` and per-bone drawing style."""
+
+    name: str
+    label: str
+    caption: str
+    fps: float
+    positions: np.ndarray
+    bone_child: np.ndarray  # [B] child joint of each bone
+    bone_parent: np.ndarray  # [B]
+    bone_color: list[RGB]  # [B]
+    bone_width: np.ndarray  # [B] base width in output pixels
+    dot_joint: np.ndarray  # [D]
+    dot_color: list[RGB]  # [D]
+    trail_color: RGB
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.positions.shape[0])
+
+
+def _as_clips(clips: Sequence[ClipLike] | ClipLike) -> list[_Clip]:
+    if isinstance(clips, RenderClip | Motion):
+        clips = [clips]
+    clips = list(clips)
+    if not clips:
+        raise MotionInputError("render: no clips given")
+    out = []
+    for i, clip in enumerate(clips):
+        if isinstance(clip, Motion):
+            clip = RenderClip.from_motion(clip)
+        if not isinstance(clip, RenderClip):
+            raise MotionInputError(
+                f"render: clip {i} is a {type(clip).__name__}, expected a RenderClip or a Motion"
+            )
+        out.append(_check_clip(clip, i))
+    return out
+
+
+def _to_numpy(x: np.ndarray | Tensor) -> np.ndarray:
+    if hasattr(x, "detach"):  # a torch tensor, possibly on an accelerator
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=np.float64)
+
+
+def _check_clip(clip: RenderClip, index: int) -> _Clip:
+    name = repr(clip.label) if clip.label else f"{index}"
+    where = f"render: clip {name}"
+    try:
+        pos = _to_numpy(clip.positions)
+    except (TypeError, ValueError) as e:
+        raise MotionInputError(f"{where}: positions are not numeric ({e})") from None
+    parents = tuple(int(p) for p in clip.parents)
+    J = len(parents)
+    if pos.ndim != 3 or pos.shape[1:] != (J, 3):
+        raise MotionInputError(
+            f"{where}: positions have shape {tuple(pos.shape)}, expected [N, {J}, 3] "
+            f"for {J} parents"
+        )
+    if pos.shape[0] == 0 or J == 0:
+        raise MotionInputError(f"{where}: the clip is empty ({pos.shape[0]} frames, {J} joints)")
+    if not np.isfinite(pos).all():
+        bad = np.flatnonzero(~np.isfinite(pos).all(axis=(1, 2)))
+        raise MotionInputError(
+            f"{where}: positions contain NaN or infinite values (first bad frame {bad[0]})"
+        )
+    for j, p in enumerate(parents):
+        if p != -1 and not (0 <= p < J and p != j):
+            raise MotionInputError(f"{where}: joint {j} has parent {p}, not in [-1, {J}) or itself")
+    if not (isinstance(clip.fps, int | float) and math.isfinite(clip.fps) and clip.fps > 0):
+        raise MotionInputError(f"{where}: fps must be a positive number, got {clip.fps!r}")
+    if clip.joint_names is not None and len(clip.joint_names) != J:
+        raise MotionInputError(f"{where}: {len(clip.joint_names)} joint names for {J} joints")
+
+    sides = _sides(pos[0], clip.joint_names)
+    centre = tuple(int(c) for c in clip.color) if clip.color is not None else _CENTRE_COLOR
+    side_color = {-1: _RIGHT_COLOR, 0: centre, 1: _LEFT_COLOR}
+    child = np.array([j for j, p in enumerate(parents) if p >= 0], dtype=np.int64)
+    parent = np.array([parents[j] for j in child], dtype=np.int64)
+    length = np.linalg.norm(pos[0, child] - pos[0, parent], axis=-1) if len(child) else np.zeros(0)
+    width = np.where(length < _SHORT_BONE, 1.25, 3.0)
+    incoming = np.full(J, np.inf)
+    incoming[child] = length
+    dots = np.flatnonzero(incoming >= _SHORT_BONE)
+    return _Clip(
+        name=name,
+        label=clip.label,
+        caption=clip.caption,
+        fps=float(clip.fps),
+        positions=pos,
+        bone_child=child,
+        bone_parent=parent,
+        bone_color=[side_color[int(sides[j])] for j in child],
+        bone_width=width,
+        dot_joint=dots,
+        dot_color=[_shade(side_color[int(sides[j])], 0.72) for j in dots],
+        trail_color=_mix(centre, (255, 255, 255), 0.25) if clip.color is not None else (96, 150, 90),
+    )
+
+
+def _sides(first_frame: np.ndarray, names: Sequence[str] | None) -> np.ndarray:
+    """``[J]`` side of each joint: +1 left, -1 right, 0 centre."""
+    if names is not None:
+        lower = [n.lower() for n in names]
+        return np.array([1 if "left" in n else -1 if "right" in n else 0 for n in lower])
+    dx = first_frame[:, 0] - first_frame[0, 0]
+    return np.where(dx > _CENTRE_TOLERANCE, 1, np.where(dx < -_CENTRE_TOLERANCE, -1, 0))
+
+
+def _shade(c: RGB, k: float) -> RGB:
+    return (int(c[0] * k), int(c[1] * k), int(c[2] * k))
+
+
+def _mix(a: RGB, b: RGB, t: float) -> RGB:
+    return (
+        round(a[0] + (b[0] - a[0]) * t),
+        round(a[1] + (b[1] - a[1]) * t),
+        round(a[2] + (b[2] - a[2]) * t),
+    )
+
+
+# --- camera -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Camera:
+    """A pinhole camera at a fixed offset from a moving target.
+
+    ``rotation`` rows are the camera's right, up and forward axes in world
+    coordinates; image x grows to the right and image y downwards.
+    """
+
+    rotation: np.ndarray  # [3, 3]
+    offset: np.ndarray  # [3] eye minus target
+    target_height: float
+    distance: float
+    focal: float  # pixels, at the supersampled resolution
+    centre: tuple[float, float]
+    near: float
+
+    @classmethod
+    def make(cls, height: float, panel: tuple[int, int]) -> _Camera:
+        back = np.array(
+            [
+                -math.sin(_AZIMUTH) * math.cos(_ELEVATION),
+                math.sin(_ELEVATION),
+                math.cos(_AZIMUTH) * math.cos(_ELEVATION),
+            ]
+        )
+        forward = -back
+        right = np.cross(forward, [0.0, 1.0, 0.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        distance = _DISTANCE_PER_HEIGHT * height
+        w, h = panel
+        return cls(
+            rotation=np.stack([right, up, forward]),
+            offset=distance * back,
+            target_height=_TARGET_HEIGHT_PER_HEIGHT * height,
+            distance=distance,
+            focal=h * distance / (_VIEW_SPAN_PER_HEIGHT * height),
+            centre=(w / 2.0, h / 2.0),
+            near=0.05 * distance,
+        )
+
+    def eyes(self, target_xz: np.ndarray) -> np.ndarray:
+        """``[N, 2]`` floor targets -> ``[N, 3]`` eye positions."""
+        t = np.stack(
+            [target_xz[:, 0], np.full(len(target_xz), self.target_height), target_xz[:, 1]], axis=-1
+        )
+        return t + self.offset
+
+    def to_camera(self, points: np.ndarray, eyes: np.ndarray) -> np.ndarray:
+        """World ``[N, ..., 3]`` -> camera coordinates ``[N, ..., 3]`` for per-frame eyes ``[N, 3]``."""
+        shape = (eyes.shape[0],) + (1,) * (points.ndim - 2) + (3,)
+        return (points - eyes.reshape(shape)) @ self.rotation.T
+
+    def to_image(self, cam: np.ndarray) -> np.ndarray:
+        """Camera ``[..., 3]`` -> image ``[..., 2]`` pixels (z must be positive)."""
+        z = np.maximum(cam[..., 2], self.near)
+        u = self.centre[0] + self.focal * cam[..., 0] / z
+        v = self.centre[1] - self.focal * cam[..., 1] / z
+        return np.stack([u, v], axis=-1)
+
+    def grid_radius(self) -> float:
+        """Floor radius around the target that stays well in front of the camera.
+
+        A floor point at horizontal distance r from the target has camera
+        depth at least ``distance - r cos(elevation) + target_height sin(elevation)``.
+        """
+        limit = (0.8 * self.distance + self.target_height * math.sin(_ELEVATION)) / math.cos(_ELEVATION)
+        return min(_GRID_RADIUS, limit)
+
+    def floor_fade(self, size: tuple[int, int], radius: float) -> np.ndarray:
+        """``[H, W]`` fade weight in [0, 1] of the floor seen at each pixel.
+
+        The camera keeps a fixed offset from its target, so the floor point
+        behind each pixel sits at the same offset from the target's floor
+        point in every frame, and this map is drawn once.
+        """
+        w, h = size
+        u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+        rays = np.stack(
+            [(u - self.centre[0]) / self.focal, -(v - self.centre[1]) / self.focal, np.ones_like(u)],
+            axis=-1,
+        ) @ self.rotation  # camera -> world directions
+        eye_height = self.target_height + self.offset[1]
+        down = rays[..., 1] < -1e-6
+        t = np.where(down, eye_height / np.where(down, -rays[..., 1], 1.0), 0.0)
+        fx = self.offset[0] + t * rays[..., 0]
+        fz = self.offset[2] + t * rays[..., 2]
+        dist = np.hypot(fx, fz)
+        fade = np.clip(1.0 - dist / radius, 0.0, 1.0) ** 1.5
+        return np.where(down, fade, 0.0)
+
+
+def _smoothed_targets(root_xz: np.ndarray, fps: float) -> np.ndarray:
+    """``[N, 2]`` root floor path -> ``[N, 2]`` its moving average over a centred 1 s window."""
+    n = len(root_xz)
+    half = max(0, round(fps / 2.0))
+    if half == 0 or n == 1:
+        return root_xz.copy()
+    padded = np.concatenate([np.repeat(root_xz[:1], half, 0), root_xz, np.repeat(root_xz[-1:], half, 0)])
+    csum = np.concatenate([np.zeros((1, 2)), np.cumsum(padded, axis=0)])
+    window = 2 * half + 1
+    return (csum[window:] - csum[:-window]) / window
+
+
+# --- text ---------------------------------------------------------------------------
+
+
+def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, OSError, ImportError):
+        # pillow < 10.1 (or without FreeType): only the fixed-size bitmap font
+        return ImageFont.load_default()
+
+
+def _text_width(font: ImageFont.ImageFont | ImageFont.FreeTypeFont, text: str) -> float:
+    if hasattr(font, "getlength"):
+        return float(font.getlength(text))
+    box = font.getbbox(text)
+    return float(box[2] - box[0])
+
+
+def _line_height(font: ImageFont.ImageFont | ImageFont.FreeTypeFont) -> int:
+    box = font.getbbox("Ag|")
+    return int(box[3]) + 3
+
+
+def _wrap(text: str, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, width: float, max_lines: int) -> list[str]:
+    """Greedy word wrap to ``width`` pixels; words longer than a line are split;
+    more than ``max_lines`` lines end in "..."."""
+    lines: list[str] = []
+    current = ""
+    for word in text.split():
+        trial = f"{current} {word}" if current else word
+        if _text_width(font, trial) <= width:
+            current = trial
+            continue
+        if current:
+            lines.append(current)
+        while len(word) > 1 and _text_width(font, word) > width:
+            cut = len(word) - 1
+            while cut > 1 and _text_width(font, word[:cut]) > width:
+                cut -= 1
+            lines.append(word[:cut])
+            word = word[cut:]
+        current = word
+    if current:
+        lines.append(current)
+    if len(lines) > max_lines:
+        lines = lines[:max_lines]
+        last = lines[-1]
+        while last and _text_width(font, last + "...") > width:
+            last = last[:-1]
+        lines[-1] = last.rstrip() + "..."
+    return lines
+
+
+# --- the scene ----------------------------------------------------------------------
+
+
+class _Scene:
+    """Everything that stays fixed across frames, and the per-frame drawing."""
+
+    def __init__(
+        self, clips: list[_Clip], fps: float | None, size: tuple[int, int], title: str | None
+    ) -> None:
+        try:
+            w, h = (int(size[0]), int(size[1]))
+        except (TypeError, ValueError, IndexError):
+            raise MotionInputError(f"render: size must be (width, height), got {size!r}") from None
+        if w < 32 or h < 32:
+            raise MotionInputError(f"render: panel size {size!r} is too small (at least 32 x 32)")
+        if fps is not None and not (math.isfinite(fps) and fps > 0):
+            raise MotionInputError(f"render: fps must be a positive number, got {fps!r}")
+        self.clips = clips
+        self.panel = (w, h)
+        self.fps = float(fps) if fps is not None else max(c.fps for c in clips)
+        self.num_frames = max(1, max(round(c.num_frames * self.fps / c.fps) for c in clips))
+
+        ss = _SUPERSAMPLE
+        self.big = (w * ss, h * ss)
+        self.camera = _Camera.make(self._reference_height(), self.big)
+        self.grid_radius = self.camera.grid_radius()
+        fade = self.camera.floor_fade(self.big, self.grid_radius)
+        self.grid_fade = Image.fromarray(np.round(255 * _GRID_STRENGTH * fade).astype(np.uint8), "L")
+        self.trail_fade = Image.fromarray(np.round(255 * _TRAIL_STRENGTH * fade).astype(np.uint8), "L")
+        self.background = _gradient(self.big, _BACKGROUND_TOP, _BACKGROUND_BOTTOM)
+        self.views = [self._prepare(c) for c in clips]
+        self._layout(title)
+
+    def _reference_height(self) -> float:
+        heights = [float(np.median(np.ptp(c.positions[:, :, 1], axis=1))) for c in self.clips]
+        return max(_REFERENCE_HEIGHT, *heights)
+
+    def _prepare(self, clip: _Clip) -> dict[str, np.ndarray]:
+        """Project the whole clip at once: image positions, depths, floor grid and trail."""
+        cam = self.camera
+        root_xz = clip.positions[:, 0, [0, 2]]
+        targets = _smoothed_targets(root_xz, clip.fps)
+        eyes = cam.eyes(targets)
+        joints_cam = cam.to_camera(clip.positions, eyes)  # [N, J, 3]
+        trail_world = np.stack(
+            [root_xz[:, 0], np.zeros(len(root_xz)), root_xz[:, 1]], axis=-1
+        )  # [N, 3] root on the floor
+
+        # Grid: the chords of the fade disc along x = i and z = i, for whole metres i.
+        r = self.grid_radius
+        k = np.arange(-math.ceil(r), math.ceil(r) + 1)
+        chords = []
+        for axis in (0, 1):
+            along = 1 - axis
+            lines = np.floor(targets[:, axis])[:, None] + k  # [N, K]
+            half = np.sqrt(np.clip(r**2 - (lines - targets[:, axis, None]) ** 2, 0.0, None))
+            ends = np.empty(lines.shape + (2, 2))  # [N, K, end, (x, z)]
+            ends[..., axis] = lines[..., None]
+            ends[..., 0, along] = targets[:, along, None] - half
+            ends[..., 1, along] = targets[:, along, None] + half
+            chords.append((ends, half > 1e-3))
+        ends = np.concatenate([c[0] for c in chords], axis=1)
+        grid_ok = np.concatenate([c[1] for c in chords], axis=1)
+        grid_world = np.stack([ends[..., 0], np.zeros(ends.shape[:-1]), ends[..., 1]], axis=-1)
+        grid_uv = cam.to_image(cam.to_camera(grid_world, eyes))  # [N, L, 2, 2]
+        return {
+            "targets": targets,
+            "eyes": eyes,
+            "uv": cam.to_image(joints_cam),
+            "depth": joints_cam[..., 2],
+            "trail": trail_world,
+            "grid_uv": grid_uv,
+            "grid_ok": grid_ok,
+        }
+
+    # --- layout and text ---
+
+    def _layout(self, title: str | None) -> None:
+        w, h = self.panel
+        n = len(self.clips)
+        self.title_font = _font(16)
+        self.label_font = _font(13)
+        self.caption_font = _font(12)
+        self.time_font = _font(11)
+        pad = 6
+        title_lines = _wrap(title, self.title_font, n * w - 2 * pad, 2) if title else []
+        title_h = len(title_lines) * _line_height(self.title_font) + (2 * pad if title_lines else 0)
+        panel_text = []
+        for c in self.clips:
+            label = _wrap(c.label, self.label_font, w - 2 * pad, 1) if c.label else []
+            caption = _wrap(c.caption, self.caption_font, w - 2 * pad, _MAX_CAPTION_LINES) if c.caption else []
+            panel_text.append((label, caption))
+        text_h = max(
+            len(lab) * _line_height(self.label_font) + len(cap) * _line_height(self.caption_font)
+            for lab, cap in panel_text
+        )
+        header_h = text_h + 2 * pad if text_h else 0
+        width = n * w + (n * w) % 2
+        height = title_h + header_h + h
+        height += height % 2
+        self.canvas_size = (width, height)
+        self.panel_top = title_h + header_h
+
+        template = Image.new("RGB", self.canvas_size, _HEADER_BACKGROUND)
+        draw = ImageDraw.Draw(template)
+        y = pad
+        for line in title_lines:
+            lw = _text_width(self.title_font, line)
+            draw.text(((n * w - lw) / 2, y), line, font=self.title_font, fill=_TEXT_COLOR)
+            y += _line_height(self.title_font)
+        for i, (label, caption) in enumerate(panel_text):
+            x0 = i * w + pad
+            y = title_h + pad
+            for line in label:
+                draw.text((x0, y), line, font=self.label_font, fill=_TEXT_COLOR)
+                y += _line_height(self.label_font)
+            for line in caption:
+                draw.text((x0, y), line, font=self.caption_font, fill=_CAPTION_COLOR)
+                y += _line_height(self.caption_font)
+        self.template = template
+
+    # --- drawing ---
+
+    def clip_frame(self, clip: _Clip, k: int) -> int:
+        """The clip's frame shown at timeline frame ``k`` (its last one once it has ended)."""
+        return min(int(math.floor(k * clip.fps / self.fps + 1e-6)), clip.num_frames - 1)
+
+    def frame(self, k: int) -> Image.Image:
+        """Timeline frame ``k`` -> RGB image of ``canvas_size``."""
+        image = self.template.copy()
+        w, h = self.panel
+        draw = ImageDraw.Draw(image)
+        for i, (clip, view) in enumerate(zip(self.clips, self.views, strict=True)):
+            f = self.clip_frame(clip, k)
+            panel = self._draw_panel(clip, view, f)
+            image.paste(panel, (i * w, self.panel_top))
+            stamp = f"{f / clip.fps:.2f} / {clip.num_frames / clip.fps:.2f} s"
+            draw.text((i * w + 6, self.panel_top + h - 16), stamp, font=self.time_font, fill=_CAPTION_COLOR)
+            if i:
+                draw.line([(i * w, self.panel_top), (i * w, self.panel_top + h)], fill=_DIVIDER_COLOR)
+        return image
+
+    def _draw_panel(self, clip: _Clip, view: dict[str, np.ndarray], f: int) -> Image.Image:
+        ss = _SUPERSAMPLE
+        canvas = self.background.copy()
+        self._draw_floor(canvas, clip, view, f)
+
+        draw = ImageDraw.Draw(canvas)
+        uv = view["uv"][f]
+        depth = view["depth"][f]
+        near = self.camera.near
+        bone_depth = 0.5 * (depth[clip.bone_child] + depth[clip.bone_parent])
+        # Dots sit a hair nearer than the bones that meet at them, so they cover the line ends.
+        dot_depth = depth[clip.dot_joint] - 1e-3
+        order = np.argsort(-np.concatenate([bone_depth, dot_depth]), kind="stable")
+        n_bones = len(bone_depth)
+        pts = uv.tolist()
+        ok = (depth > near).tolist()
+        scale = (self.camera.distance / np.maximum(np.concatenate([bone_depth, dot_depth]), near)).tolist()
+        child = clip.bone_child.tolist()
+        parent = clip.bone_parent.tolist()
+        base = clip.bone_width.tolist()
+        dots = clip.dot_joint.tolist()
+        for p in order.tolist():
+            if p < n_bones:
+                a, b = parent[p], child[p]
+                if not (ok[a] and ok[b]):
+                    continue
+                width = max(1, round(base[p] * ss * scale[p]))
+                draw.line([*pts[a], *pts[b]], fill=clip.bone_color[p], width=width)
+            else:
+                d = p - n_bones
+                j = dots[d]
+                if not ok[j]:
+                    continue
+                r = 2.4 * ss * scale[p]
+                x, y = pts[j]
+                draw.ellipse([x - r, y - r, x + r, y + r], fill=clip.dot_color[d])
+        return canvas.reduce(ss)
+
+    def _draw_floor(self, canvas: Image.Image, clip: _Clip, view: dict[str, np.ndarray], f: int) -> None:
+        ss = _SUPERSAMPLE
+        lines = Image.new("L", canvas.size, 0)
+        draw = ImageDraw.Draw(lines)
+        grid = view["grid_uv"][f][view["grid_ok"][f]]
+        for seg in grid.reshape(-1, 4).tolist():
+            draw.line(seg, fill=255, width=ss)
+        canvas.paste(_GRID_COLOR, mask=ImageChops.multiply(lines, self.grid_fade))
+
+        # Trail: the root's floor path so far, kept to the fade disc (beyond it, it is
+        # invisible anyway and could reach behind the camera).
+        if f < 1:
+            return
+        path = view["trail"][: f + 1]
+        target = view["targets"][f]
+        inside = np.hypot(path[:, 0] - target[0], path[:, 2] - target[1]) < self.grid_radius
+        if inside.sum() < 2:
+            return
+        uv = self.camera.to_image(self.camera.to_camera(path[None], view["eyes"][f : f + 1]))[0]
+        trail = Image.new("L", canvas.size, 0)
+        draw = ImageDraw.Draw(trail)
+        for run in _runs(inside):
+            if len(run) >= 2:
+                draw.line(uv[run].ravel().tolist(), fill=255, width=2 * ss, joint="curve")
+        canvas.paste(clip.trail_color, mask=ImageChops.multiply(trail, self.trail_fade))
+
+
+def _runs(mask: np.ndarray) -> Iterator[np.ndarray]:
+    """Index arrays of the maximal runs of True in a 1-D boolean mask."""
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return
+    breaks = np.flatnonzero(np.diff(idx) > 1) + 1
+    yield from np.split(idx, breaks)
+
+
+def _gradient(size: tuple[int, int], top: RGB, bottom: RGB) -> Image.Image:
+    w, h = size
+    t = np.linspace(0.0, 1.0, h)[:, None]
+    rows = np.asarray(top, dtype=np.float64) * (1 - t) + np.asarray(bottom, dtype=np.float64) * t
+    arr = np.broadcast_to(np.round(rows).astype(np.uint8)[:, None, :], (h, w, 3))
+    return Image.fromarray(np.ascontiguousarray(arr), "RGB")
+
+
+# --- writers ------------------------------------------------------------------------
+
+
+def _write_gif(frames: Iterator[Image.Image], path: Path, fps: float) -> None:
+    """Quantise every frame to one palette drawn from a sample of frames, so colours
+    do not flicker from frame to frame, and let pillow store only what changes."""
+    rgb = list(frames)
+    sample = rgb[:: max(1, len(rgb) // 6)][:6]
+    w, h = rgb[0].size
+    montage = Image.new("RGB", (w, h * len(sample)))
+    for i, im in enumerate(sample):
+        montage.paste(im, (0, i * h))
+    palette = montage.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    indexed = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in rgb]
+    del rgb
+    indexed[0].save(
+        path,
+        format="GIF",
+        save_all=True,
+        append_images=indexed[1:],
+        duration=1000.0 / fps,
+        loop=0,
+        optimize=True,
+    )
+
+
+def _ffmpeg_exe() -> str:
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise RuntimeError(
+            "writing .mp4 needs the imageio-ffmpeg package (pip install imageio-ffmpeg, "
+            "or the semoco-motion[video] extra); or render to .gif instead"
+        ) from None
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+def _write_mp4(
+    frames: Iterator[Image.Image], path: Path, fps: float, size: tuple[int, int], ffmpeg: str
+) -> None:
+    w, h = size
+    cmd = [
+        ffmpeg, "-hide_banner", "-nostdin", "-loglevel", "error", "-y",
+        "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", f"{fps:.6g}", "-i", "pipe:0",
+        "-an", "-c:v", "libx264", "-preset", "medium", "-crf", "20", "-pix_fmt", "yuv420p",
+        "-movflags", "+faststart", "-f", "mp4", str(path),
+    ]  # fmt: skip
+    # stderr goes to a file, not a pipe: a pipe nobody reads while we write could fill and stall ffmpeg
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err)
+        assert proc.stdin is not None
+        try:
+            try:
+                for frame in frames:
+                    proc.stdin.write(frame.tobytes())
+            finally:
+                proc.stdin.close()
+        except BrokenPipeError:
+            pass  # ffmpeg quit early; its exit status and message say why
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+        rc = proc.wait()
+        if rc != 0:
+            err.seek(0)
+            message = err.read().decode("utf-8", "replace").strip()[-2000:]
+            raise RuntimeError(f"ffmpeg failed writing {path} (exit status {rc}): {message}")
