@@ -47,4 +47,6 @@ def test_errors_name_the_input(tmp_path, capsys):
     assert not (tmp_path / "x.npz").exists()
     assert main(["info", str(tmp_path / "missing.npz")]) == 2
     assert "missing.npz" in capsys.readouterr().err
-    assert main(["import", str(bad), "--map", "nosuchmap", "--out", str(tmp_path / "y.npz")]) == 2
+    good = assimp_file("01_01.bvh")
+    assert main(["import", str(good), "--map", "nosuchmap", "--out", str(tmp_path / "y.npz")]) == 2
+    assert "nosuchmap" in capsys.readouterr().err

@@ -84,7 +84,9 @@ def paired_clips(pred: ClipsLike, target: ClipsLike) -> list[tuple[Tensor, Tenso
     return [(a, b.to(a.device)) for a, b in zip(p, t, strict=True)]
 
 
-def joint_index(joints: Sequence[int] | Tensor | None, num_joints: int, name: str = "joints") -> Tensor | None:
+def joint_index(
+    joints: Sequence[int] | Tensor | None, num_joints: int, name: str = "joints"
+) -> Tensor | None:
     """A validated long index of joints, or ``None`` for all joints."""
     if joints is None:
         return None

@@ -17,6 +17,10 @@ Aggregation over a test set:
 * Median: the median of the per-sequence MPJPE values (each clip's own
   frame mean), with the two middle values averaged for an even clip count.
 
+Procrustes minimises the summed *squared* error, so PA-MPJPE (a mean of
+unsquared distances) is usually, but not always, below MPJPE: a single large
+outlier joint can be spread over the others.
+
 The root joint stays in a joint subset that contains it (SMPL-22 does):
 its pelvis-aligned error is zero and it counts in the mean, as in the usual
 MPJPE-22 convention.
@@ -203,7 +207,9 @@ def per_sequence_pa_mpjpe_mm(
     return sums / counts * 1000.0
 
 
-def pa_mpjpe_mm(pred: ClipsLike, target: ClipsLike, root_index: int | None = 0, joints: Joints = None) -> float:
+def pa_mpjpe_mm(
+    pred: ClipsLike, target: ClipsLike, root_index: int | None = 0, joints: Joints = None
+) -> float:
     """Per-sequence Procrustes-aligned MPJPE in millimetres, frame-weighted over clips.
 
     A ``[N, J, 3]`` tensor is one sequence and a ``[B, N, J, 3]`` tensor is B

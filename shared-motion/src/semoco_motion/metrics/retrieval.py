@@ -80,12 +80,12 @@ def frechet_distance(mu1: ArrayLike, cov1: ArrayLike, mu2: ArrayLike, cov2: Arra
     """
     m1, m2 = as_float64(mu1, "mu1"), as_float64(mu2, "mu2")
     c1, c2 = as_float64(cov1, "cov1"), as_float64(cov2, "cov2")
-    d = m1.shape[-1] if m1.ndim == 1 else -1
-    for name, t, shape in (("mu2", m2, (d,)), ("cov1", c1, (d, d)), ("cov2", c2, (d, d))):
-        if m1.ndim != 1 or tuple(t.shape) != shape:
-            raise MotionInputError(
-                f"frechet_distance: mu1 {tuple(m1.shape)}, {name} {tuple(t.shape)}; expected [D] and [D, D]"
-            )
+    d = m1.shape[0] if m1.ndim == 1 else -1
+    if d < 0 or m2.shape != (d,) or c1.shape != (d, d) or c2.shape != (d, d):
+        raise MotionInputError(
+            f"frechet_distance: shapes mu1 {tuple(m1.shape)}, cov1 {tuple(c1.shape)}, "
+            f"mu2 {tuple(m2.shape)}, cov2 {tuple(c2.shape)}; expected [D], [D, D], [D], [D, D]"
+        )
     m2, c1, c2 = m2.to(m1.device), c1.to(m1.device), c2.to(m1.device)
     s = _psd_sqrt(c1)
     product = s @ c2 @ s
@@ -154,11 +154,13 @@ def retrieval_ranks(
     Returns:
         ``[N]`` long tensor; rank 1 means the paired item scored highest.
     """
+    if chunk_size < 1:
+        raise MotionInputError(f"chunk_size must be >= 1, got {chunk_size}")
     text, motion = paired_embeddings(text_emb, motion_emb, ("text_emb", "motion_emb"))
     query, gallery = _query_gallery(text, motion, direction)
     query, gallery = _prepared(query, similarity), _prepared(gallery, similarity)
     ranks = []
-    for start in range(0, query.shape[0], max(1, chunk_size)):
+    for start in range(0, query.shape[0], chunk_size):
         q = query[start : start + chunk_size]
         scores = _scores(q, gallery, similarity)
         rows = torch.arange(q.shape[0], device=q.device)
@@ -187,7 +189,9 @@ def gallery_ranks(
     """
     text, motion = paired_embeddings(text_emb, motion_emb, ("text_emb", "motion_emb"))
     if gallery_size < 1 or text.shape[0] < gallery_size:
-        raise MotionInputError(f"gallery_size {gallery_size} needs at least that many pairs, got {text.shape[0]}")
+        raise MotionInputError(
+            f"gallery_size {gallery_size} needs at least that many pairs, got {text.shape[0]}"
+        )
     query, gallery = _query_gallery(text, motion, direction)
     n = (query.shape[0] // gallery_size) * gallery_size
     d = query.shape[1]
@@ -221,7 +225,9 @@ def chance_recall_at_k(k: int, gallery_size: int) -> float:
     the paper's 11,547-clip pool (tab:ab_sem_branch).
     """
     if gallery_size < 1 or k < 0:
-        raise MotionInputError(f"chance_recall_at_k needs k >= 0 and gallery_size >= 1, got {k}, {gallery_size}")
+        raise MotionInputError(
+            f"chance_recall_at_k needs k >= 0 and gallery_size >= 1, got {k}, {gallery_size}"
+        )
     return min(k, gallery_size) / gallery_size
 
 
