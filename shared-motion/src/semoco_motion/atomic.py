@@ -26,6 +26,10 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
         prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix, dir=path.parent
     )
     os.close(fd)
+    # mkstemp creates 0600 files; give the result the permissions a plain open() would
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     tmp_path = Path(tmp)
     try:
         yield tmp_path

@@ -80,11 +80,12 @@ _AZIMUTH = math.radians(30.0)
 _ELEVATION = math.radians(15.0)
 _REFERENCE_HEIGHT = 1.75
 _DISTANCE_PER_HEIGHT = 2.6  # camera distance in reference heights
-_VIEW_SPAN_PER_HEIGHT = 1.6  # vertical view span at the target, in reference heights
-_TARGET_HEIGHT_PER_HEIGHT = 0.42
+_VIEW_SPAN_PER_HEIGHT = 1.4  # vertical view span at the target, in reference heights
+_TARGET_HEIGHT_PER_HEIGHT = 0.48
 _GRID_RADIUS = 4.0  # metres; reduced when the camera is closer than this allows
-_GRID_STRENGTH = 0.6
+_GRID_STRENGTH = 0.7
 _TRAIL_STRENGTH = 0.9
+_TRAIL_STEP = 0.02  # metres of root path between trail points
 _CENTRE_TOLERANCE = 0.02
 _SHORT_BONE = 0.05
 _MAX_CAPTION_LINES = 4
@@ -208,12 +209,12 @@ def render_motions(
     if max_frames is not None:
         indices = indices[:max_frames]
     out_fps = scene.fps / stride
-    frames = (scene.frame(k) for k in indices)
     with atomic_path(out_path, suffix) as tmp:
         if suffix == ".gif":
-            _write_gif(frames, tmp, out_fps)
+            _write_gif(scene, indices, tmp, out_fps)
         else:
             assert ffmpeg is not None
+            frames = (scene.frame(k) for k in indices)
             _write_mp4(frames, tmp, out_fps, scene.canvas_size, ffmpeg)
     return out_path
 
@@ -235,9 +236,7 @@ def render_frame(
     scene = _Scene(_as_clips(clips), fps, size, title)
     k = frame_index + scene.num_frames if frame_index < 0 else frame_index
     if not 0 <= k < scene.num_frames:
-        raise MotionInputError(
-            f"frame {frame_index} is outside the timeline of {scene.num_frames} frames"
-        )
+        raise MotionInputError(f"frame {frame_index} is outside the timeline of {scene.num_frames} frames")
     return scene.frame(k)
 
 
@@ -326,8 +325,7 @@ def _check_clip(clip: RenderClip, index: int) -> _Clip:
     J = len(parents)
     if pos.ndim != 3 or pos.shape[1:] != (J, 3):
         raise MotionInputError(
-            f"{where}: positions have shape {tuple(pos.shape)}, expected [N, {J}, 3] "
-            f"for {J} parents"
+            f"{where}: positions have shape {tuple(pos.shape)}, expected [N, {J}, 3] for {J} parents"
         )
     if pos.shape[0] == 0 or J == 0:
         raise MotionInputError(f"{where}: the clip is empty ({pos.shape[0]} frames, {J} joints)")
@@ -339,7 +337,11 @@ def _check_clip(clip: RenderClip, index: int) -> _Clip:
     for j, p in enumerate(parents):
         if p != -1 and not (0 <= p < J and p != j):
             raise MotionInputError(f"{where}: joint {j} has parent {p}, not in [-1, {J}) or itself")
-    if not (isinstance(clip.fps, int | float) and math.isfinite(clip.fps) and clip.fps > 0):
+    try:
+        fps = float(clip.fps)
+    except (TypeError, ValueError):
+        fps = math.nan
+    if not (math.isfinite(fps) and fps > 0):
         raise MotionInputError(f"{where}: fps must be a positive number, got {clip.fps!r}")
     if clip.joint_names is not None and len(clip.joint_names) != J:
         raise MotionInputError(f"{where}: {len(clip.joint_names)} joint names for {J} joints")
@@ -358,7 +360,7 @@ def _check_clip(clip: RenderClip, index: int) -> _Clip:
         name=name,
         label=clip.label,
         caption=clip.caption,
-        fps=float(clip.fps),
+        fps=fps,
         positions=pos,
         bone_child=child,
         bone_parent=parent,
@@ -437,9 +439,7 @@ class _Camera:
 
     def eyes(self, target_xz: np.ndarray) -> np.ndarray:
         """``[N, 2]`` floor targets -> ``[N, 3]`` eye positions."""
-        t = np.stack(
-            [target_xz[:, 0], np.full(len(target_xz), self.target_height), target_xz[:, 1]], axis=-1
-        )
+        t = np.stack([target_xz[:, 0], np.full(len(target_xz), self.target_height), target_xz[:, 1]], axis=-1)
         return t + self.offset
 
     def to_camera(self, points: np.ndarray, eyes: np.ndarray) -> np.ndarray:
@@ -472,10 +472,11 @@ class _Camera:
         """
         w, h = size
         u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-        rays = np.stack(
+        rays_cam = np.stack(
             [(u - self.centre[0]) / self.focal, -(v - self.centre[1]) / self.focal, np.ones_like(u)],
             axis=-1,
-        ) @ self.rotation  # camera -> world directions
+        )
+        rays = rays_cam @ self.rotation  # rows of ``rotation`` are the camera axes in world terms
         eye_height = self.target_height + self.offset[1]
         down = rays[..., 1] < -1e-6
         t = np.where(down, eye_height / np.where(down, -rays[..., 1], 1.0), 0.0)
@@ -521,7 +522,9 @@ def _line_height(font: ImageFont.ImageFont | ImageFont.FreeTypeFont) -> int:
     return int(box[3]) + 3
 
 
-def _wrap(text: str, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, width: float, max_lines: int) -> list[str]:
+def _wrap(
+    text: str, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, width: float, max_lines: int
+) -> list[str]:
     """Greedy word wrap to ``width`` pixels; words longer than a line are split;
     more than ``max_lines`` lines end in "..."."""
     lines: list[str] = []
@@ -566,21 +569,35 @@ class _Scene:
             raise MotionInputError(f"render: size must be (width, height), got {size!r}") from None
         if w < 32 or h < 32:
             raise MotionInputError(f"render: panel size {size!r} is too small (at least 32 x 32)")
-        if fps is not None and not (math.isfinite(fps) and fps > 0):
-            raise MotionInputError(f"render: fps must be a positive number, got {fps!r}")
+        timeline_fps = max(c.fps for c in clips)
+        if fps is not None:
+            try:
+                timeline_fps = float(fps)
+            except (TypeError, ValueError):
+                timeline_fps = math.nan
+            if not (math.isfinite(timeline_fps) and timeline_fps > 0):
+                raise MotionInputError(f"render: fps must be a positive number, got {fps!r}")
         self.clips = clips
         self.panel = (w, h)
-        self.fps = float(fps) if fps is not None else max(c.fps for c in clips)
+        self.fps = timeline_fps
         self.num_frames = max(1, max(round(c.num_frames * self.fps / c.fps) for c in clips))
 
         ss = _SUPERSAMPLE
-        self.big = (w * ss, h * ss)
-        self.camera = _Camera.make(self._reference_height(), self.big)
+        self.camera = _Camera.make(self._reference_height(), (w * ss, h * ss))
         self.grid_radius = self.camera.grid_radius()
-        fade = self.camera.floor_fade(self.big, self.grid_radius)
-        self.grid_fade = Image.fromarray(np.round(255 * _GRID_STRENGTH * fade).astype(np.uint8), "L")
-        self.trail_fade = Image.fromarray(np.round(255 * _TRAIL_STRENGTH * fade).astype(np.uint8), "L")
-        self.background = _gradient(self.big, _BACKGROUND_TOP, _BACKGROUND_BOTTOM)
+        # The floor is composited at output size through masks drawn at the supersampled
+        # size and box-filtered down; only the part of the panel where the floor can show.
+        fade = self.camera.floor_fade((w * ss, h * ss), self.grid_radius)
+        fade_small = fade.reshape(h, ss, w, ss).mean(axis=(1, 3))
+        rows, cols = np.nonzero(fade_small > 0)
+        if len(rows):
+            self.floor_box = (int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1)
+        else:
+            self.floor_box = (0, 0, 0, 0)
+        self.fade = fade_small
+        x0, y0, x1, y1 = self.floor_box
+        self.grid_fade = _gray(_GRID_STRENGTH * fade_small[y0:y1, x0:x1])
+        self.background = _gradient((w, h), _BACKGROUND_TOP, _BACKGROUND_BOTTOM)
         self.views = [self._prepare(c) for c in clips]
         self._layout(title)
 
@@ -598,6 +615,11 @@ class _Scene:
         trail_world = np.stack(
             [root_xz[:, 0], np.zeros(len(root_xz)), root_xz[:, 1]], axis=-1
         )  # [N, 3] root on the floor
+        # The trail keeps one point per _TRAIL_STEP of path, so standing still adds nothing
+        # and a long clip's per-frame trail stays short.
+        path_length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(root_xz, axis=0), axis=-1))])
+        step = np.floor(path_length / _TRAIL_STEP)
+        trail_keep = np.flatnonzero(np.diff(step, prepend=-1.0) > 0)
 
         # Grid: the chords of the fade disc along x = i and z = i, for whole metres i.
         r = self.grid_radius
@@ -607,7 +629,7 @@ class _Scene:
             along = 1 - axis
             lines = np.floor(targets[:, axis])[:, None] + k  # [N, K]
             half = np.sqrt(np.clip(r**2 - (lines - targets[:, axis, None]) ** 2, 0.0, None))
-            ends = np.empty(lines.shape + (2, 2))  # [N, K, end, (x, z)]
+            ends = np.empty((*lines.shape, 2, 2))  # [N, K, end, (x, z)]
             ends[..., axis] = lines[..., None]
             ends[..., 0, along] = targets[:, along, None] - half
             ends[..., 1, along] = targets[:, along, None] + half
@@ -622,6 +644,7 @@ class _Scene:
             "uv": cam.to_image(joints_cam),
             "depth": joints_cam[..., 2],
             "trail": trail_world,
+            "trail_keep": trail_keep,
             "grid_uv": grid_uv,
             "grid_ok": grid_ok,
         }
@@ -641,7 +664,9 @@ class _Scene:
         panel_text = []
         for c in self.clips:
             label = _wrap(c.label, self.label_font, w - 2 * pad, 1) if c.label else []
-            caption = _wrap(c.caption, self.caption_font, w - 2 * pad, _MAX_CAPTION_LINES) if c.caption else []
+            caption = (
+                _wrap(c.caption, self.caption_font, w - 2 * pad, _MAX_CAPTION_LINES) if c.caption else []
+            )
             panel_text.append((label, caption))
         text_h = max(
             len(lab) * _line_height(self.label_font) + len(cap) * _line_height(self.caption_font)
@@ -676,7 +701,7 @@ class _Scene:
 
     def clip_frame(self, clip: _Clip, k: int) -> int:
         """The clip's frame shown at timeline frame ``k`` (its last one once it has ended)."""
-        return min(int(math.floor(k * clip.fps / self.fps + 1e-6)), clip.num_frames - 1)
+        return min(math.floor(k * clip.fps / self.fps + 1e-6), clip.num_frames - 1)
 
     def frame(self, k: int) -> Image.Image:
         """Timeline frame ``k`` -> RGB image of ``canvas_size``."""
@@ -694,68 +719,118 @@ class _Scene:
         return image
 
     def _draw_panel(self, clip: _Clip, view: dict[str, np.ndarray], f: int) -> Image.Image:
-        ss = _SUPERSAMPLE
-        canvas = self.background.copy()
-        self._draw_floor(canvas, clip, view, f)
+        panel = self.background.copy()
+        self._draw_grid(panel, view, f)
+        self._draw_trail(panel, clip, view, f)
+        self._draw_figure(panel, clip, view, f)
+        return panel
 
-        draw = ImageDraw.Draw(canvas)
-        uv = view["uv"][f]
-        depth = view["depth"][f]
-        near = self.camera.near
-        bone_depth = 0.5 * (depth[clip.bone_child] + depth[clip.bone_parent])
-        # Dots sit a hair nearer than the bones that meet at them, so they cover the line ends.
-        dot_depth = depth[clip.dot_joint] - 1e-3
-        order = np.argsort(-np.concatenate([bone_depth, dot_depth]), kind="stable")
-        n_bones = len(bone_depth)
-        pts = uv.tolist()
-        ok = (depth > near).tolist()
-        scale = (self.camera.distance / np.maximum(np.concatenate([bone_depth, dot_depth]), near)).tolist()
-        child = clip.bone_child.tolist()
-        parent = clip.bone_parent.tolist()
-        base = clip.bone_width.tolist()
-        dots = clip.dot_joint.tolist()
-        for p in order.tolist():
-            if p < n_bones:
-                a, b = parent[p], child[p]
-                if not (ok[a] and ok[b]):
-                    continue
-                width = max(1, round(base[p] * ss * scale[p]))
-                draw.line([*pts[a], *pts[b]], fill=clip.bone_color[p], width=width)
-            else:
-                d = p - n_bones
-                j = dots[d]
-                if not ok[j]:
-                    continue
-                r = 2.4 * ss * scale[p]
-                x, y = pts[j]
-                draw.ellipse([x - r, y - r, x + r, y + r], fill=clip.dot_color[d])
-        return canvas.reduce(ss)
-
-    def _draw_floor(self, canvas: Image.Image, clip: _Clip, view: dict[str, np.ndarray], f: int) -> None:
+    def _draw_grid(self, panel: Image.Image, view: dict[str, np.ndarray], f: int) -> None:
         ss = _SUPERSAMPLE
-        lines = Image.new("L", canvas.size, 0)
+        x0, y0, x1, y1 = self.floor_box
+        if x1 <= x0 or y1 <= y0:
+            return
+        lines = Image.new("L", ((x1 - x0) * ss, (y1 - y0) * ss), 0)
         draw = ImageDraw.Draw(lines)
-        grid = view["grid_uv"][f][view["grid_ok"][f]]
+        grid = view["grid_uv"][f][view["grid_ok"][f]] - np.array([x0 * ss, y0 * ss])
         for seg in grid.reshape(-1, 4).tolist():
             draw.line(seg, fill=255, width=ss)
-        canvas.paste(_GRID_COLOR, mask=ImageChops.multiply(lines, self.grid_fade))
+        mask = ImageChops.multiply(lines.reduce(ss), self.grid_fade)
+        panel.paste(_GRID_COLOR, self.floor_box, mask)
 
-        # Trail: the root's floor path so far, kept to the fade disc (beyond it, it is
-        # invisible anyway and could reach behind the camera).
+    def _draw_trail(self, panel: Image.Image, clip: _Clip, view: dict[str, np.ndarray], f: int) -> None:
+        """The root's floor path up to frame ``f``, kept to the fade disc: beyond it, it
+        would be invisible anyway and could reach behind the camera."""
         if f < 1:
             return
-        path = view["trail"][: f + 1]
+        ss = _SUPERSAMPLE
+        keep = view["trail_keep"]
+        n = int(np.searchsorted(keep, f, side="right"))
+        path = view["trail"][np.append(keep[:n], f)]
         target = view["targets"][f]
         inside = np.hypot(path[:, 0] - target[0], path[:, 2] - target[1]) < self.grid_radius
         if inside.sum() < 2:
             return
         uv = self.camera.to_image(self.camera.to_camera(path[None], view["eyes"][f : f + 1]))[0]
-        trail = Image.new("L", canvas.size, 0)
+        box = _box(uv[inside], 2 * ss, panel.size, ss)
+        if box is None:
+            return
+        x0, y0, x1, y1 = box
+        trail = Image.new("L", ((x1 - x0) * ss, (y1 - y0) * ss), 0)
         draw = ImageDraw.Draw(trail)
+        uv = uv - np.array([x0 * ss, y0 * ss])
         for run in _runs(inside):
             if len(run) >= 2:
                 draw.line(uv[run].ravel().tolist(), fill=255, width=2 * ss, joint="curve")
-        canvas.paste(clip.trail_color, mask=ImageChops.multiply(trail, self.trail_fade))
+        fade = _gray(_TRAIL_STRENGTH * self.fade[y0:y1, x0:x1])
+        panel.paste(clip.trail_color, box, ImageChops.multiply(trail.reduce(ss), fade))
+
+    def _draw_figure(self, panel: Image.Image, clip: _Clip, view: dict[str, np.ndarray], f: int) -> None:
+        """Bones and dots, far to near, drawn at the supersampled size on a blown-up copy
+        of the figure's part of the panel. Nearest-neighbour up and box-filter down
+        give back the untouched pixels exactly, so only the figure gets filtered."""
+        ss = _SUPERSAMPLE
+        uv = view["uv"][f]
+        depth = view["depth"][f]
+        near = self.camera.near
+        ok = depth > near
+        if not ok.any():
+            return
+        scale = self.camera.distance / np.maximum(depth, near)
+        reach = float(3.0 * ss * scale[ok].max()) + 2
+        box = _box(uv[ok], reach, panel.size, ss)
+        if box is None:
+            return
+        x0, y0 = box[:2]
+        region = panel.crop(box)
+        canvas = region.resize((region.width * ss, region.height * ss), Image.Resampling.NEAREST)
+        draw = ImageDraw.Draw(canvas)
+
+        bone_depth = 0.5 * (depth[clip.bone_child] + depth[clip.bone_parent])
+        # Dots sit a hair nearer than the bones that meet at them, so they cover the line ends.
+        dot_depth = depth[clip.dot_joint] - 1e-3
+        all_depth = np.concatenate([bone_depth, dot_depth])
+        order = np.argsort(-all_depth, kind="stable").tolist()
+        size = (self.camera.distance / np.maximum(all_depth, near)).tolist()
+        pts = (uv - np.array([x0 * ss, y0 * ss])).tolist()
+        ok_list = ok.tolist()
+        child = clip.bone_child.tolist()
+        parent = clip.bone_parent.tolist()
+        base = clip.bone_width.tolist()
+        dots = clip.dot_joint.tolist()
+        n_bones = len(child)
+        for p in order:
+            if p < n_bones:
+                a, b = parent[p], child[p]
+                if ok_list[a] and ok_list[b]:
+                    width = max(1, round(base[p] * ss * size[p]))
+                    draw.line([*pts[a], *pts[b]], fill=clip.bone_color[p], width=width)
+            else:
+                j = dots[p - n_bones]
+                if ok_list[j]:
+                    r = 2.4 * ss * size[p]
+                    x, y = pts[j]
+                    draw.ellipse([x - r, y - r, x + r, y + r], fill=clip.dot_color[p - n_bones])
+        panel.paste(canvas.reduce(ss), (x0, y0))
+
+
+def _box(
+    points: np.ndarray, margin: float, size: tuple[int, int], ss: int
+) -> tuple[int, int, int, int] | None:
+    """Output-pixel box holding supersampled ``points [P, 2]`` plus ``margin``, inside the
+    panel of output ``size``; None when it is empty."""
+    lo = np.floor((points.min(axis=0) - margin) / ss).astype(int)
+    hi = np.ceil((points.max(axis=0) + margin) / ss).astype(int)
+    x0, y0 = max(0, lo[0]), max(0, lo[1])
+    x1, y1 = min(size[0], hi[0]), min(size[1], hi[1])
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return (int(x0), int(y0), int(x1), int(y1))
+
+
+def _gray(values: np.ndarray) -> Image.Image:
+    """``[H, W]`` weights in [0, 1] -> an "L" mask."""
+    return Image.fromarray(np.round(255 * np.clip(values, 0.0, 1.0)).astype(np.uint8), "L")
 
 
 def _runs(mask: np.ndarray) -> Iterator[np.ndarray]:
@@ -778,24 +853,32 @@ def _gradient(size: tuple[int, int], top: RGB, bottom: RGB) -> Image.Image:
 # --- writers ------------------------------------------------------------------------
 
 
-def _write_gif(frames: Iterator[Image.Image], path: Path, fps: float) -> None:
+def _write_gif(scene: _Scene, indices: list[int], path: Path, fps: float) -> None:
     """Quantise every frame to one palette drawn from a sample of frames, so colours
-    do not flicker from frame to frame, and let pillow store only what changes."""
-    rgb = list(frames)
-    sample = rgb[:: max(1, len(rgb) // 6)][:6]
-    w, h = rgb[0].size
+    do not flicker from frame to frame, and let pillow store only what changes.
+
+    The sample frames are drawn twice rather than keeping every RGB frame in memory.
+    Frame durations are whole centiseconds (the GIF unit), chosen so the running
+    total stays on the clip's clock; above 50 fps some would be 10 ms, which many
+    viewers slow down.
+    """
+    sample = [scene.frame(k) for k in indices[:: max(1, len(indices) // 6)][:6]]
+    w, h = sample[0].size
     montage = Image.new("RGB", (w, h * len(sample)))
     for i, im in enumerate(sample):
         montage.paste(im, (0, i * h))
+    del sample
     palette = montage.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
-    indexed = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in rgb]
-    del rgb
-    indexed[0].save(
+    ticks = np.round(100.0 * np.arange(len(indices) + 1) / fps).astype(np.int64)
+    durations = (10 * np.maximum(np.diff(ticks), 1)).tolist()
+    indexed = (scene.frame(k).quantize(palette=palette, dither=Image.Dither.NONE) for k in indices)
+    first = next(indexed)
+    first.save(
         path,
         format="GIF",
         save_all=True,
-        append_images=indexed[1:],
-        duration=1000.0 / fps,
+        append_images=indexed,
+        duration=durations,
         loop=0,
         optimize=True,
     )
