@@ -1,0 +1,94 @@
+"""Corpus reader throughput: training windows per second against what one codec step consumes.
+
+The reference says a width-512 codec training step at batch 32 x 64 frames
+takes about 0.75 s on 2 CPU cores, so the reader must supply at least
+32 / 0.75 = 43 windows per second to keep it busy. This builds a small
+synthetic corpus in a temporary folder (unless ``--corpus`` names one),
+reads its train split with 0 and 2 DataLoader workers, and prints both
+numbers and their ratio.
+
+Run: ``python -m benchmarks bench_reader`` or ``python -m benchmarks.bench_reader [--corpus DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from torch.utils.data import DataLoader
+
+from semoco_motion.corpus import CorpusDataset, Source, build_corpus, collate
+from semoco_motion.corpus.sources import LoadResult, RawClip
+
+BATCH = 32
+STEP_S = 0.75  # reference.md: width-512 codec step, batch 32 x 64 frames, 2 CPU cores
+NEEDED = BATCH / STEP_S
+
+
+def _random_clip(i: int) -> LoadResult:
+    """A smooth random SOMA77 clip of 4 - 8 s, for when the synthesizer is not installed."""
+    import torch
+
+    from semoco_motion import Motion, soma77
+    from semoco_motion.rotations import axis_angle_to_matrix
+
+    g = torch.Generator().manual_seed(i)
+    sk = soma77()
+    n = int(200 + 200 * torch.rand(1, generator=g))
+    t = torch.arange(n, dtype=torch.float32)[:, None, None] / 50.0
+    aa = 0.3 * torch.sin(6.28 * (0.5 + torch.rand(1, sk.num_joints, 3, generator=g)) * t)
+    aa[:, 0] = 0.0
+    root = torch.stack([0.5 * t[:, 0, 0], torch.full((n,), 0.95), torch.zeros(n)], dim=-1)
+    motion = Motion(sk, 50.0, root, axis_angle_to_matrix(aa))
+    return LoadResult([RawClip(motion, f"{i:04d}", f"g{i // 4}", [f"clip {i}"])])
+
+
+def build_bench_corpus(out: Path, clips: int) -> Path:
+    """A corpus of ``clips`` synthetic clips (the procedural generator when present), 1 MiB shards."""
+    try:
+        from semoco_motion.synth import synthesize_clip  # noqa: F401
+
+        sources: list = [f"synthetic:{clips}"]
+    except ImportError:
+        sources = [Source.from_loader("random", f"{__name__}:_random_clip", [(i,) for i in range(clips)])]
+    build_corpus(sources, out, shard_mb=1.0, progress=False)
+    return out
+
+
+def windows_per_second(corpus: Path, num_workers: int, batches: int) -> float:
+    """Windows/s of a DataLoader over the train split (after 2 warm-up batches)."""
+    ds = CorpusDataset(corpus, "train", repeat=True)
+    loader = DataLoader(ds, batch_size=BATCH, collate_fn=collate, num_workers=num_workers)
+    it = iter(loader)
+    for _ in range(2):
+        next(it)
+    n, t0 = 0, time.perf_counter()
+    for _ in range(batches):
+        n += next(it)["records"].shape[0]
+    return n / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--corpus", type=Path, default=None, help="an existing corpus (default: build one)")
+    p.add_argument("--clips", type=int, default=48, help="clips of the temporary corpus")
+    p.add_argument("--batches", type=int, default=60, help="batches of 32 windows timed per setting")
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        corpus = args.corpus
+        if corpus is None:
+            t0 = time.perf_counter()
+            corpus = build_bench_corpus(Path(tmp) / "corpus", args.clips)
+            print(f"built a {args.clips}-clip corpus in {time.perf_counter() - t0:.1f} s")
+        print(f"one codec step consumes {BATCH} windows in {STEP_S} s: {NEEDED:.1f} windows/s needed")
+        for workers in (0, 2):
+            rate = windows_per_second(corpus, workers, args.batches)
+            print(
+                f"reader, {workers} workers: {rate:8.1f} windows/s  ({rate / NEEDED:5.1f}x the codec's need)"
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+# A retrieval model that trains in about a minute on two CPU cores (demo corpus, tests).
+# Same objective and data pipeline as paper.yaml; smaller and shorter.
+seed: 3407
+
+model:
+  latent_dim: 64
+  num_layers: 2
+  decoder_layers: 2
+  num_heads: 4
+  ff_dim: 128
+  dropout: 0.1
+  temperature_init: 0.1
+
+loss:
+  recon: 1.0
+  contrastive: 0.1
+  latent: 1.0e-5
+  kl: 1.0e-5
+  cross_kl: 1.0e-5
+  duplicate_cosine: 0.95
+
+optim:
+  lr: 1.0e-3
+  weight_decay: 0.0
+  betas: [0.9, 0.999]
+  warmup_steps: 30
+  min_lr_ratio: 0.05
+
+data:
+  batch_size: 32
+  max_seconds: 3.0
+  num_workers: 0
+
+module:
+  val_gallery: 32
+
+checkpoint:
+  every_n_steps: 1000
+
+trainer:
+  max_steps: 400
+  precision: 32-true
+  gradient_clip_val: 1.0
+  val_check_interval: 100
+  check_val_every_n_epoch: null
+  log_every_n_steps: 10
+  accelerator: cpu
+  devices: 1
+  strategy: auto
+  enable_progress_bar: false
+  enable_model_summary: false

@@ -1,0 +1,5 @@
+import sys
+
+from semoco_motion.corpus.cli import main
+
+sys.exit(main())

@@ -1,0 +1,102 @@
+"""``semoco-motion corpus build`` and ``corpus info``, registered by :func:`add_corpus_commands`.
+
+The command functions return an exit code and raise
+:class:`~semoco_motion.errors.MotionInputError` for bad input (the main CLI
+prints it and exits 2). ``python -m semoco_motion.corpus`` runs them alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from semoco_motion.corpus.build import DEFAULT_SEED, build_corpus
+from semoco_motion.corpus.info import corpus_info, format_manifest
+from semoco_motion.errors import MotionInputError
+
+SOURCE_HELP = (
+    "input source, repeatable: synthetic:N[:seed=S] | bvh:DIR[:MAP][:scale=F] | amass:DIR[:texts=DIR]; "
+    "options name=LABEL, split=PATH|none, timeline=DIR, window=S, overlap=S"
+)
+
+
+def _ratios(text: str) -> tuple[float, float, float]:
+    try:
+        parts = tuple(float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected TRAIN:VAL:TEST, got {text!r}") from None
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three numbers TRAIN:VAL:TEST, got {text!r}")
+    return parts  # type: ignore[return-value]
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    manifest = build_corpus(
+        args.source,
+        args.out,
+        seed=args.seed,
+        workers=args.workers,
+        overwrite=args.overwrite,
+        shard_mb=args.shard_mb,
+        texts=args.texts,
+        split_ratios=args.split,
+        window_s=args.window,
+        overlap_s=args.overlap,
+        progress=not args.quiet,
+    )
+    if not args.quiet:
+        print(format_manifest(manifest, str(args.out)))
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    print(corpus_info(args.corpus, as_json=args.json))
+    return 0
+
+
+def add_corpus_commands(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``corpus build`` and ``corpus info`` on ``subparsers``; each sets ``func``."""
+    corpus = subparsers.add_parser("corpus", help="build and inspect WebDataset motion corpora")
+    sub = corpus.add_subparsers(dest="corpus_command", required=True)
+    b = sub.add_parser("build", help="sources -> SOMA77 / UMR499 shards + manifest + train statistics")
+    b.add_argument("--source", action="append", required=True, metavar="SPEC", help=SOURCE_HELP)
+    b.add_argument("--out", required=True, help="corpus folder to create")
+    b.add_argument("--texts", default=None, help="HumanML3D-style caption folder for amass sources")
+    b.add_argument(
+        "--seed", type=int, default=DEFAULT_SEED, help="split and ordering seed (default %(default)s)"
+    )
+    b.add_argument(
+        "--split",
+        type=_ratios,
+        default=(0.80, 0.05, 0.15),
+        metavar="TRAIN:VAL:TEST",
+        help="group split ratios (default 80:5:15)",
+    )
+    b.add_argument("--workers", type=int, default=1, help="import processes (output does not depend on it)")
+    b.add_argument("--shard-mb", type=float, default=64.0, help="shard size cap in MiB (default %(default)s)")
+    b.add_argument(
+        "--window", type=float, default=None, help="cut caption-less recordings into windows of S s"
+    )
+    b.add_argument("--overlap", type=float, default=0.0, help="overlap of those windows, seconds")
+    b.add_argument("--overwrite", action="store_true", help="replace an existing corpus in --out")
+    b.add_argument("--quiet", action="store_true", help="no progress bars or tables")
+    b.set_defaults(func=_cmd_build)
+    i = sub.add_parser("info", help="a corpus's composition and split tables")
+    i.add_argument("corpus", help="corpus folder")
+    i.add_argument("--json", action="store_true", help="print the manifest as JSON")
+    i.set_defaults(func=_cmd_info)
+    return corpus
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m semoco_motion.corpus")
+    add_corpus_commands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MotionInputError as e:
+        print(f"corpus: error: {e}", file=sys.stderr)
+        return 2
+
+
+__all__ = ["add_corpus_commands", "main"]

@@ -1,0 +1,138 @@
+"""``corpus info``: the manifest as the paper's corpus tables (composition, splits, partitions)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from semoco_motion.corpus.reader import load_manifest
+
+SPLITS = ("train", "val", "test")
+
+
+def _table(header: list[str], rows: list[list[str]], right: set[int]) -> list[str]:
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+
+    def fmt(row: list[str]) -> str:
+        return "  ".join(
+            c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        )
+
+    rule = "-" * len(fmt(header))
+    return [fmt(header), rule, *[fmt(r) for r in rows[:-1]], rule, fmt(rows[-1])] if rows else [fmt(header)]
+
+
+def _n(x: float | int) -> str:
+    return f"{x:,}" if isinstance(x, int) else f"{x:,.2f}"
+
+
+def format_manifest(manifest: dict, where: str = "") -> str:
+    """Plain-text tables of a manifest: composition per source, pairs per source and split, partitions."""
+    sources = [s["label"] for s in manifest["sources"]]
+    totals = manifest["totals"]
+    ratios = manifest.get("split_ratios", {})
+    ratio_text = ":".join(f"{100 * ratios[s]:g}" for s in SPLITS if s in ratios)
+    lines = [
+        f"corpus {where}".rstrip(),
+        f"format {manifest['format']}, seed {manifest['seed']}, split {ratio_text} by group, "
+        f"{manifest['representation']['skeleton']} at {manifest['representation']['fps']:g} fps",
+        "",
+        "Composition",
+    ]
+    share_key = "pairs" if totals["pairs"] else "motions"
+    rows = []
+    for label in sources:
+        s = manifest["per_source"][label]
+        share = 100 * s[share_key] / totals[share_key] if totals[share_key] else 0.0
+        rows.append(
+            [
+                label,
+                _n(s["pairs"]),
+                _n(s["motions"]),
+                _n(s["groups"]),
+                f"{s['hours']:.3f}",
+                f"{s['mean_clip_seconds']:.2f}",
+                f"{share:.1f}%",
+            ]
+        )
+    rows.append(
+        [
+            "Total",
+            _n(totals["pairs"]),
+            _n(totals["motions"]),
+            _n(totals["groups"]),
+            f"{totals['hours']:.3f}",
+            f"{totals['mean_clip_seconds']:.2f}",
+            "100.0%",
+        ]
+    )
+    lines += _table(
+        ["Source", "Pairs", "Motions", "Groups", "Hours", "Mean s", f"Share ({share_key})"],
+        rows,
+        {1, 2, 3, 4, 5, 6},
+    )
+    lines += ["", "Text-motion pairs per source and partition"]
+    rows = []
+    for label in sources:
+        per = manifest["per_source_split"][label]
+        rows.append(
+            [label, *[_n(per[sp]["pairs"]) for sp in SPLITS], _n(manifest["per_source"][label]["pairs"])]
+        )
+    rows.append(["Total", *[_n(manifest["per_split"][sp]["pairs"]) for sp in SPLITS], _n(totals["pairs"])])
+    lines += _table(["Source", "Train", "Val", "Test", "Total"], rows, {1, 2, 3, 4})
+    lines += ["", "Partitions"]
+    rows = []
+    for sp in SPLITS:
+        s = manifest["per_split"][sp]
+        size = sum(x["bytes"] for x in manifest["shards"][sp]) / 2**20
+        rows.append(
+            [
+                sp,
+                _n(s["pairs"]),
+                _n(s["motions"]),
+                _n(s["groups"]),
+                f"{s['hours']:.3f}",
+                _n(s["shards"]),
+                f"{size:.1f}",
+            ]
+        )
+    shards_total = sum(manifest["per_split"][sp]["shards"] for sp in SPLITS)
+    size_total = sum(x["bytes"] for sp in SPLITS for x in manifest["shards"][sp]) / 2**20
+    rows.append(
+        [
+            "Total",
+            _n(totals["pairs"]),
+            _n(totals["motions"]),
+            _n(totals["groups"]),
+            f"{totals['hours']:.3f}",
+            _n(shards_total),
+            f"{size_total:.1f}",
+        ]
+    )
+    lines += _table(
+        ["Split", "Pairs", "Motions", "Groups", "Hours", "Shards", "MiB"], rows, {1, 2, 3, 4, 5, 6}
+    )
+    lines += [
+        "",
+        f"uncaptioned motions: {totals['uncaptioned_motions']:,}; pair-weighted hours: {totals['pair_hours']:.3f}",
+        f"duplicates removed: {manifest['dedup']['removed']:,}; skipped inputs: {manifest['skipped']['count']:,} "
+        f"({manifest['skipped']['file']})",
+        f"normalisation statistics: {manifest['stats']['file']} from {manifest['stats']['split']} "
+        f"({manifest['stats']['records']:,} records)",
+    ]
+    return "\n".join(lines)
+
+
+def corpus_info(corpus_dir: str | Path, as_json: bool = False) -> str:
+    """The corpus tables as text (or the manifest as JSON with ``as_json``).
+
+    Raises:
+        MotionInputError: ``corpus_dir`` has no readable manifest.
+    """
+    manifest = load_manifest(corpus_dir)
+    if as_json:
+        return json.dumps(manifest, indent=1, ensure_ascii=False)
+    return format_manifest(manifest, str(corpus_dir))
+
+
+__all__ = ["corpus_info", "format_manifest"]

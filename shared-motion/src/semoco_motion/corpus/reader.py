@@ -1,0 +1,545 @@
+"""Reading a corpus: a WebDataset pipeline for training and a plain iterator for evaluation.
+
+Training (:class:`CorpusDataset`, a :class:`torch.utils.data.IterableDataset`)::
+
+    shard list (manifest order)
+      -> shuffled per epoch with the seed (same order on every rank)
+      -> split by node (torch.distributed rank / world size) and by DataLoader worker
+      -> tar -> samples (webdataset's ``tarfile_samples``; a local reader when
+         webdataset is not installed)
+      -> decode, normalise records with the train statistics (NormStats)
+      -> ``mode="windows"``: up to ``max_windows`` windows of ``window`` records
+         at stride ``stride`` per clip, chosen per epoch from the seed;
+         ``mode="clips"``: whole clips (optionally cropped to ``max_records``)
+      -> seeded shuffle buffer
+      -> optional batching: windows in fixed-size batches; clips bucketed by
+         length, padded, with a mask
+
+Shards are split by position: worker ``w`` of rank ``r`` (``W`` workers,
+``R`` ranks) reads shards ``i`` with ``i % (R W) == r W + w`` of the epoch's
+order, so the readers of one epoch see disjoint shards that together cover
+the split. A corpus with fewer shards than readers leaves some idle: build
+it with a smaller ``--shard-mb``.
+
+Every random choice is drawn from a hash of ``(seed, epoch, ...)``, so an
+epoch's windows and order repeat exactly for the same seed, shards, rank and
+worker count. Call :meth:`CorpusDataset.set_epoch` before each epoch (or use
+``repeat=True`` for an endless stream whose epoch advances by itself).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import random
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import IterableDataset, get_worker_info
+
+from semoco_motion.corpus.shards import iter_shard
+from semoco_motion.errors import MotionInputError
+from semoco_motion.stats import NormStats
+from semoco_motion.umr import SOMA77_LAYOUT
+
+WINDOW = 64
+STRIDE = 32
+MAX_WINDOWS = 4
+#: Shortest clip (in records) worth a padded window: two 4-record packets.
+MIN_RECORDS = 8
+CORPUS_FPS = 50.0
+
+
+# --- shard lists and splitting ----------------------------------------------------------
+
+
+def load_manifest(corpus_dir: str | Path) -> dict:
+    """The corpus's ``manifest.json``.
+
+    Raises:
+        MotionInputError: no manifest, or invalid JSON.
+    """
+    path = Path(corpus_dir) / "manifest.json"
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise MotionInputError(
+            f"{corpus_dir}: no manifest.json (is it a corpus built by `corpus build`?)"
+        ) from None
+    except json.JSONDecodeError as e:
+        raise MotionInputError(f"{path}: invalid JSON at line {e.lineno}: {e.msg}") from None
+
+
+def corpus_shards(corpus_dir: str | Path, split: str) -> list[str]:
+    """Paths of the shards of ``split``, in manifest order (sorted file names without a manifest)."""
+    corpus_dir = Path(corpus_dir)
+    if (corpus_dir / "manifest.json").is_file():
+        manifest = load_manifest(corpus_dir)
+        if split not in manifest.get("shards", {}):
+            raise MotionInputError(f"{corpus_dir}: no split {split!r} (have {sorted(manifest['shards'])})")
+        return [str(corpus_dir / s["path"]) for s in manifest["shards"][split]]
+    shards = sorted((corpus_dir / split).glob("*.tar"))
+    if not shards:
+        raise MotionInputError(f"{corpus_dir / split}: no manifest.json and no *.tar shards")
+    return [str(s) for s in shards]
+
+
+def node_rank_world() -> tuple[int, int]:
+    """``(rank, world size)`` of torch.distributed when initialised, else ``(0, 1)``."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return 0, 1
+
+
+def split_shards(shards: list[str], rank: int, world_size: int, worker: int, num_workers: int) -> list[str]:
+    """The shards that worker ``worker`` of rank ``rank`` reads: every ``world_size * num_workers``-th one."""
+    if not (0 <= rank < world_size and 0 <= worker < num_workers):
+        raise ValueError(f"rank {rank} / {world_size}, worker {worker} / {num_workers} out of range")
+    readers = world_size * num_workers
+    me = rank * num_workers + worker
+    return [s for i, s in enumerate(shards) if i % readers == me]
+
+
+def _unit(*parts: object) -> float:
+    """A uniform number in [0, 1) from a hash of ``parts`` (version-independent randomness)."""
+    h = hashlib.blake2b(":".join(map(str, parts)).encode(), digest_size=8).digest()
+    return int.from_bytes(h, "little") / 2.0**64
+
+
+def _rng(*parts: object) -> random.Random:
+    return random.Random(hashlib.sha256(":".join(map(str, parts)).encode()).hexdigest())
+
+
+# --- decoding ---------------------------------------------------------------------------
+
+
+def _npy(data: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(data), allow_pickle=False)
+
+
+def _raw_samples(shards: list[str]) -> Iterator[dict[str, Any]]:
+    """``{"__key__", "__url__", "<ext>": bytes}`` for every sample of ``shards``, in order."""
+    try:
+        from webdataset.tariterators import tarfile_samples
+    except ImportError:  # the package is optional: local shards read fine without it
+        for url in shards:
+            for key, members in iter_shard(url):
+                yield {"__key__": key, "__url__": url, **members}
+        return
+    yield from tarfile_samples([{"url": u} for u in shards])
+
+
+def decode_sample(raw: dict[str, Any], with_joints: bool = True) -> dict:
+    """Decode a raw WebDataset sample into ``records [N-1, 499]``, ``anchor [465]``, ``joints [N, 77, 3]``
+    (float32 numpy, metres) and ``meta`` (the sample's JSON)."""
+    try:
+        meta = json.loads(raw["json"])
+        out = {
+            "key": str(raw["__key__"]).rsplit("/", 1)[-1],
+            "records": _npy(raw["records.npy"]),
+            "anchor": _npy(raw["anchor.npy"]),
+            "meta": meta,
+        }
+        if with_joints:
+            out["joints"] = _npy(raw["joints.npy"])
+    except KeyError as e:
+        raise MotionInputError(
+            f"{raw.get('__url__')}: sample {raw.get('__key__')!r} lacks member {e}"
+        ) from None
+    return out
+
+
+def iter_corpus_samples(corpus_dir: str | Path, split: str, with_joints: bool = True) -> Iterator[dict]:
+    """Every sample of ``split`` in shard order, decoded, unnormalised (for evaluation code).
+
+    Yields:
+        dicts with ``key``; ``records`` float32 ``[N-1, 499]``; ``anchor``
+        float32 ``[465]``; ``joints`` float32 ``[N, 77, 3]`` (metres,
+        canonical, y up); ``meta`` (the sample JSON); and, copied from it for
+        convenience, ``captions``, ``group``, ``source``, ``split``, ``fps``.
+    """
+    for raw in _raw_samples(corpus_shards(corpus_dir, split)):
+        s = decode_sample(raw, with_joints)
+        meta = s["meta"]
+        s.update(
+            captions=list(meta.get("captions", [])),
+            group=meta.get("group", ""),
+            source=meta.get("source", ""),
+            split=meta.get("split", split),
+            fps=float(meta.get("fps", CORPUS_FPS)),
+        )
+        yield s
+
+
+# --- windows ----------------------------------------------------------------------------
+
+
+def window_starts(
+    num_records: int,
+    window: int = WINDOW,
+    stride: int = STRIDE,
+    max_windows: int = MAX_WINDOWS,
+    seed: int = 0,
+    epoch: int = 0,
+    key: str = "",
+    min_records: int = MIN_RECORDS,
+) -> list[int]:
+    """Start records of the windows a clip of ``num_records`` records gives in one epoch.
+
+    Candidates are ``0, stride, 2 stride, ...`` while a full window fits; a
+    clip shorter than one window (but at least ``min_records``) gives one
+    window at 0 (padded by the reader). When there are more than
+    ``max_windows`` candidates, ``max_windows`` of them are chosen by a hash of
+    ``(seed, epoch, key, start)``: fixed for an epoch, different across epochs.
+    """
+    if num_records < min_records:
+        return []
+    if num_records <= window:
+        return [0]
+    starts = list(range(0, num_records - window + 1, stride))
+    if len(starts) > max_windows:
+        starts = sorted(sorted(starts, key=lambda s: _unit(seed, epoch, key, s))[:max_windows])
+    return starts
+
+
+def window_anchor(records: np.ndarray, anchor: np.ndarray, start: int, layout=SOMA77_LAYOUT) -> np.ndarray:
+    """The anchor ``[465]`` of a window starting at record ``start`` (unnormalised records).
+
+    It is the state of frame ``start``: root height and all rotations from
+    record ``start - 1`` (the transition into that frame), or the clip anchor
+    for ``start == 0``; the root's x and z are put at 0, the window's own
+    origin (the heading is kept).
+    """
+    if start == 0:
+        out = anchor.astype(np.float32).copy()
+    else:
+        r = records[start - 1]
+        out = np.concatenate(
+            [[0.0], r[layout.root_height], [0.0], r[layout.root_rotation], r[layout.joint_rotations]]
+        )
+        out = out.astype(np.float32)
+    out[0] = out[2] = 0.0
+    return out
+
+
+# --- collation --------------------------------------------------------------------------
+
+
+def collate(samples: list[dict], pad_multiple: int = 1) -> dict:
+    """Stack samples into a batch, padding variable-length ``records`` with zeros.
+
+    Returns:
+        ``records [B, L, D]`` (L = longest, rounded up to ``pad_multiple``),
+        ``mask [B, L]`` bool (True on real records), ``lengths [B]`` int64,
+        ``anchor [B, 465]``, ``joints [B, L + 1, J, 3]`` when the samples carry
+        joints, other tensor fields stacked, and lists for everything else
+        (``key``, ``captions``, ...).
+    """
+    if not samples:
+        raise ValueError("cannot collate an empty batch")
+    lengths = [int(s["length"]) for s in samples]
+    L = max(int(s["records"].shape[0]) for s in samples)
+    L = -(-L // pad_multiple) * pad_multiple
+    D = samples[0]["records"].shape[1]
+    records = torch.zeros(len(samples), L, D)
+    mask = torch.zeros(len(samples), L, dtype=torch.bool)
+    for i, s in enumerate(samples):
+        r = torch.as_tensor(s["records"])
+        records[i, : r.shape[0]] = r
+        mask[i, : lengths[i]] = True
+    batch: dict[str, Any] = {"records": records, "mask": mask, "lengths": torch.tensor(lengths)}
+    if "joints" in samples[0]:
+        J = samples[0]["joints"].shape[1]
+        joints = torch.zeros(len(samples), L + 1, J, 3)
+        for i, s in enumerate(samples):
+            j = torch.as_tensor(s["joints"])
+            joints[i, : j.shape[0]] = j
+        batch["joints"] = joints
+    for k in samples[0]:
+        if k in batch or k in ("length",):
+            continue
+        values = [s[k] for s in samples]
+        if isinstance(values[0], Tensor):
+            batch[k] = torch.stack(values)
+        elif isinstance(values[0], np.ndarray):
+            batch[k] = torch.as_tensor(np.stack(values))
+        else:
+            batch[k] = values
+    return batch
+
+
+# --- the training dataset -----------------------------------------------------------------
+
+
+class CorpusDataset(IterableDataset):
+    """Windows or whole clips of one corpus split, normalised, for training.
+
+    Args:
+        corpus_dir: the corpus folder.
+        split: ``train``, ``val`` or ``test``.
+        mode: ``"windows"`` (codec training) or ``"clips"``.
+        window, stride, max_windows: windowing (records); paper: 64, 32, 4.
+        normalize: z-score records with ``stats`` (default: the corpus's
+            ``stats.json``, from the train split; contact channels unchanged).
+        stats: statistics to use instead of the corpus's.
+        seed: seed of every random choice.
+        shuffle: shuffle shard order and samples (off: manifest order, all windows in order).
+        shuffle_buffer: samples held by the shuffle buffer.
+        batch_size: when set, the dataset yields collated batches (use
+            ``DataLoader(batch_size=None)``); otherwise single samples (use
+            ``DataLoader(batch_size=B, collate_fn=collate)``).
+        bucket_batches: in clips mode, batches collected before sorting by
+            length into buckets (more = tighter padding, less randomness).
+        drop_last: drop a final incomplete batch.
+        pad_multiple: pad clip batches to a multiple of this many records
+            (4 keeps whole packets).
+        max_records: clips mode: crop longer clips to this many records (a
+            window chosen per epoch), ``None`` keeps them whole.
+        min_records: shorter clips are skipped.
+        with_joints: also yield joint positions (``[records + 1, 77, 3]``, metres).
+        repeat: loop over epochs forever (epoch advances at every pass).
+        rank, world_size: override torch.distributed's.
+
+    Samples (windows mode): ``records`` float32 ``[window, 499]`` (zero padded),
+    ``mask`` bool ``[window]``, ``length``, ``anchor`` ``[465]`` (the
+    window's start frame, :func:`window_anchor`), ``key``, ``start``.
+    Samples (clips mode): ``records [R, 499]``, ``length`` R, ``anchor``,
+    ``key``, ``captions``, ``start`` (0 unless cropped).
+    """
+
+    def __init__(
+        self,
+        corpus_dir: str | Path,
+        split: str = "train",
+        *,
+        mode: str = "windows",
+        window: int = WINDOW,
+        stride: int = STRIDE,
+        max_windows: int = MAX_WINDOWS,
+        normalize: bool = True,
+        stats: NormStats | None = None,
+        seed: int = 3407,
+        shuffle: bool = True,
+        shuffle_buffer: int = 1000,
+        batch_size: int | None = None,
+        bucket_batches: int = 16,
+        drop_last: bool = False,
+        pad_multiple: int = 1,
+        max_records: int | None = None,
+        min_records: int = MIN_RECORDS,
+        with_joints: bool = False,
+        repeat: bool = False,
+        rank: int | None = None,
+        world_size: int | None = None,
+    ) -> None:
+        super().__init__()
+        if mode not in ("windows", "clips"):
+            raise ValueError(f"mode must be 'windows' or 'clips', got {mode!r}")
+        if window < 1 or stride < 1 or max_windows < 1:
+            raise ValueError("window, stride and max_windows must be positive")
+        self.corpus_dir = Path(corpus_dir)
+        self.split = split
+        self.shards = corpus_shards(self.corpus_dir, split)
+        self.mode = mode
+        self.window, self.stride, self.max_windows = window, stride, max_windows
+        self.stats = (stats or NormStats.load(self.corpus_dir / "stats.json")) if normalize else None
+        self.seed = seed
+        self.shuffle = shuffle
+        self.shuffle_buffer = max(1, shuffle_buffer)
+        self.batch_size = batch_size
+        self.bucket_batches = max(1, bucket_batches)
+        self.drop_last = drop_last
+        self.pad_multiple = max(1, pad_multiple)
+        self.max_records = max_records
+        self.min_records = min_records
+        self.with_joints = with_joints
+        self.repeat = repeat
+        self.epoch = 0
+        self._rank, self._world = rank, world_size
+        self._node = node_rank_world()
+
+    def set_epoch(self, epoch: int) -> None:
+        """Choose the epoch whose shard order, windows and shuffle the next iteration uses."""
+        self.epoch = int(epoch)
+        self._node = node_rank_world() if node_rank_world() != (0, 1) else self._node
+
+    def rank_world(self) -> tuple[int, int]:
+        """``(rank, world size)``: explicit values, else torch.distributed's (when initialised here
+        or when this dataset was created or last given an epoch)."""
+        live = node_rank_world()
+        node = live if live != (0, 1) else self._node
+        return (
+            self._rank if self._rank is not None else node[0],
+            self._world if self._world is not None else node[1],
+        )
+
+    def reader_shards(
+        self, epoch: int | None = None, worker: int | None = None, num_workers: int | None = None
+    ) -> list[str]:
+        """The shards this reader (rank x DataLoader worker) reads in ``epoch``."""
+        epoch = self.epoch if epoch is None else epoch
+        if worker is None or num_workers is None:
+            info = get_worker_info()
+            worker, num_workers = (info.id, info.num_workers) if info is not None else (0, 1)
+        shards = list(self.shards)
+        if self.shuffle:
+            _rng(self.seed, "shards", epoch).shuffle(shards)
+        rank, world = self.rank_world()
+        return split_shards(shards, rank, world, worker, num_workers)
+
+    # -- stages
+
+    def _normalise(self, records: np.ndarray) -> np.ndarray:
+        if self.stats is None:
+            return records.astype(np.float32)
+        return ((records - self.stats.mean) / self.stats.std).astype(np.float32)
+
+    def _windows(self, s: dict, epoch: int) -> Iterator[dict]:
+        rec = s["records"]
+        n = rec.shape[0]
+        norm = self._normalise(rec)
+        for start in window_starts(
+            n, self.window, self.stride, self.max_windows, self.seed, epoch, s["key"], self.min_records
+        ):
+            length = min(self.window, n - start)
+            r = np.zeros((self.window, rec.shape[1]), np.float32)
+            r[:length] = norm[start : start + length]
+            mask = np.zeros(self.window, bool)
+            mask[:length] = True
+            out = {
+                "records": torch.from_numpy(r),
+                "mask": torch.from_numpy(mask),
+                "length": length,
+                "anchor": torch.from_numpy(window_anchor(rec, s["anchor"], start)),
+                "key": s["key"],
+                "start": start,
+            }
+            if self.with_joints:
+                out["joints"] = self._window_joints(s["joints"], start, length)
+            yield out
+
+    def _window_joints(self, joints: np.ndarray, start: int, length: int) -> Tensor:
+        j = np.zeros((self.window + 1, joints.shape[1], 3), np.float32)
+        part = joints[start : start + length + 1].copy()
+        part[..., 0] -= part[0, 0, 0]  # same origin as window_anchor: root x, z of the start frame at 0
+        part[..., 2] -= part[0, 0, 2]
+        j[: part.shape[0]] = part
+        return torch.from_numpy(j)
+
+    def _clip(self, s: dict, epoch: int) -> Iterator[dict]:
+        rec = s["records"]
+        n = rec.shape[0]
+        if n < self.min_records:
+            return
+        start = 0
+        if self.max_records is not None and n > self.max_records:
+            span = n - self.max_records
+            start = int(_unit(self.seed, epoch, s["key"], "crop") * (span + 1)) if self.shuffle else 0
+        stop = n if self.max_records is None else min(n, start + self.max_records)
+        out = {
+            "records": torch.from_numpy(self._normalise(rec[start:stop])),
+            "length": stop - start,
+            "anchor": torch.from_numpy(
+                window_anchor(rec, s["anchor"], start) if start else s["anchor"].astype(np.float32)
+            ),
+            "key": s["key"],
+            "start": start,
+            "captions": list(s["meta"].get("captions", [])),
+        }
+        if self.with_joints:
+            out["joints"] = torch.from_numpy(s["joints"][start : stop + 1].astype(np.float32))
+        yield out
+
+    def _shuffled(self, items: Iterable[dict], rng: random.Random) -> Iterator[dict]:
+        if not self.shuffle or self.shuffle_buffer <= 1:
+            yield from items
+            return
+        buf: list[dict] = []
+        for item in items:
+            if len(buf) < self.shuffle_buffer:
+                buf.append(item)
+                continue
+            i = rng.randrange(len(buf))
+            buf[i], item = item, buf[i]
+            yield item
+        rng.shuffle(buf)
+        yield from buf
+
+    def _batched(self, items: Iterable[dict], rng: random.Random) -> Iterator[dict]:
+        B = self.batch_size
+        assert B is not None
+        if self.mode == "windows":
+            batch: list[dict] = []
+            for item in items:
+                batch.append(item)
+                if len(batch) == B:
+                    yield collate(batch)
+                    batch = []
+            if batch and not self.drop_last:
+                yield collate(batch)
+            return
+        # clips: bucket by length so that a batch pads little
+        pool: list[dict] = []
+
+        def flush(pool: list[dict]) -> Iterator[dict]:
+            pool.sort(key=lambda s: (s["length"], s["key"]))
+            batches = [pool[i : i + B] for i in range(0, len(pool), B)]
+            if self.shuffle:
+                rng.shuffle(batches)
+            for b in batches:
+                if len(b) == B or not self.drop_last:
+                    yield collate(b, self.pad_multiple)
+
+        for item in items:
+            pool.append(item)
+            if len(pool) >= B * self.bucket_batches:
+                yield from flush(pool)
+                pool = []
+        if pool:
+            yield from flush(pool)
+
+    def _epoch(self, epoch: int) -> Iterator[dict]:
+        info = get_worker_info()
+        worker, num_workers = (info.id, info.num_workers) if info is not None else (0, 1)
+        rank, _ = self.rank_world()
+        rng = _rng(self.seed, "buffer", epoch, rank, worker)
+        expand = self._windows if self.mode == "windows" else self._clip
+        decoded = (
+            decode_sample(raw, self.with_joints)
+            for raw in _raw_samples(self.reader_shards(epoch, worker, num_workers))
+        )
+        items = (x for s in decoded for x in expand(s, epoch))
+        items = self._shuffled(items, rng)
+        if self.batch_size is not None:
+            items = self._batched(items, rng)
+        yield from items
+
+    def __iter__(self) -> Iterator[dict]:
+        epoch = self.epoch
+        while True:
+            yield from self._epoch(epoch)
+            if not self.repeat:
+                return
+            epoch += 1
+
+
+__all__ = [
+    "MAX_WINDOWS",
+    "STRIDE",
+    "WINDOW",
+    "CorpusDataset",
+    "collate",
+    "corpus_shards",
+    "decode_sample",
+    "iter_corpus_samples",
+    "load_manifest",
+    "node_rank_world",
+    "split_shards",
+    "window_anchor",
+    "window_starts",
+]

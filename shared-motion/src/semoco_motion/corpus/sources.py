@@ -1,0 +1,617 @@
+"""Corpus sources: what ``--source`` specs mean and how each input file becomes clips.
+
+Spec grammar (``kind:ARG[:option...]``; options are ``key=value``):
+
+==================================== ==========================================================
+``synthetic:N[:seed=S]``             N clips of :func:`semoco_motion.synth.synthesize_clip`
+                                     (seed defaults to the corpus seed); group = ``clip.group``
+``bvh:DIR[:MAP][:scale=F]``          every ``*.bvh`` under DIR, retargeted to SOMA77 with the
+                                     named or JSON joint map MAP (guessed from the joint names
+                                     when absent); ``scale`` converts file units to metres;
+                                     group = the file (one recording)
+``amass:DIR[:texts=T]``              every AMASS ``*.npz`` under DIR (SMPL-H / SMPL-X) through
+                                     SMPL-22 to SOMA77; captions from HumanML3D-style files in
+                                     T (or the build's ``--texts``); group = the file
+==================================== ==========================================================
+
+Options for file sources: ``name=LABEL`` (the source label in tables,
+default ``kind:DIRNAME``), ``split=PATH`` (official split lists: a folder with
+``train/val/test.txt`` or one ``name,split`` file; ``split=none`` turns off
+the automatic ``splits/`` lookup beside caption folders), ``timeline=DIR``
+(timeline files, see :mod:`semoco_motion.io.timeline`), ``window=S`` and
+``overlap=S`` (fixed windows for recordings without captions or timeline).
+
+How a recording is cut (first that applies): its HumanML3D caption file's
+time ranges (AMASS), its timeline file, fixed windows, else the whole file.
+
+Every source turns into a list of :class:`WorkItem` (one per input file or
+synthetic clip). A work item names its loader by ``"module:function"`` and
+carries plain arguments, so it pickles under the ``spawn`` start method and
+any importable function can be a loader (tests and plugins use
+:meth:`Source.from_loader`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from semoco_motion.errors import MotionInputError
+from semoco_motion.io.humanml3d import (
+    caption_segments,
+    find_split_dir,
+    read_caption_file,
+    read_split_lists,
+)
+from semoco_motion.io.timeline import Segment, cut_motion, find_timeline, fixed_windows, read_timeline
+from semoco_motion.motion import Motion
+
+SOURCE_KINDS = ("synthetic", "bvh", "amass")
+#: Built-in BVH joint maps tried, in this order, when a bvh source names none.
+BVH_MAP_CANDIDATES = ("cmu", "lafan1", "mixamo", "boxing")
+
+
+@dataclass
+class RawClip:
+    """A clip as an importer produced it, before standardisation.
+
+    Attributes:
+        motion: SOMA77 motion at any frame rate, any placement.
+        clip_id: unique within its source, readable (``<file>#<range>``).
+        group: recording id within its source (all clips of one recording share it).
+        captions: zero or more captions.
+        actions: zero or more action labels.
+        annotations: one dict per caption saying where it came from (kind, file, line).
+        provenance: importer, file, frame range, source frame rate, joint map, ...
+    """
+
+    motion: Motion
+    clip_id: str
+    group: str
+    captions: list[str] = field(default_factory=list)
+    actions: list[str] = field(default_factory=list)
+    annotations: list[dict] = field(default_factory=list)
+    provenance: dict = field(default_factory=dict)
+
+
+@dataclass
+class LoadResult:
+    """What a loader returns for one work item.
+
+    Attributes:
+        clips: the clips it produced.
+        skipped: ``{"file": ..., "reason": ...}`` for every part it had to drop.
+        inputs: ``{relative path: sha256}`` of the files it read.
+    """
+
+    clips: list[RawClip] = field(default_factory=list)
+    skipped: list[dict] = field(default_factory=list)
+    inputs: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class WorkItem:
+    """One unit of import work: ``loader(*args) -> LoadResult``; ``name`` identifies it in skipped.json."""
+
+    source: str
+    loader: str
+    args: tuple
+    name: str
+
+
+@dataclass
+class Source:
+    """A parsed source.
+
+    Attributes:
+        kind: ``synthetic``, ``bvh``, ``amass`` or ``custom``.
+        label: name in tables and sample metadata (unique within a build).
+        spec: the spec string it was parsed from.
+        work: the work items, in a deterministic order.
+        split_overrides: ``{group: split}`` for groups with an official split.
+        inputs: ``{path: sha256}`` of side files read while parsing (maps, split lists).
+    """
+
+    kind: str
+    label: str
+    spec: str
+    work: list[WorkItem]
+    split_overrides: dict[str, str] = field(default_factory=dict)
+    inputs: dict[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def from_loader(
+        cls, label: str, loader: str, args: list[tuple], split_overrides: dict[str, str] | None = None
+    ) -> Source:
+        """A custom source: ``loader`` (``"module:function"``) is called once per argument tuple."""
+        work = [WorkItem(label, loader, tuple(a), f"{label}[{i}]") for i, a in enumerate(args)]
+        return cls("custom", label, f"custom:{label}", work, dict(split_overrides or {}))
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def display_path(path: Path, *bases: Path | None) -> str:
+    """``path`` relative to the first base that holds it, prefixed with that base's name.
+
+    Metadata and input hashes name files this way, so that a corpus built from
+    the same data in another place is byte-identical.
+    """
+    for base in bases:
+        if base is None:
+            continue
+        try:
+            rel = path.resolve().relative_to(base.resolve())
+        except ValueError:
+            continue
+        return f"{base.resolve().name}/{rel.as_posix()}"
+    return path.name
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy / torch scalars and arrays, tuples and paths turned into JSON types."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return value.as_posix()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if hasattr(value, "detach") and hasattr(value, "tolist"):
+        return value.detach().cpu().tolist()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    if hasattr(value, "to_dict"):
+        return jsonable(value.to_dict())
+    if hasattr(value, "__dataclass_fields__"):
+        return {k: jsonable(getattr(value, k)) for k in value.__dataclass_fields__}
+    return str(value)
+
+
+def call_loader(item: WorkItem) -> LoadResult:
+    module, _, name = item.loader.partition(":")
+    fn = getattr(importlib.import_module(module), name)
+    result = fn(*item.args)
+    if not isinstance(result, LoadResult):
+        raise TypeError(f"loader {item.loader} returned {type(result).__name__}, expected LoadResult")
+    return result
+
+
+# --- spec parsing ---------------------------------------------------------------------
+
+
+def _parse_options(parts: list[str], spec: str) -> tuple[list[str], dict[str, str]]:
+    positional, options = [], {}
+    for p in parts:
+        if "=" in p:
+            k, _, v = p.partition("=")
+            options[k.strip().lower()] = v.strip()
+        elif p:
+            positional.append(p)
+    return positional, options
+
+
+def _float_option(options: dict[str, str], key: str, spec: str, default: float | None) -> float | None:
+    if key not in options:
+        return default
+    try:
+        return float(options[key])
+    except ValueError:
+        raise MotionInputError(f"source {spec!r}: {key}={options[key]!r} is not a number") from None
+
+
+def _files(root: Path, suffix: str, spec: str) -> list[Path]:
+    if not root.is_dir():
+        raise MotionInputError(f"source {spec!r}: {root} is not a folder")
+    files = sorted(
+        (
+            p
+            for p in root.rglob("*")
+            if p.is_file() and p.suffix.lower() == suffix and not p.name.startswith(".")
+        ),
+        key=lambda p: p.relative_to(root).as_posix(),
+    )
+    return files
+
+
+def _official_split(
+    options: dict[str, str], texts: Path | None, spec: str
+) -> tuple[dict[str, str], dict[str, str]]:
+    """``({name: split}, {split file: sha256})`` from ``split=`` or a ``splits/`` folder beside the texts."""
+    where: Path | None = None
+    if "split" in options:
+        if options["split"].lower() == "none":
+            return {}, {}
+        where = Path(options["split"])
+    elif texts is not None:
+        where = find_split_dir(texts)
+    if where is None:
+        return {}, {}
+    try:
+        assignment = read_split_lists(where)
+    except MotionInputError as e:
+        raise MotionInputError(f"source {spec!r}: {e}") from None
+    files = [where / f"{s}.txt" for s in ("train", "val", "test")] if where.is_dir() else [where]
+    return assignment, {
+        f"split:{display_path(f, f.parent.parent)}": file_sha256(f) for f in files if f.is_file()
+    }
+
+
+def _match_split(assignment: dict[str, str], names: list[str]) -> str | None:
+    for n in names:
+        if n in assignment:
+            return assignment[n]
+    return None
+
+
+def caption_file_for(motion_file: Path, root: Path, texts: Path) -> Path | None:
+    """HumanML3D-style caption file of ``motion_file``: ``texts/<relative path>.txt``, else ``texts/<stem>.txt``."""
+    rel = motion_file.relative_to(root).with_suffix(".txt")
+    for c in (texts / rel, texts / rel.name):
+        if c.is_file():
+            return c
+    return None
+
+
+def parse_source(
+    spec: str,
+    *,
+    seed: int,
+    texts: str | Path | None = None,
+    window_s: float | None = None,
+    overlap_s: float = 0.0,
+) -> Source:
+    """Parse one ``--source`` spec (grammar in the module docstring).
+
+    Args:
+        spec: the spec string.
+        seed: the corpus seed (default seed of ``synthetic`` sources).
+        texts: the build's ``--texts`` folder, used by ``amass`` sources without ``texts=``.
+        window_s, overlap_s: default fixed-window cutting for recordings without captions or timeline.
+
+    Raises:
+        MotionInputError: unknown kind, bad numbers, missing folders, bad split lists.
+    """
+    kind, _, rest = spec.partition(":")
+    kind = kind.strip().lower()
+    if kind not in SOURCE_KINDS:
+        raise MotionInputError(f"source {spec!r}: unknown kind {kind!r}; use one of {SOURCE_KINDS}")
+    positional, options = _parse_options(rest.split(":"), spec)
+    if not positional:
+        raise MotionInputError(f"source {spec!r}: missing argument after {kind}:")
+    if kind == "synthetic":
+        try:
+            n = int(positional[0])
+            syn_seed = int(options.get("seed", seed))
+        except ValueError:
+            raise MotionInputError(f"source {spec!r}: expected synthetic:N[:seed=S] with integers") from None
+        if n < 0:
+            raise MotionInputError(f"source {spec!r}: N must be >= 0")
+        label = options.get("name", "synthetic")
+        work = [
+            WorkItem(label, "semoco_motion.corpus.sources:load_synthetic", (syn_seed, i), f"synthetic[{i}]")
+            for i in range(n)
+        ]
+        try:
+            from semoco_motion.synth import GENERATOR_ID as generator
+        except ImportError:
+            generator = "unavailable"
+        # synthetic inputs are the generator version and its arguments: they decide every clip
+        inputs = {
+            "synthetic:generator": str(generator),
+            "synthetic:seed": str(syn_seed),
+            "synthetic:n": str(n),
+        }
+        return Source(kind, label, spec, work, {}, inputs)
+
+    root = Path(positional[0])
+    label = options.get("name", f"{kind}:{root.resolve().name or kind}")
+    window = _float_option(options, "window", spec, window_s)
+    overlap = _float_option(options, "overlap", spec, overlap_s) or 0.0
+    if window is not None:
+        fixed_windows(2 * window, window, overlap)  # validates window / overlap early
+    timeline_dir = options.get("timeline")
+    inputs: dict[str, str] = {}
+    if kind == "bvh":
+        joint_map = options.get("map", positional[1] if len(positional) > 1 else None)
+        scale = _float_option(options, "scale", spec, 1.0)
+        if joint_map is not None and (joint_map.endswith(".json") or Path(joint_map).is_file()):
+            if not Path(joint_map).is_file():
+                raise MotionInputError(f"source {spec!r}: joint map file {joint_map} not found")
+            inputs[f"map:{Path(joint_map).name}"] = file_sha256(Path(joint_map))
+        files = _files(root, ".bvh", spec)
+        assignment, split_inputs = _official_split(options, None, spec)
+        inputs.update(split_inputs)
+        work, overrides = [], {}
+        for f in files:
+            rel = f.relative_to(root).as_posix()
+            group = Path(rel).with_suffix("").as_posix()
+            split = _match_split(assignment, [group, f.stem])
+            if split:
+                overrides[group] = split
+            work.append(
+                WorkItem(
+                    label,
+                    "semoco_motion.corpus.sources:load_bvh",
+                    (str(root), rel, joint_map, scale, timeline_dir, window, overlap),
+                    rel,
+                )
+            )
+        return Source(kind, label, spec, work, overrides, inputs)
+
+    # amass
+    texts_opt = options.get("texts")
+    texts_dir = Path(texts_opt) if texts_opt else (Path(texts) if texts is not None else None)
+    if texts_dir is not None and not texts_dir.is_dir():
+        raise MotionInputError(f"source {spec!r}: caption folder {texts_dir} not found")
+    files = _files(root, ".npz", spec)
+    assignment, split_inputs = _official_split(options, texts_dir, spec)
+    inputs.update(split_inputs)
+    work, overrides = [], {}
+    for f in files:
+        rel = f.relative_to(root).as_posix()
+        group = Path(rel).with_suffix("").as_posix()
+        caption_file = caption_file_for(f, root, texts_dir) if texts_dir is not None else None
+        names = [group, f.stem] + ([caption_file.stem] if caption_file is not None else [])
+        split = _match_split(assignment, names)
+        if split:
+            overrides[group] = split
+        work.append(
+            WorkItem(
+                label,
+                "semoco_motion.corpus.sources:load_amass",
+                (
+                    str(root),
+                    rel,
+                    str(texts_dir) if texts_dir is not None else None,
+                    str(caption_file) if caption_file is not None else None,
+                    timeline_dir,
+                    window,
+                    overlap,
+                ),
+                rel,
+            )
+        )
+    return Source(kind, label, spec, work, overrides, inputs)
+
+
+# --- loaders (run in worker processes) -------------------------------------------------
+
+
+def load_synthetic(seed: int, index: int) -> LoadResult:
+    """Clip ``index`` of the synthetic corpus with ``seed``."""
+    from semoco_motion.synth import synthesize_clip
+
+    clip = synthesize_clip(seed, index)
+    captions = [str(c) for c in clip.captions]
+    raw = RawClip(
+        motion=clip.motion,
+        clip_id=f"{index:06d}",
+        group=str(clip.group),
+        captions=captions,
+        actions=[str(a) for a in clip.actions],
+        annotations=[{"kind": "synthetic", "index": index} for _ in captions],
+        provenance={
+            "importer": "synthetic",
+            "seed": seed,
+            "index": index,
+            "params": jsonable(clip.params),
+            "spans": jsonable(getattr(clip, "spans", [])),
+        },
+    )
+    return LoadResult([raw], [], {})
+
+
+def _segments_for(
+    motion: Motion,
+    recording: Path,
+    root: Path,
+    timeline_dir: str | None,
+    window: float | None,
+    overlap: float,
+    result: LoadResult,
+) -> tuple[list[Segment], str, str | None]:
+    """Segments of a caption-less recording: ``(segments, cutting method, annotation file)``."""
+    timeline = find_timeline(recording, root, Path(timeline_dir) if timeline_dir else None)
+    if timeline is not None:
+        name = display_path(timeline, Path(timeline_dir) if timeline_dir else None, root)
+        result.inputs[f"timeline:{name}"] = file_sha256(timeline)
+        return read_timeline(timeline), "timeline", name
+    if window is not None:
+        duration = (motion.num_frames - 1) / motion.fps
+        return fixed_windows(duration, window, overlap), "window", None
+    return [Segment(0.0, None)], "whole", None
+
+
+def _cut(
+    motion: Motion,
+    segments: list[Segment],
+    rel: str,
+    method: str,
+    annotation_kind: str,
+    annotation_file: str | None,
+    provenance: dict,
+    result: LoadResult,
+) -> None:
+    """Cut ``motion`` by ``segments`` into :class:`RawClip` s appended to ``result``."""
+    group = Path(rel).with_suffix("").as_posix()
+    for seg in segments:
+        clip_id = f"{rel}#{seg.label()}"
+        try:
+            clip = cut_motion(motion, seg)
+        except MotionInputError as e:
+            result.skipped.append({"file": clip_id, "reason": str(e)})
+            continue
+        start = round(seg.start_s * motion.fps)
+        annotations = [
+            {"kind": annotation_kind, "file": annotation_file, "line": line} for line in seg.lines
+        ] or [{"kind": annotation_kind, "file": annotation_file} for _ in seg.captions]
+        result.clips.append(
+            RawClip(
+                motion=clip,
+                clip_id=clip_id,
+                group=group,
+                captions=list(seg.captions),
+                actions=list(seg.actions),
+                annotations=annotations,
+                provenance={
+                    **provenance,
+                    "cut": method,
+                    "range_s": [seg.start_s, seg.end_s],
+                    "frames_in_source": [start, start + clip.num_frames],
+                },
+            )
+        )
+
+
+def retarget_summary(report: Any) -> dict:
+    """The provenance-sized part of a :class:`~semoco_motion.retarget.RetargetReport`."""
+    fields = (
+        "joint_map",
+        "source_skeleton",
+        "scale",
+        "rest_poses_agree",
+        "mean_bone_direction_error_deg",
+        "max_bone_direction_error_deg",
+    )
+    out = {f: jsonable(getattr(report, f)) for f in fields if hasattr(report, f)}
+    if isinstance(out.get("joint_map"), str) and out["joint_map"].endswith(".json"):
+        out["joint_map"] = Path(out["joint_map"]).name  # no absolute paths in shards
+    if hasattr(report, "unmapped_joints"):
+        out["unmapped_joints"] = len(report.unmapped_joints)
+    return out
+
+
+def _retarget_guessing(motion: Motion):
+    """Retarget with the first built-in map whose joint names the skeleton has."""
+    from semoco_motion.retarget import retarget_to_soma77
+
+    errors = []
+    for candidate in BVH_MAP_CANDIDATES:
+        try:
+            # name resolution runs first and fails fast on a foreign rig
+            return retarget_to_soma77(motion, candidate)
+        except MotionInputError as e:
+            errors.append(f"{candidate}: {e}")
+    raise MotionInputError(
+        "no built-in joint map fits this skeleton; name one as bvh:DIR:MAP (a built-in name or a JSON file). "
+        + " | ".join(errors)
+    )
+
+
+def load_bvh(
+    root: str,
+    rel: str,
+    joint_map: str | None,
+    scale: float,
+    timeline_dir: str | None,
+    window: float | None,
+    overlap: float,
+) -> LoadResult:
+    """One BVH recording -> SOMA77 clips (whole, by timeline, or by fixed windows)."""
+    from semoco_motion.io.bvh import read_bvh
+    from semoco_motion.retarget import retarget_to_soma77
+
+    root_p = Path(root)
+    path = root_p / rel
+    result = LoadResult(inputs={rel: file_sha256(path)})
+    source_motion = read_bvh(path, scale=scale)
+    if joint_map is None:
+        motion, report = _retarget_guessing(source_motion)
+    else:
+        motion, report = retarget_to_soma77(source_motion, joint_map)
+    motion.source = rel
+    segments, method, annotation_file = _segments_for(
+        motion, path, root_p, timeline_dir, window, overlap, result
+    )
+    provenance = {
+        "importer": "bvh",
+        "file": rel,
+        "source_fps": float(source_motion.fps),
+        "source_frames": source_motion.num_frames,
+        "source_skeleton": source_motion.skeleton.name,
+        "file_scale": scale,
+        "retarget": retarget_summary(report),
+    }
+    _cut(motion, segments, rel, method, "timeline", annotation_file, provenance, result)
+    return result
+
+
+def load_amass(
+    root: str,
+    rel: str,
+    texts_dir: str | None,
+    caption_file: str | None,
+    timeline_dir: str | None,
+    window: float | None,
+    overlap: float,
+) -> LoadResult:
+    """One AMASS ``.npz`` -> SOMA77 clips, cut by its caption ranges, timeline, windows, or whole.
+
+    With a caption folder, a motion without a caption file is skipped
+    (reported as such): a text-motion corpus has no use for it, and leaving it
+    out keeps the pair tables honest.
+    """
+    from semoco_motion.io.amass import read_amass_soma77
+
+    root_p = Path(root)
+    path = root_p / rel
+    result = LoadResult(inputs={rel: file_sha256(path)})
+    if texts_dir is not None and caption_file is None:
+        result.skipped.append({"file": rel, "reason": f"no caption file in {Path(texts_dir).name}/"})
+        return result
+    motion, report, info = read_amass_soma77(path)
+    motion.source = rel
+    provenance = {"importer": "amass", "file": rel, **info, "retarget": retarget_summary(report)}
+    if caption_file is not None:
+        cf = Path(caption_file)
+        cf_name = display_path(cf, Path(texts_dir) if texts_dir else None)
+        result.inputs[f"captions:{cf_name}"] = file_sha256(cf)
+        errors: list[tuple[int, str]] = []
+        lines = read_caption_file(cf, errors)
+        for lineno, reason in errors:
+            result.skipped.append({"file": f"{cf_name}:{lineno}", "reason": reason.split(": ", 1)[-1]})
+        if not lines:
+            result.skipped.append({"file": rel, "reason": f"{cf_name}: no valid caption lines"})
+            return result
+        segments = caption_segments(lines)
+        _cut(motion, segments, rel, "captions", "humanml3d", cf_name, provenance, result)
+        return result
+    segments, method, annotation_file = _segments_for(
+        motion, path, root_p, timeline_dir, window, overlap, result
+    )
+    _cut(motion, segments, rel, method, "timeline", annotation_file, provenance, result)
+    return result
+
+
+__all__ = [
+    "SOURCE_KINDS",
+    "LoadResult",
+    "RawClip",
+    "Source",
+    "WorkItem",
+    "call_loader",
+    "caption_file_for",
+    "file_sha256",
+    "jsonable",
+    "load_amass",
+    "load_bvh",
+    "load_synthetic",
+    "parse_source",
+]

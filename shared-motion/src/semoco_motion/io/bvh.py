@@ -1,0 +1,621 @@
+"""BVH (Biovision hierarchy) reader and writer.
+
+Reading accepts any hierarchy, any Euler channel order, rotation and position
+channels on any joint, and End Sites:
+
+* the hierarchy becomes a :class:`~semoco_motion.skeleton.Skeleton` named
+  after the file stem, joints in file (depth-first) order;
+* an End Site becomes a joint ``<parent>_End`` without channels, so that
+  fingertips, toe ends and head tops exist as joints. An End Site with a zero
+  offset carries no geometry and is dropped (:func:`write_bvh` writes one
+  only because some parsers want every chain to end in an End Site);
+* rotation channels are intrinsic rotations in the order listed
+  (``Zrotation Yrotation Xrotation`` gives ``R = Rz Ry Rx``), degrees in the
+  file;
+* the root translation is the root OFFSET plus the root position channels
+  (Meredith & Maddock's description of the format); on any other joint the
+  position channels replace the matching OFFSET components for that frame.
+  :class:`~semoco_motion.motion.Motion` has fixed offsets, so :func:`read_bvh`
+  ignores non-root position channels; :func:`read_bvh_full` keeps them as
+  per-frame joint translations;
+* lengths are multiplied by ``scale`` to give metres (the caller knows the
+  file's unit: CMU files are in their own units, others in cm or inches);
+* ``Frames:`` is the frame count: fewer frame lines is an error (a truncated
+  file), more lines are ignored with a warning (some exporters write one
+  line too many).
+
+A malformed file raises :class:`~semoco_motion.errors.MotionInputError`
+whose message starts with ``"<file>, line <n>:"``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from semoco_motion.atomic import atomic_path
+from semoco_motion.errors import MotionInputError
+from semoco_motion.motion import Motion
+from semoco_motion.rotations import EULER_ORDERS, axis_angle_to_matrix, euler_to_matrix, matrix_to_euler
+from semoco_motion.skeleton import Skeleton
+
+_CHANNEL_NAMES = {
+    f"{axis}{kind}".lower(): f"{axis}{kind}" for axis in "XYZ" for kind in ("position", "rotation")
+}
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+_FRAMES_RE = re.compile(r"^\s*frames\s*:?\s*(\S+)\s*$", re.IGNORECASE)
+_FRAME_TIME_RE = re.compile(r"^\s*frame\s+time\s*:?\s*(\S+)\s*$", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class BVHData:
+    """Everything a BVH file holds, after unit conversion.
+
+    Attributes:
+        skeleton: the hierarchy; offsets in metres (file units times ``scale``).
+        channels: per joint, its channel names in file order (``()`` for End Sites).
+        end_sites: per joint, whether it came from an End Site block.
+        frame_time: seconds per frame, as written in the file.
+        values: ``[N, C]`` float64 raw channel values (file units, degrees), columns in
+            joint order then channel order.
+        root_translation: ``[N, 3]`` float32 metres, root OFFSET plus root position channels.
+        local_rotations: ``[N, J, 3, 3]`` float32 parent-local rotations.
+        joint_translations: ``[N, J, 3]`` float32 metres, each joint's per-frame translation
+            from its parent in the parent frame (``[:, 0]`` is the root translation);
+            ``None`` when no joint other than the root has position channels.
+        source: the file path.
+    """
+
+    skeleton: Skeleton
+    channels: tuple[tuple[str, ...], ...]
+    end_sites: tuple[bool, ...]
+    frame_time: float
+    values: np.ndarray
+    root_translation: Tensor
+    local_rotations: Tensor
+    joint_translations: Tensor | None
+    source: str
+
+    @property
+    def fps(self) -> float:
+        """Frames per second; snapped to an integer when the frame time is a rounded 1/n."""
+        return _fps_from_frame_time(self.frame_time)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.values.shape[0])
+
+    def columns(self, joint: int) -> slice:
+        """The columns of :attr:`values` that hold ``joint``'s channels."""
+        start = sum(len(c) for c in self.channels[:joint])
+        return slice(start, start + len(self.channels[joint]))
+
+    def to_motion(self) -> Motion:
+        """The motion with fixed offsets (non-root position channels ignored)."""
+        return Motion(
+            self.skeleton, self.fps, self.root_translation, self.local_rotations, source=self.source
+        )
+
+    def joints(self) -> Tensor:
+        """Joint positions ``[N, J, 3]`` in metres, honouring non-root position channels."""
+        if self.joint_translations is None:
+            return self.to_motion().joints()
+        parents = self.skeleton.parents
+        g_rot = [self.local_rotations[:, 0]]
+        pos = [self.joint_translations[:, 0]]
+        for j in range(1, self.skeleton.num_joints):
+            p = parents[j]
+            g_rot.append(g_rot[p] @ self.local_rotations[:, j])
+            pos.append(pos[p] + (g_rot[p] @ self.joint_translations[:, j, :, None])[..., 0])
+        return torch.stack(pos, dim=1)
+
+
+# --- reading ----------------------------------------------------------------------------
+
+
+class _Tokens:
+    """Whitespace tokens of the HIERARCHY section with their 1-based line numbers."""
+
+    def __init__(self, path: Path, lines: list[str], stop: int) -> None:
+        self.path = path
+        self.items: list[tuple[str, int]] = []
+        for number, line in enumerate(lines[:stop], start=1):
+            # braces may touch names ("Hips{"), so split them off
+            for tok in line.replace("{", " { ").replace("}", " } ").split():
+                self.items.append((tok, number))
+        self.pos = 0
+        self.end_line = stop + 1 if stop < len(lines) else max(len(lines), 1)
+
+    def error(self, line: int, msg: str) -> MotionInputError:
+        return _error(self.path, line, msg)
+
+    def next(self, what: str) -> tuple[str, int]:
+        if self.pos >= len(self.items):
+            raise self.error(
+                self.end_line, f"unexpected end of HIERARCHY while reading {what} (missing '}}'?)"
+            )
+        item = self.items[self.pos]
+        self.pos += 1
+        return item
+
+    def peek(self) -> tuple[str, int] | None:
+        return self.items[self.pos] if self.pos < len(self.items) else None
+
+    def expect(self, word: str, after: str) -> int:
+        tok, line = self.next(f"'{word}' {after}")
+        if tok.lower() != word.lower():
+            raise self.error(line, f"expected '{word}' {after}, found '{tok}'")
+        return line
+
+    def number(self, what: str) -> float:
+        tok, line = self.next(what)
+        try:
+            value = float(tok)
+        except ValueError:
+            raise self.error(line, f"bad number '{tok}' in {what}") from None
+        if not math.isfinite(value):
+            raise self.error(line, f"non-finite number '{tok}' in {what}")
+        return value
+
+
+def _error(path: Path, line: int, msg: str) -> MotionInputError:
+    return MotionInputError(f"{path}, line {line}: {msg}")
+
+
+@dataclass
+class _Node:
+    name: str
+    parent: int
+    line: int
+    end_site: bool
+    offset: tuple[float, float, float] | None = None
+    channels: tuple[str, ...] = ()
+
+
+def _parse_hierarchy(tokens: _Tokens) -> list[_Node]:
+    tokens.expect("HIERARCHY", "at the start of the file")
+    tokens.expect("ROOT", "after HIERARCHY")
+    nodes: list[_Node] = []
+    name, line = tokens.next("the ROOT name")
+    _parse_joint(tokens, nodes, name, -1, line)
+    extra = tokens.peek()
+    if extra is not None:
+        tok, line = extra
+        if tok.upper() == "ROOT":
+            raise tokens.error(line, "a second ROOT: only one hierarchy per file is supported")
+        raise tokens.error(line, f"unexpected '{tok}' after the ROOT block (expected MOTION)")
+    return nodes
+
+
+def _parse_joint(tokens: _Tokens, nodes: list[_Node], name: str, parent: int, line: int) -> None:
+    if name in ("{", "}"):
+        raise tokens.error(line, f"missing joint name before '{name}'")
+    if any(n.name == name for n in nodes):
+        raise tokens.error(line, f"duplicate joint name '{name}'")
+    index = len(nodes)
+    node = _Node(name, parent, line, end_site=False)
+    nodes.append(node)
+    tokens.expect("{", f"after JOINT {name}")
+    while True:
+        tok, tline = tokens.next(f"the body of JOINT {name}")
+        key = tok.upper()
+        if key == "OFFSET":
+            if node.offset is not None:
+                raise tokens.error(tline, f"second OFFSET in JOINT {name}")
+            node.offset = tuple(tokens.number(f"the OFFSET of {name}") for _ in range(3))  # type: ignore[assignment]
+        elif key == "CHANNELS":
+            if node.channels:
+                raise tokens.error(tline, f"second CHANNELS line in JOINT {name}")
+            node.channels = _parse_channels(tokens, name, tline)
+        elif key == "JOINT":
+            child, cline = tokens.next("a JOINT name")
+            _parse_joint(tokens, nodes, child, index, cline)
+        elif key == "END":
+            tokens.expect("Site", "after 'End'")
+            _parse_end_site(tokens, nodes, index, tline)
+        elif key == "}":
+            break
+        else:
+            raise tokens.error(
+                tline,
+                f"unexpected '{tok}' in JOINT {name} (expected OFFSET, CHANNELS, JOINT, End Site or '}}')",
+            )
+    if node.offset is None:
+        raise tokens.error(line, f"JOINT {name} has no OFFSET")
+
+
+def _parse_channels(tokens: _Tokens, name: str, line: int) -> tuple[str, ...]:
+    count_tok, _ = tokens.next(f"the channel count of {name}")
+    try:
+        count = int(count_tok)
+    except ValueError:
+        raise tokens.error(line, f"bad channel count '{count_tok}' for {name}") from None
+    if not 0 <= count <= 64:
+        raise tokens.error(line, f"channel count {count} for {name} is out of range")
+    channels = []
+    for k in range(count):
+        tok, tline = tokens.next(f"the channels of {name}")
+        if tline != line:
+            raise tokens.error(line, f"CHANNELS of {name} declares {count} channels but lists {k}")
+        canonical = _CHANNEL_NAMES.get(tok.lower())
+        if canonical is None:
+            raise tokens.error(
+                tline, f"unknown channel name '{tok}' for {name} (expected X/Y/Z position or rotation)"
+            )
+        if canonical.endswith("position") and canonical in channels:
+            # a repeated rotation axis (ZXZ) is still a rotation; a repeated position is ambiguous
+            raise tokens.error(tline, f"channel {canonical} listed twice for {name}")
+        channels.append(canonical)
+    nxt = tokens.peek()
+    if nxt is not None and nxt[1] == line and nxt[0] not in ("{", "}"):
+        raise tokens.error(line, f"CHANNELS of {name} declares {count} channels but lists more")
+    return tuple(channels)
+
+
+def _parse_end_site(tokens: _Tokens, nodes: list[_Node], parent: int, line: int) -> None:
+    tokens.expect("{", "after End Site")
+    tokens.expect("OFFSET", "in End Site")
+    offset = tuple(tokens.number(f"the End Site OFFSET of {nodes[parent].name}") for _ in range(3))
+    tokens.expect("}", "to close End Site")
+    if all(v == 0.0 for v in offset):
+        return
+    base = f"{nodes[parent].name}_End"
+    taken = {n.name for n in nodes}
+    name, k = base, 2
+    while name in taken:
+        name, k = f"{base}{k}", k + 1
+    nodes.append(_Node(name, parent, line, end_site=True, offset=offset))  # type: ignore[arg-type]
+
+
+def _parse_motion(
+    path: Path, lines: list[str], motion_line: int, num_channels: int
+) -> tuple[np.ndarray, float]:
+    """Frames, frame time and the ``[N, C]`` value block after the MOTION line."""
+    rest = [(k, lines[k - 1]) for k in range(motion_line + 1, len(lines) + 1)]
+    body = iter([(k, s) for k, s in rest if s.strip()])
+    end = len(lines)
+
+    k, s = next(body, (end, ""))
+    m = _FRAMES_RE.match(s)
+    if not m:
+        raise _error(path, k, f"expected 'Frames: <count>' after MOTION, found {s.strip()[:40]!r}")
+    try:
+        frames = int(m.group(1))
+    except ValueError:
+        raise _error(path, k, f"bad frame count '{m.group(1)}'") from None
+    if frames < 0:
+        raise _error(path, k, f"negative frame count {frames}")
+    frames_line = k
+
+    k, s = next(body, (end, ""))
+    m = _FRAME_TIME_RE.match(s)
+    if not m:
+        raise _error(path, k, f"expected 'Frame Time: <seconds>', found {s.strip()[:40]!r}")
+    try:
+        frame_time = float(m.group(1))
+    except ValueError:
+        raise _error(path, k, f"bad frame time '{m.group(1)}'") from None
+    if not (math.isfinite(frame_time) and frame_time > 0):
+        raise _error(path, k, f"frame time must be a positive number of seconds, got {m.group(1)}")
+
+    data = list(body)
+    if len(data) > frames:
+        # Real exporters get this wrong (Boxing_Toes.bvh has one line too many); the count wins,
+        # as in assimp, and the reader says so.
+        warnings.warn(
+            f"{path}, line {data[frames][0]}: {len(data) - frames} frame line(s) beyond "
+            f"'Frames: {frames}' (line {frames_line}) ignored",
+            stacklevel=3,
+        )
+        data = data[:frames]
+    if len(data) < frames:
+        raise _error(path, frames_line, f"'Frames: {frames}' but the file has {len(data)} frame lines")
+    tokens: list[str] = []
+    for k, s in data:
+        parts = s.split()
+        if len(parts) != num_channels:
+            raise _error(
+                path,
+                k,
+                f"{len(parts)} values on a frame line, expected {num_channels} "
+                "(the channels declared in HIERARCHY)",
+            )
+        tokens.extend(parts)
+    try:
+        values = np.array(tokens, dtype=np.float64).reshape(frames, num_channels)
+    except ValueError:
+        for k, s in data:
+            for tok in s.split():
+                try:
+                    float(tok)
+                except ValueError:
+                    raise _error(path, k, f"bad number '{tok}' on a frame line") from None
+        raise
+    bad = ~np.isfinite(values).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise _error(path, data[row][0], "NaN or infinite value on a frame line")
+    return values, frame_time
+
+
+def _rotations_from_channels(
+    channels: list[tuple[str, ...]], columns: list[slice], values: np.ndarray
+) -> Tensor:
+    """``[N, J, 3, 3]`` float64 rotations, vectorised over frames and grouped by channel order."""
+    n, J = values.shape[0], len(channels)
+    radians = torch.from_numpy(np.deg2rad(values))
+    out = torch.eye(3, dtype=torch.float64).expand(n, J, 3, 3).clone()
+    groups: dict[str, list[tuple[int, list[int]]]] = {}
+    for j, (chans, cols) in enumerate(zip(channels, columns, strict=True)):
+        rot_cols = [cols.start + i for i, c in enumerate(chans) if c.endswith("rotation")]
+        if rot_cols:
+            order = "".join(c[0] for c in chans if c.endswith("rotation"))
+            groups.setdefault(order, []).append((j, rot_cols))
+    for order, members in groups.items():
+        joints = [j for j, _ in members]
+        angles = radians[:, [c for _, cols in members for c in cols]].reshape(n, len(joints), len(order))
+        if order in EULER_ORDERS:
+            rot = euler_to_matrix(angles, order)
+        else:
+            # fewer than three axes, or a repeated axis: compose elementary rotations one by one
+            rot = torch.eye(3, dtype=torch.float64).expand(n, len(joints), 3, 3)
+            for k, axis in enumerate(order):
+                aa = torch.zeros(n, len(joints), 3, dtype=torch.float64)
+                aa[..., _AXIS[axis]] = angles[..., k]
+                rot = rot @ axis_angle_to_matrix(aa)
+        out[:, joints] = rot
+    return out
+
+
+def read_bvh_full(path: str | Path, scale: float = 1.0) -> BVHData:
+    """Read a BVH file completely (see the module docstring for the conventions).
+
+    Args:
+        path: the ``.bvh`` file.
+        scale: metres per file unit (0.01 for centimetres, 0.0254 for inches).
+    """
+    path = Path(path)
+    if not (math.isfinite(scale) and scale > 0):
+        raise MotionInputError(f"{path}: scale must be a positive number, got {scale}")
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise MotionInputError(f"{path}: BVH file not found") from None
+    except OSError as e:
+        raise MotionInputError(f"{path}: cannot read BVH file ({e})") from None
+    lines = text.splitlines()
+    motion_line = next(
+        (k for k, s in enumerate(lines, start=1) if s.split()[:1] in (["MOTION"], ["motion"])), None
+    )
+    if motion_line is None:
+        raise _error(path, max(len(lines), 1), "no MOTION section")
+    nodes = _parse_hierarchy(_Tokens(path, lines, motion_line - 1))
+
+    channels = [n.channels for n in nodes]
+    columns, start = [], 0
+    for chans in channels:
+        columns.append(slice(start, start + len(chans)))
+        start += len(chans)
+    values, frame_time = _parse_motion(path, lines, motion_line, start)
+
+    offsets = np.array([n.offset for n in nodes], dtype=np.float64) * scale
+    try:
+        skeleton = Skeleton(path.stem, tuple(n.name for n in nodes), tuple(n.parent for n in nodes), offsets)
+    except MotionInputError as e:
+        raise _error(path, nodes[0].line, str(e)) from None
+
+    n_frames, J = values.shape[0], len(nodes)
+    local = _rotations_from_channels(channels, columns, values)
+    translations = torch.from_numpy(np.broadcast_to(offsets, (n_frames, J, 3)).copy())
+    moving = []
+    for j, (chans, cols) in enumerate(zip(channels, columns, strict=True)):
+        for i, c in enumerate(chans):
+            if c.endswith("position"):
+                v = torch.from_numpy(values[:, cols.start + i] * scale)
+                axis = _AXIS[c[0]]
+                if j == 0:
+                    translations[:, 0, axis] += v
+                else:
+                    translations[:, j, axis] = v
+                    moving.append(j)
+    root = translations[:, 0].clone()
+    return BVHData(
+        skeleton=skeleton,
+        channels=tuple(channels),
+        end_sites=tuple(n.end_site for n in nodes),
+        frame_time=frame_time,
+        values=values,
+        root_translation=root.float(),
+        local_rotations=local.float(),
+        joint_translations=translations.float() if moving else None,
+        source=str(path),
+    )
+
+
+def read_bvh(path: str | Path, scale: float = 1.0, skeleton: Skeleton | None = None) -> Motion:
+    """Read a BVH file as a :class:`Motion` (float32; non-root position channels ignored).
+
+    Args:
+        path: the ``.bvh`` file.
+        scale: metres per file unit.
+        skeleton: optional skeleton the file must match, e.g. ``soma77()`` for a file
+            written by :func:`write_bvh`: the same tree in depth-first order, the same
+            names (End Sites may carry any leaf name) and the same offsets within 0.1 mm.
+            The motion is then returned on this skeleton, in its joint order and with its
+            names, which End Sites cannot store.
+
+    Returns:
+        A motion with ``root_translation [N, 3]`` metres and ``local_rotations
+        [N, J, 3, 3]``, at ``1 / frame_time`` fps.
+    """
+    data = read_bvh_full(path, scale)
+    motion = data.to_motion()
+    if skeleton is None:
+        return motion
+    order = _match_skeleton(data, skeleton)
+    local = torch.empty_like(motion.local_rotations)
+    local[:, order] = motion.local_rotations
+    # End Sites were read as identity, which is also what an unrotated leaf means
+    return Motion(skeleton, motion.fps, motion.root_translation, local, source=motion.source)
+
+
+def _depth_first(skeleton: Skeleton) -> list[int]:
+    children: list[list[int]] = [[] for _ in range(skeleton.num_joints)]
+    for j, p in enumerate(skeleton.parents[1:], start=1):
+        children[p].append(j)
+    order, stack = [], [0]
+    while stack:
+        j = stack.pop()
+        order.append(j)
+        stack.extend(reversed(children[j]))
+    return order
+
+
+def _match_skeleton(data: BVHData, skeleton: Skeleton) -> list[int]:
+    """For each file joint, the index of the matching joint of ``skeleton``."""
+    file_sk = data.skeleton
+    where = data.source
+    order = _depth_first(skeleton)
+    if len(order) != file_sk.num_joints:
+        raise MotionInputError(
+            f"{where}: {file_sk.num_joints} joints (End Sites included) but skeleton "
+            f"{skeleton.name!r} has {skeleton.num_joints}"
+        )
+    position = {j: k for k, j in enumerate(order)}
+    for k, j in enumerate(order):
+        want_parent = -1 if skeleton.parents[j] < 0 else position[skeleton.parents[j]]
+        name = file_sk.joint_names[k]
+        if file_sk.parents[k] != want_parent or (not data.end_sites[k] and name != skeleton.joint_names[j]):
+            raise MotionInputError(
+                f"{where}: joint {k} ({name}) does not match joint {skeleton.joint_names[j]!r} "
+                f"of skeleton {skeleton.name!r} (different name or parent)"
+            )
+        if not np.allclose(file_sk.offsets[k], skeleton.offsets[j], atol=1e-4):
+            raise MotionInputError(
+                f"{where}: offset of {name} {file_sk.offsets[k].round(5).tolist()} differs from "
+                f"skeleton {skeleton.name!r} ({skeleton.offsets[j].round(5).tolist()})"
+            )
+    return order
+
+
+def _fps_from_frame_time(frame_time: float) -> float:
+    fps = 1.0 / frame_time
+    # frame times are usually written rounded (.0083333 for 120 fps)
+    if round(fps) > 0 and abs(fps - round(fps)) < 1e-4 * fps:
+        return float(round(fps))
+    return fps
+
+
+# --- writing ----------------------------------------------------------------------------
+
+
+def _euler_degrees(m: Tensor, order: str) -> np.ndarray:
+    """Intrinsic Euler angles in degrees, ``[..., 3, 3] -> [..., 3]``, float64.
+
+    :func:`matrix_to_euler` treats ``|sin b| > 1 - 1e-7`` as gimbal lock and sets
+    the third angle to zero, which is exact only at ``b = +-90 deg`` and costs up to
+    ~3e-4 in the matrix just inside that band; the regular formulas are accurate
+    there in float64, so they are used unless the lock is really exact.
+    """
+    m = m.double()
+    angles = matrix_to_euler(m, order)
+    i, j, k = (_AXIS[a] for a in order)
+    sign = 1.0 if (j - i) % 3 == 1 else -1.0
+    cos_b = torch.sqrt(m[..., i, i] ** 2 + m[..., i, j] ** 2)
+    refine = (angles[..., 1].abs() > math.pi / 2 - 1e-3) & (cos_b > 1e-12)
+    if refine.any():
+        a = torch.atan2(-sign * m[..., j, k], m[..., k, k])
+        b = torch.atan2(sign * m[..., i, k], cos_b)
+        c = torch.atan2(-sign * m[..., i, j], m[..., i, i])
+        angles = torch.where(refine[..., None], torch.stack([a, b, c], dim=-1), angles)
+    return np.rad2deg(angles.numpy())
+
+
+def write_bvh(
+    motion: Motion,
+    path: str | Path,
+    order: str = "ZYX",
+    frame_time: float | None = None,
+    *,
+    scale: float = 1.0,
+) -> None:
+    """Write ``motion`` as a BVH file, atomically.
+
+    Layout: the root is ``ROOT`` with 6 channels (``X/Y/Zposition`` then the three
+    rotations in ``order``); a leaf whose name ends in ``End`` (``HeadEnd``,
+    ``LeftToeEnd``, ``Head_End``) becomes an End Site (its rotation moves nothing and
+    is not stored); every other joint is a ``JOINT`` with three rotation channels,
+    and a leaf among them (SOMA77's ``Jaw`` and eyes) gets a zero-offset End Site
+    that :func:`read_bvh` drops again. Joints are written depth first with children
+    in index order, so a skeleton in depth-first order (SOMA77 is) reads back in its
+    own order. The root OFFSET is ``offsets[0]`` and its position channels hold
+    ``root_translation - offsets[0]``, matching the reader.
+
+    Args:
+        motion: the clip; ``root_translation [N, 3]`` metres, ``local_rotations [N, J, 3, 3]``.
+        path: output file.
+        order: Euler order of the rotation channels, one of ``XYZ XZY YXZ YZX ZXY ZYX``.
+        frame_time: seconds per frame; ``1 / motion.fps`` by default.
+        scale: metres per file unit, as in :func:`read_bvh` (0.01 writes centimetres).
+    """
+    order = order.upper()
+    if order not in EULER_ORDERS:
+        raise MotionInputError(f"unknown Euler order {order!r}; expected one of {EULER_ORDERS}")
+    if not (math.isfinite(scale) and scale > 0):
+        raise MotionInputError(f"scale must be a positive number, got {scale}")
+    frame_time = 1.0 / motion.fps if frame_time is None else float(frame_time)
+    if not (math.isfinite(frame_time) and frame_time > 0):
+        raise MotionInputError(f"frame time must be positive, got {frame_time}")
+    sk = motion.skeleton
+    for name in sk.joint_names:
+        if not name or any(ch.isspace() or ch in "{}" for ch in name):
+            raise MotionInputError(f"joint name {name!r} cannot be written to BVH (whitespace or braces)")
+    children: list[list[int]] = [[] for _ in range(sk.num_joints)]
+    for j, p in enumerate(sk.parents[1:], start=1):
+        children[p].append(j)
+    end_site = [j > 0 and not children[j] and sk.joint_names[j].endswith("End") for j in range(sk.num_joints)]
+    rot_channels = " ".join(f"{a}rotation" for a in order)
+
+    def fmt(v: np.ndarray) -> str:
+        return " ".join(f"{x / scale:.6f}" for x in v)
+
+    out = io.StringIO()
+    out.write("HIERARCHY\n")
+    channel_joints: list[int] = []
+
+    def emit(j: int, depth: int) -> None:
+        pad = "\t" * depth
+        if end_site[j]:
+            out.write(f"{pad}End Site\n{pad}{{\n{pad}\tOFFSET {fmt(sk.offsets[j])}\n{pad}}}\n")
+            return
+        keyword = "ROOT" if j == 0 else "JOINT"
+        out.write(f"{pad}{keyword} {sk.joint_names[j]}\n{pad}{{\n")
+        out.write(f"{pad}\tOFFSET {fmt(sk.offsets[j])}\n")
+        if j == 0:
+            out.write(f"{pad}\tCHANNELS 6 Xposition Yposition Zposition {rot_channels}\n")
+        else:
+            out.write(f"{pad}\tCHANNELS 3 {rot_channels}\n")
+        channel_joints.append(j)
+        for c in children[j]:
+            emit(c, depth + 1)
+        if not children[j]:
+            out.write(f"{pad}\tEnd Site\n{pad}\t{{\n{pad}\t\tOFFSET 0.000000 0.000000 0.000000\n{pad}\t}}\n")
+        out.write(f"{pad}}}\n")
+
+    emit(0, 0)
+    n = motion.num_frames
+    root = (motion.root_translation.detach().double().cpu().numpy() - sk.offsets[0]) / scale
+    euler = _euler_degrees(motion.local_rotations.detach().cpu()[:, channel_joints], order).reshape(n, -1)
+    values = np.concatenate([root, euler], axis=1)
+    out.write(f"MOTION\nFrames: {n}\nFrame Time: {frame_time:.10g}\n")
+    np.savetxt(out, values, fmt="%.6f", delimiter=" ")
+    with atomic_path(path, suffix=".bvh") as tmp:
+        tmp.write_text(out.getvalue(), encoding="utf-8")

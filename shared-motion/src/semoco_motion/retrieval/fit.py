@@ -1,0 +1,134 @@
+"""Config-driven training of the retrieval model on top of ``lightning.Trainer``.
+
+A config is a YAML file (or the name of a built-in one: ``paper``, ``tiny``)
+with the sections ``seed``, ``model`` (:class:`RetrievalConfig`), ``loss``
+(:class:`LossConfig`), ``optim`` (:class:`OptimConfig`), ``data``
+(:class:`DataConfig`), ``module`` (``init_from``, ``freeze_decoder``,
+``val_gallery``), ``checkpoint`` (``every_n_steps``) and ``trainer`` (keyword
+arguments of ``lightning.Trainer``, passed through). ``--set a.b=value``
+overrides any entry; the value is parsed as YAML.
+
+The text encoder is never run here: ``text_width`` and ``text_encoder_id``
+come from the text store.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from importlib import resources
+from pathlib import Path
+
+import lightning as L
+import yaml
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger
+
+from semoco_motion.atomic import atomic_write_text
+from semoco_motion.errors import MotionInputError
+from semoco_motion.retrieval.data import DataConfig, RetrievalDataModule
+from semoco_motion.retrieval.module import RetrievalModule
+from semoco_motion.text.store import TextFeatureStore
+
+BUILTIN_CONFIGS = ("paper", "tiny")
+_SECTIONS = {"seed", "model", "loss", "optim", "data", "module", "checkpoint", "trainer"}
+
+
+def config_path(name_or_path: str | Path) -> Path:
+    """A built-in config's path by name, or the given path."""
+    if str(name_or_path) in BUILTIN_CONFIGS:
+        return Path(str(resources.files("semoco_motion") / "configs" / "retrieval" / f"{name_or_path}.yaml"))
+    return Path(name_or_path)
+
+
+def _set(config: dict, dotted: str, value: object) -> None:
+    *parents, leaf = dotted.split(".")
+    node = config
+    for part in parents:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise MotionInputError(f"--set {dotted}: {part!r} is not a section")
+    node[leaf] = value
+
+
+def load_config(name_or_path: str | Path, overrides: list[str] | None = None) -> dict:
+    """Read a YAML config and apply ``key.sub=value`` overrides."""
+    path = config_path(name_or_path)
+    try:
+        config = yaml.safe_load(path.read_text()) or {}
+    except FileNotFoundError:
+        raise MotionInputError(f"{path}: config not found (built-in configs: {BUILTIN_CONFIGS})") from None
+    for item in overrides or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise MotionInputError(f"--set {item!r}: expected key.sub=value")
+        _set(config, key.strip(), yaml.safe_load(raw))
+    unknown = set(config) - _SECTIONS
+    if unknown:
+        raise MotionInputError(f"{path}: unknown config sections {sorted(unknown)}; known: {sorted(_SECTIONS)}")
+    return config
+
+
+def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str | Path) -> dict:
+    """Train; return (and on rank 0 write to ``out_dir/fit.json``) the checkpoint paths.
+
+    Writes ``out_dir/checkpoints/best.ckpt`` (highest validation R-sum, when
+    the corpus has a validation split), ``step*.ckpt`` every
+    ``checkpoint.every_n_steps``, ``last.ckpt``, and CSV logs under ``out_dir/logs``.
+    """
+    config = copy.deepcopy(config)
+    out_dir = Path(out_dir)
+    seed = int(config.get("seed", 3407))
+    L.seed_everything(seed, workers=True, verbose=False)
+
+    store = TextFeatureStore(text_store)
+    model_cfg = dict(config.get("model", {}))
+    if model_cfg.get("text_encoder_id"):
+        store.check_encoder(model_cfg["text_encoder_id"], "the retrieval config")
+    data_cfg = DataConfig.from_dict(config.get("data", {}))
+    model_cfg.update(text_width=store.width, text_encoder_id=store.encoder_id, max_frames=data_cfg.max_frames)
+
+    dm = RetrievalDataModule(corpus, text_store, data_cfg, store.encoder_id)
+    dm.setup("fit")
+    module_cfg = dict(config.get("module", {}))
+    module = RetrievalModule(model=model_cfg, loss=config.get("loss", {}), optim=config.get("optim", {}),
+                             seed=seed, **module_cfg)  # fmt: skip
+
+    ckpt_dir = out_dir / "checkpoints"
+    every = int(config.get("checkpoint", {}).get("every_n_steps", 5000))
+    periodic = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:07d}", auto_insert_metric_name=False,
+                               every_n_train_steps=every, save_top_k=-1, save_last=True)  # fmt: skip
+    callbacks = [periodic]
+    trainer_kwargs = dict(config.get("trainer", {}))
+    if dm.has_val:
+        best = ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val/rsum", mode="max",
+                               save_top_k=1, save_on_train_epoch_end=False, enable_version_counter=False)  # fmt: skip
+        callbacks.append(best)
+    else:
+        best = None
+        trainer_kwargs["limit_val_batches"] = 0
+    trainer = L.Trainer(
+        default_root_dir=out_dir,
+        callbacks=callbacks,
+        logger=CSVLogger(out_dir, name="logs"),
+        **trainer_kwargs,
+    )
+    start = time.time()
+    trainer.fit(module, datamodule=dm)
+    result = {
+        "best": best.best_model_path if best is not None and best.best_model_path else None,
+        "best_score": float(best.best_model_score) if best is not None and best.best_model_score is not None
+        else None,
+        "last": periodic.last_model_path or None,
+        "steps": trainer.global_step,
+        "seconds": round(time.time() - start, 1),
+        "seed": seed,
+        "text_encoder_id": store.encoder_id,
+        "corpus": str(corpus),
+        "text_store": str(text_store),
+        "config": config,
+    }  # fmt: skip
+    if trainer.is_global_zero:
+        atomic_write_text(out_dir / "fit.json", json.dumps(result, indent=1))
+    return result

@@ -1,0 +1,459 @@
+"""Corpus build and reader: determinism, splits, dedup, manifest, statistics, windows, failures."""
+
+from __future__ import annotations
+
+import io
+import json
+import tarfile
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from semoco_motion import MotionInputError
+from semoco_motion.corpus import CorpusDataset, Source, build_corpus, collate, iter_corpus_samples
+from semoco_motion.corpus import build as build_mod
+from semoco_motion.corpus.cli import main as corpus_main
+from semoco_motion.corpus.reader import corpus_shards, split_shards, window_starts
+from semoco_motion.corpus.shards import ShardWriter, read_shard
+from semoco_motion.corpus.sources import LoadResult, RawClip
+from semoco_motion.skeleton import soma77
+from semoco_motion.stats import CONSTANT_STD, MIN_STD
+from semoco_motion.umr import SOMA77_LAYOUT, materialize_motion
+
+from ..conftest import ASSIMP_BVH, random_motion
+
+LOADER = "tests.motion.test_corpus:fake_loader"
+# (frames at 50 fps, group, captions): 8 groups of 2 clips; lengths cover the window cases
+CLIPS = [
+    (200, "g0", ("walks forward", "a person walks")),
+    (101, "g0", ("turns around",)),
+    (41, "g1", ()),
+    (9, "g1", ("tiny",)),
+    (65, "g2", ("sits down",)),
+    (97, "g2", ("waves", "waves hello", "greets")),
+    (120, "g3", ("jumps",)),
+    (80, "g3", ("crouches",)),
+    (150, "g4", ("runs",)),
+    (60, "g4", ("stops",)),
+    (70, "g5", ("kicks",)),
+    (90, "g5", ("punches",)),
+    (110, "g6", ("dances",)),
+    (75, "g6", ("spins",)),
+    (85, "g7", ("bows",)),
+    (95, "g7", ("claps",)),
+]
+
+
+def fake_loader(
+    i: int, frames: int, group: str, captions: tuple[str, ...], seed: int | None = None
+) -> LoadResult:
+    """One random smooth SOMA77 clip (a stand-in for an importer, spawn-importable)."""
+    m = random_motion(frames, fps=50.0, seed=i if seed is None else seed)
+    caps = list(captions)
+    return LoadResult(
+        [
+            RawClip(
+                m,
+                f"clip{i:03d}",
+                group,
+                caps,
+                ["act"],
+                [{"kind": "fake", "i": i} for _ in caps],
+                {"importer": "fake", "i": i},
+            )
+        ],
+        [],
+        {f"fake{i}": f"{i:064d}"},
+    )
+
+
+def fake_source(extra: list[tuple] | None = None, label: str = "fake") -> Source:
+    args = [(i, n, g, caps) for i, (n, g, caps) in enumerate(CLIPS)] + list(extra or [])
+    return Source.from_loader(label, LOADER, args)
+
+
+def all_samples(corpus: Path) -> dict[str, list[tuple[str, dict[str, bytes]]]]:
+    out = {}
+    for split in ("train", "val", "test"):
+        out[split] = [s for p in corpus_shards(corpus, split) for s in read_shard(p)]
+    return out
+
+
+def npy(b: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(b), allow_pickle=False)
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("corpus") / "c"
+    # the duplicate: clip 5's motion again, under another name, group and caption
+    dup = (99, 97, "dup-group", ("waves", "a new caption"), 5)
+    build_corpus([fake_source([dup])], out, shard_mb=0.6, progress=False)
+    return out
+
+
+def file_bytes(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_same_seed_gives_byte_identical_corpus_for_any_worker_count(corpus, tmp_path):
+    dup = (99, 97, "dup-group", ("waves", "a new caption"), 5)
+    again = tmp_path / "again"
+    build_corpus([fake_source([dup])], again, shard_mb=0.6, progress=False, workers=2)
+    a, b = file_bytes(corpus), file_bytes(again)
+    assert sorted(a) == sorted(b)
+    assert any(k.endswith(".tar") for k in a)
+    for k in a:
+        assert a[k] == b[k], k
+    # members carry fixed metadata
+    with tarfile.open(corpus / next(k for k in a if k.endswith(".tar"))) as tar:
+        assert {(m.mtime, m.uid, m.gid, m.uname, m.gname) for m in tar} == {(0, 0, 0, "", "")}
+    other = tmp_path / "other-seed"
+    build_corpus([fake_source([dup])], other, shard_mb=0.6, progress=False, seed=7)
+    assert file_bytes(other) != a
+
+
+def test_groups_do_not_cross_splits_and_manifest_matches_shards(corpus):
+    manifest = json.loads((corpus / "manifest.json").read_text())
+    samples = all_samples(corpus)
+    group_split: dict[str, set[str]] = defaultdict(set)
+    for split, items in samples.items():
+        for key, members in items:
+            meta = json.loads(members["json"])
+            assert meta["split"] == split and meta["key"] == key
+            assert sorted(members) == ["anchor.npy", "joints.npy", "json", "records.npy"]
+            group_split[meta["group"]].add(split)
+            r, a, j = npy(members["records.npy"]), npy(members["anchor.npy"]), npy(members["joints.npy"])
+            assert r.dtype == a.dtype == j.dtype == np.float32
+            assert (
+                r.shape == (meta["frames"] - 1, 499)
+                and a.shape == (465,)
+                and j.shape == (meta["frames"], 77, 3)
+            )
+    assert all(len(s) == 1 for s in group_split.values())
+    for split, items in samples.items():
+        per = manifest["per_split"][split]
+        metas = [json.loads(m["json"]) for _, m in items]
+        assert per["motions"] == len(items)
+        assert per["pairs"] == sum(len(m["captions"]) for m in metas)
+        assert per["groups"] == len({m["group"] for m in metas})
+        assert per["frames"] == sum(m["frames"] for m in metas)
+        assert per["shards"] == len(manifest["shards"][split])
+        assert sum(s["samples"] for s in manifest["shards"][split]) == len(items)
+        assert per["hours"] == pytest.approx(sum(m["frames"] for m in metas) / 50 / 3600, abs=1e-5)
+    # 8 groups of the fake source: round(6.4) train, round(6.8) - 6 val, the rest test
+    assert [manifest["per_split"][s]["groups"] for s in ("train", "val", "test")] == [6, 1, 1]
+    totals = manifest["totals"]
+    assert totals["motions"] == len(CLIPS)
+    assert totals["pairs"] == sum(len(c[2]) for c in CLIPS) + 1  # + the caption merged from the duplicate
+    assert manifest["format"] == "semoco-corpus/1" and manifest["seed"] == 20260717
+    assert manifest["sources"][0]["inputs"] == len(CLIPS) + 1
+
+
+def test_duplicate_motion_is_removed_and_its_captions_merged(corpus):
+    manifest = json.loads((corpus / "manifest.json").read_text())
+    assert manifest["dedup"]["removed"] == 1
+    assert manifest["dedup"]["duplicates"] == [{"id": "fake/clip099", "duplicate_of": "fake/clip005"}]
+    metas = [json.loads(m["json"]) for items in all_samples(corpus).values() for _, m in items]
+    hashes = [m["content_hash"] for m in metas]
+    assert len(hashes) == len(set(hashes))
+    (kept,) = [m for m in metas if m["id"] == "fake/clip005"]
+    assert kept["captions"] == ["waves", "waves hello", "greets", "a new caption"]
+    assert kept["annotations"][-1]["merged_from"] == "fake/clip099"
+    assert kept["duplicates"] == ["fake/clip099"]
+    assert "fake/dup-group" not in {m["group"] for m in metas}
+
+
+def test_statistics_come_from_the_train_split_alone(corpus):
+    stats = json.loads((corpus / "stats.json").read_text())
+    samples = all_samples(corpus)
+    train = np.concatenate([npy(m["records.npy"]) for _, m in samples["train"]]).astype(np.float64)
+    everything = np.concatenate([npy(m["records.npy"]) for items in samples.values() for _, m in items])
+    mean, std = train.mean(0), train.std(0, ddof=1)
+    std = np.where(std < CONSTANT_STD, 1.0, np.maximum(std, MIN_STD))
+    c = SOMA77_LAYOUT.contacts
+    mean[c], std[c] = 0.0, 1.0
+    assert stats["count"] == train.shape[0]
+    np.testing.assert_allclose(stats["mean"], mean, atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(stats["std"], std, atol=1e-5, rtol=1e-5)
+    assert not np.allclose(stats["mean"], everything.mean(0), atol=1e-4)
+
+
+def test_reader_windows_follow_the_paper_recipe(corpus):
+    stats = json.loads((corpus / "stats.json").read_text())
+    mean, std = np.asarray(stats["mean"], np.float32), np.asarray(stats["std"], np.float32)
+    raw = {s["key"]: s for s in iter_corpus_samples(corpus, "train")}
+    ds = CorpusDataset(corpus, "train", shuffle=False, with_joints=True)
+    windows = defaultdict(list)
+    for w in ds:
+        windows[w["key"]].append(w)
+    sk = soma77()
+    long_clip = None
+    for key, s in raw.items():
+        n = s["records"].shape[0]
+        got = windows.get(key, [])
+        assert [w["start"] for w in got] == window_starts(n, seed=ds.seed, epoch=0, key=key)
+        if n < 8:
+            assert not got
+            continue
+        assert 1 <= len(got) <= 4
+        if n > 64 + 4 * 32:
+            assert len(got) == 4 and long_clip is None
+            long_clip = key
+        for w in got:
+            start, length = w["start"], w["length"]
+            assert start % 32 == 0 and w["records"].shape == (64, 499) and length == min(64, n - start)
+            assert w["mask"].sum() == length and not w["records"][length:].any()
+            expect = (s["records"][start : start + length] - mean) / std
+            np.testing.assert_allclose(w["records"][:length].numpy(), expect, atol=1e-5)
+            # the window anchor + raw records materialise to the stored joints (window origin)
+            m = materialize_motion(
+                torch.from_numpy(s["records"][start : start + length]).double(), w["anchor"].double(), sk
+            )
+            ref = w["joints"][: length + 1].double()
+            assert (m.joints() - ref).abs().max() < 2e-3
+    assert long_clip is not None  # the 199-record clip: 5 candidates, 4 chosen
+    # the choice of 4 of 5 changes with the epoch, and repeats within one
+    n = raw[long_clip]["records"].shape[0]
+    picks = {tuple(window_starts(n, seed=3407, epoch=e, key=long_clip)) for e in range(6)}
+    assert len(picks) > 1
+    assert window_starts(n, seed=3407, epoch=2, key=long_clip) == window_starts(
+        n, seed=3407, epoch=2, key=long_clip
+    )
+
+
+def test_reader_splits_shards_by_worker_and_rank(corpus):
+    shards = corpus_shards(corpus, "train")
+    assert len(shards) >= 4
+    ds = CorpusDataset(corpus, "train")
+    parts = [ds.reader_shards(epoch=1, worker=w, num_workers=2) for w in range(2)]
+    assert not set(parts[0]) & set(parts[1]) and sorted(parts[0] + parts[1]) == sorted(shards)
+    readers = [
+        CorpusDataset(corpus, "train", rank=r, world_size=2).reader_shards(epoch=3, worker=w, num_workers=2)
+        for r in range(2)
+        for w in range(2)
+    ]
+    flat = [s for p in readers for s in p]
+    assert len(flat) == len(set(flat)) == len(shards)
+    assert split_shards(list("abcdefg"), 1, 2, 0, 1) == ["b", "d", "f"]
+    # a real two-worker DataLoader sees every clip exactly once
+    keys = [s["key"] for s in iter_corpus_samples(corpus, "train") if s["records"].shape[0] >= 8]
+    loader = DataLoader(
+        CorpusDataset(corpus, "train", mode="clips"), batch_size=3, collate_fn=collate, num_workers=2
+    )
+    seen = [k for batch in loader for k in batch["key"]]
+    assert sorted(seen) == sorted(keys)
+
+
+def test_clip_batches_are_bucketed_and_padded_with_a_mask(corpus):
+    ds = CorpusDataset(corpus, "train", mode="clips", batch_size=4, pad_multiple=4, bucket_batches=8)
+    batches = list(ds)
+    total = sum(len(b["key"]) for b in batches)
+    assert total == sum(1 for s in iter_corpus_samples(corpus, "train") if s["records"].shape[0] >= 8)
+    for b in batches:
+        L = b["records"].shape[1]
+        assert L % 4 == 0 and L - 4 < int(b["lengths"].max()) <= L
+        assert (b["mask"].sum(1) == b["lengths"]).all()
+        assert not b["records"][~b["mask"]].any()
+        assert b["anchor"].shape == (len(b["key"]), 465)
+    # sorted into buckets: lengths inside a batch are neighbours in the sorted order
+    lengths = sorted(int(x) for b in batches for x in b["lengths"])
+    for b in batches:
+        ls = sorted(int(x) for x in b["lengths"])
+        i = lengths.index(ls[0])
+        assert lengths[i : i + len(ls)] == ls
+
+
+def test_interrupted_build_leaves_no_shard_and_no_manifest(tmp_path, monkeypatch):
+    real = ShardWriter.write
+    calls = {"n": 0}
+
+    def failing(self, key, members):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise RuntimeError("power cut")
+        return real(self, key, members)
+
+    monkeypatch.setattr(build_mod.ShardWriter, "write", failing)
+    out = tmp_path / "corpus"
+    with pytest.raises(RuntimeError, match="power cut"):
+        build_corpus([fake_source()], out, shard_mb=0.3, progress=False)
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []  # no staging folder, no temporary shard
+    # ShardWriter alone: the open shard's temporary file is removed, finished shards stay whole
+    monkeypatch.setattr(build_mod.ShardWriter, "write", real)
+    folder = tmp_path / "w"
+    with pytest.raises(ValueError), ShardWriter(folder, 2000) as w:
+        w.write("a", {"x": b"1" * 1500})
+        w.write("b", {"x": b"2" * 1500})
+        raise ValueError("stop")
+    assert sorted(p.name for p in folder.iterdir()) == ["shard-000000.tar"]
+    assert [k for k, _ in read_shard(folder / "shard-000000.tar")] == ["a"]
+
+
+def test_refuses_to_overwrite_unless_asked(tmp_path):
+    out = tmp_path / "c"
+    small = Source.from_loader("fake", LOADER, [(i, n, g, caps) for i, (n, g, caps) in enumerate(CLIPS[:3])])
+    build_corpus([small], out, progress=False)
+    before = (out / "manifest.json").read_bytes()
+    with pytest.raises(MotionInputError, match="--overwrite"):
+        build_corpus([small], out, progress=False)
+    assert (out / "manifest.json").read_bytes() == before
+    build_corpus([small], out, progress=False, overwrite=True, seed=1)
+    assert json.loads((out / "manifest.json").read_text())["seed"] == 1
+    stranger = tmp_path / "home"
+    stranger.mkdir()
+    (stranger / "notes.txt").write_text("keep me")
+    with pytest.raises(MotionInputError, match="not a corpus"):
+        build_corpus([small], stranger, progress=False, overwrite=True)
+    assert (stranger / "notes.txt").read_text() == "keep me"
+    assert corpus_main(["corpus", "build", "--source", "synthetic:0", "--out", str(out), "--quiet"]) == 2
+
+
+# --- real importers through the build ---------------------------------------------------------
+
+
+def _small_bvh(src: Path, dst: Path, frames: int) -> None:
+    text = src.read_text()
+    head, _, body = text.partition("MOTION")
+    lines = body.strip().splitlines()
+    dst.write_text(
+        head + "MOTION\n" + f"Frames: {frames}\n" + lines[1] + "\n" + "\n".join(lines[2 : 2 + frames]) + "\n"
+    )
+
+
+def _amass(path: Path, frames: int, seed: int, fps: float = 60.0, nan: bool = False) -> None:
+    rng = np.random.default_rng(seed)
+    t = np.arange(frames)[:, None] / fps
+    poses = 0.3 * np.sin(2 * np.pi * rng.uniform(0.3, 1.5, (1, 156)) * t + rng.uniform(0, 6, (1, 156)))
+    poses[:, :3] = [np.pi / 2, 0.0, 0.0]  # z-up world: SMPL's y-up body turned upright
+    trans = np.stack([0.3 * t[:, 0], 0.2 * t[:, 0] * seed, np.full(frames, 0.9)], axis=1)
+    if nan:
+        poses[frames // 2, 10] = np.nan
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, poses=poses, trans=trans, betas=np.zeros(16), mocap_framerate=np.array(fps))
+
+
+def test_corrupt_inputs_are_reported_in_skipped_json(tmp_path):
+    cmu = ASSIMP_BVH / "01_01.bvh"
+    if not cmu.exists():
+        pytest.skip("assimp-testmodels not installed")
+    bvh = tmp_path / "bvh"
+    bvh.mkdir()
+    _small_bvh(cmu, bvh / "good.bvh", 40)
+    (bvh / "truncated.bvh").write_text(cmu.read_text()[:1500])
+    amass = tmp_path / "amass"
+    _amass(amass / "S1" / "good.npz", 40, 1)
+    _amass(amass / "S1" / "nan.npz", 40, 2, nan=True)
+    _amass(amass / "S2" / "short.npz", 4, 3)
+    (amass / "S2" / "junk.npz").write_bytes(b"not a zip")
+    out = tmp_path / "c"
+    manifest = build_corpus([f"bvh:{bvh}:cmu", f"amass:{amass}"], out, progress=False)
+    skipped = json.loads((out / "skipped.json").read_text())
+    files = {s["file"].split("#")[0]: s["reason"] for s in skipped}
+    assert set(files) == {"truncated.bvh", "S1/nan.npz", "S2/short.npz", "S2/junk.npz"}
+    assert "NaN" in files["S1/nan.npz"] and "too short" in files["S2/short.npz"]
+    assert manifest["skipped"]["count"] == 4 and manifest["totals"]["motions"] == 2
+    metas = [json.loads(m["json"]) for items in all_samples(out).values() for _, m in items]
+    by_source = {m["source"]: m for m in metas}
+    assert set(by_source) == {"bvh:bvh", "amass:amass"}
+    bvh_meta = by_source["bvh:bvh"]["provenance"]
+    assert bvh_meta["importer"] == "bvh" and bvh_meta["source_fps"] == pytest.approx(120.0, rel=1e-3)
+    assert bvh_meta["retarget"]["joint_map"] == "cmu"
+    assert by_source["amass:amass"]["group"] == "amass:amass/S1/good"
+
+
+def test_amass_with_humanml3d_texts_and_official_split(tmp_path):
+    amass, texts = tmp_path / "amass", tmp_path / "hml" / "texts"
+    for i, name in enumerate(["S1/a", "S1/b", "S2/c", "S2/d"]):
+        _amass(amass / f"{name}.npz", 180, i + 1)  # 3 s at 60 fps
+    texts.mkdir(parents=True)
+    (texts / "S1").mkdir()
+    (texts / "S1" / "a.txt").write_text(
+        "a person walks.#a/DET person/NOUN walk/VERB#0.0#0.0\n"
+        "someone strolls forward.#someone/PRON#0.0#0.0\n"
+        "a person waves.#a/DET person/NOUN wave/VERB#1.0#2.5\n"
+        "a blink.#a/DET#0.0#0.05\n"
+    )
+    (texts / "S1" / "b.txt").write_text("b moves.#b/NOUN#nan#nan\nbroken#x#3.0#1.0\n")
+    (texts / "c.txt").write_text("c moves.#c/NOUN#0.0#0.0\n")
+    splits = tmp_path / "hml" / "splits"
+    splits.mkdir()
+    (splits / "train.txt").write_text("S1/a\n")
+    (splits / "test.txt").write_text("c\n")
+    out = tmp_path / "c"
+    manifest = build_corpus([f"amass:{amass}:name=HumanML3D"], out, texts=texts, progress=False)
+    metas = {
+        m["id"]: m for m in (json.loads(x["json"]) for items in all_samples(out).values() for _, x in items)
+    }
+    assert set(metas) == {
+        "HumanML3D/S1/a.npz#all",
+        "HumanML3D/S1/a.npz#1.00-2.50",
+        "HumanML3D/S1/b.npz#all",
+        "HumanML3D/S2/c.npz#all",
+    }
+    whole = metas["HumanML3D/S1/a.npz#all"]
+    assert whole["captions"] == ["a person walks.", "someone strolls forward."]
+    assert [a["line"] for a in whole["annotations"]] == [1, 2] and whole["annotations"][0][
+        "kind"
+    ] == "humanml3d"
+    part = metas["HumanML3D/S1/a.npz#1.00-2.50"]
+    assert part["captions"] == ["a person waves."] and part["frames"] == 76  # 1.0 .. 2.5 s at 50 fps
+    assert part["group"] == whole["group"] == "HumanML3D/S1/a"
+    assert whole["split"] == part["split"] == "train" and metas["HumanML3D/S2/c.npz#all"]["split"] == "test"
+    assert manifest["totals"]["pairs"] == 5 and manifest["totals"]["motions"] == 4
+    assert manifest["sources"][0]["official_split_groups"] == 2
+    skipped = json.loads((out / "skipped.json").read_text())
+    reasons = {s["file"]: s["reason"] for s in skipped}
+    assert reasons["S2/d.npz"].startswith("no caption file")
+    assert "texts/S1/b.txt:2" in reasons and any(k.startswith("S1/a.npz#0.00-0.05") for k in reasons)
+
+
+def test_cli_build_and_info(tmp_path, capsys):
+    amass = tmp_path / "amass"
+    for i in range(3):
+        _amass(amass / f"S{i}" / "take.npz", 100, i + 1)
+    out = tmp_path / "c"
+    assert (
+        corpus_main(
+            [
+                "corpus",
+                "build",
+                "--source",
+                f"amass:{amass}:window=1.0:overlap=0.5",
+                "--out",
+                str(out),
+                "--quiet",
+                "--seed",
+                "5",
+            ]
+        )
+        == 0
+    )
+    assert corpus_main(["corpus", "info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert (
+        "Composition" in text
+        and "Text-motion pairs per source and partition" in text
+        and "amass:amass" in text
+    )
+    assert corpus_main(["corpus", "info", str(out), "--json"]) == 0
+    manifest = json.loads(capsys.readouterr().out)
+    # 100 frames at 60 fps = 1.65 s: windows 0-1, 0.5-1.5, and 0.65-1.65 to reach the end
+    assert manifest["totals"]["motions"] == 9 and manifest["seed"] == 5
+    assert corpus_main(["corpus", "info", str(tmp_path)]) == 2
+
+
+def test_synthetic_source(tmp_path):
+    synth = pytest.importorskip("semoco_motion.synth")
+    if not hasattr(synth, "synthesize_clip"):
+        pytest.skip("semoco_motion.synth.synthesize_clip not written yet")
+    out = tmp_path / "c"
+    manifest = build_corpus(["synthetic:3"], out, progress=False)
+    metas = [json.loads(m["json"]) for items in all_samples(out).values() for _, m in items]
+    assert manifest["per_source"]["synthetic"]["motions"] + manifest["dedup"]["removed"] == 3
+    assert all(m["captions"] and m["provenance"]["importer"] == "synthetic" for m in metas)

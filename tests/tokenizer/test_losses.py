@@ -1,0 +1,161 @@
+"""Joint-space reconstruction loss, differentiable materialisation, semantic head and loss."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from semoco_motion.canonical import canonicalize
+from semoco_motion.stats import RunningStats
+from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion
+from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss, records_to_joints
+from semoco_tokenizer.models import CodecConfig, SemanticHead, SeMoCo, semantic_loss
+
+
+@pytest.fixture
+def clip(motion):
+    canon, _ = canonicalize(motion)
+    return canon, encode_umr(canon)
+
+
+def make_loss(records: torch.Tensor, skeleton) -> CodecLoss:
+    stats = RunningStats(499)
+    stats.update(records)
+    return CodecLoss(stats.finalize(binary_channels=SOMA77_LAYOUT.contacts), skeleton)
+
+
+# --- materialisation -----------------------------------------------------------------
+
+
+def test_records_to_joints_matches_materialize_motion(clip):
+    canon, umr = clip
+    ref = materialize_motion(umr.records, umr.anchor, canon.skeleton).joints()  # [N, J, 3]
+    ours = records_to_joints(umr.records[None], canon.skeleton, anchor=umr.anchor[None])[0]
+    assert ours.shape == ref.shape
+    assert (ours - ref).abs().max() < 1e-5
+    # without an anchor: frames 1..N-1 with the planar root integrated from the origin
+    start = torch.tensor([umr.anchor[0], 0.0, umr.anchor[2]])
+    free = records_to_joints(umr.records[None], canon.skeleton)[0]
+    assert (free - (ref[1:] - start)).abs().max() < 1e-5
+    # a window from mid-clip: the same joints, shifted by the window's start root position
+    window = records_to_joints(umr.records[None, 40:72], canon.skeleton)[0]
+    offset = ref[40, 0] * torch.tensor([1.0, 0.0, 1.0])
+    assert (window - (ref[41:73] - offset)).abs().max() < 1e-5
+
+
+def test_records_to_joints_is_differentiable(clip):
+    canon, umr = clip
+    records = umr.records[None, :16].clone().requires_grad_(True)
+    records_to_joints(records, canon.skeleton).sum().backward()
+    g = records.grad[0]
+    assert torch.isfinite(g).all()
+    L = SOMA77_LAYOUT
+    for sl in (L.root_delta_local, L.root_delta_world, L.root_height, L.root_rotation, L.joint_rotations):
+        assert g[:, sl].abs().sum() > 0
+    # supervision-only channels do not enter the materialisation
+    for sl in (L.root_velocity_short, L.root_velocity_long, L.key_displacements, L.contacts):
+        assert g[:, sl].abs().sum() == 0
+
+
+# --- loss terms ---------------------------------------------------------------------------
+
+
+def test_loss_of_the_target_itself(clip):
+    canon, umr = clip
+    loss_fn = make_loss(umr.records, canon.skeleton)
+    target = (umr.records[None, :64] - loss_fn.mean) / loss_fn.std
+    terms = loss_fn(target, target)
+    assert set(terms) == {*LOSS_TERMS[:4], "total"}
+    for name in ("joints_m", "velocity_m_per_frame", "acceleration_m_per_frame2"):
+        assert terms[name] < 1e-5
+    # feet in contact move < 0.15 m/s (the contact rule), i.e. < 3 mm per 50 Hz frame
+    assert 0 <= terms["foot_skate_m_per_frame"] < 0.15 / 50
+
+
+def test_foot_skate_only_counts_contact_frames(clip):
+    canon, umr = clip
+    loss_fn = make_loss(umr.records, canon.skeleton)
+    target = (umr.records[None, :32] - loss_fn.mean) / loss_fn.std
+    moved = target.clone()
+    moved[..., SOMA77_LAYOUT.root_delta_world] += 0.05 / loss_fn.std[SOMA77_LAYOUT.root_delta_world]
+    moved[..., SOMA77_LAYOUT.root_delta_local] += 0.05 / loss_fn.std[SOMA77_LAYOUT.root_delta_local]
+    with_contacts = target.clone()
+    with_contacts[..., SOMA77_LAYOUT.contacts] = 1.0
+    no_contacts = target.clone()
+    no_contacts[..., SOMA77_LAYOUT.contacts] = 0.0
+    assert loss_fn(moved, with_contacts)["foot_skate_m_per_frame"] > 0.02  # the whole body slides
+    assert loss_fn(moved, no_contacts)["foot_skate_m_per_frame"] == 0
+
+
+def test_weighted_total_and_mask(clip):
+    canon, umr = clip
+    loss_fn = make_loss(umr.records, canon.skeleton)
+    target = (umr.records[None, :32] - loss_fn.mean) / loss_fn.std
+    pred = target + 0.1 * torch.randn_like(target)
+    terms = loss_fn(pred, target, commitment=torch.tensor(2.0), semantic=torch.tensor(0.5))
+    w = CodecConfig().loss
+    expect = (w.joints * terms["joints_m"] + w.velocity * terms["velocity_m_per_frame"]
+              + w.acceleration * terms["acceleration_m_per_frame2"]
+              + w.foot_skate * terms["foot_skate_m_per_frame"] + w.commitment * 2.0 + w.semantic * 0.5)  # fmt: skip
+    assert torch.allclose(terms["total"], expect)
+    # masked frames do not count: garbage there leaves the loss unchanged
+    mask = torch.ones(1, 32, dtype=torch.bool)
+    mask[:, 24:] = False
+    spoiled = pred.clone()
+    spoiled[:, 24:] += 5.0
+    a, b = loss_fn(pred, target, mask), loss_fn(spoiled, target, mask)
+    for name in LOSS_TERMS[:4]:
+        assert torch.allclose(a[name], b[name]), name
+
+
+def test_codec_loss_falls_on_a_fixed_batch(clip):
+    canon, umr = clip
+    loss_fn = make_loss(umr.records, canon.skeleton)
+    target = torch.stack([umr.records[:32], umr.records[40:72]])
+    target = (target - loss_fn.mean) / loss_fn.std
+    torch.manual_seed(0)
+    model = SeMoCo(CodecConfig.tiny()).train()
+    teacher = torch.nn.functional.normalize(torch.randn(2, 32), dim=-1)
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=1e-4, betas=(0.9, 0.95))
+    history = []
+    for _ in range(30):
+        out = model(target)
+        terms = loss_fn(out.reconstruction, target, commitment=out.commitment,
+                        semantic=semantic_loss(out.semantic_descriptor, teacher))  # fmt: skip
+        assert all(torch.isfinite(v) for v in terms.values())
+        opt.zero_grad()
+        terms["total"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        history.append({k: float(v.detach()) for k, v in terms.items()})
+    first, last = history[0], history[-1]
+    assert last["total"] < 0.6 * first["total"]
+    assert last["joints_m"] < 0.6 * first["joints_m"]
+    assert last["semantic"] < first["semantic"]
+
+
+# --- semantic head -------------------------------------------------------------------------
+
+
+def test_semantic_head_is_unit_and_mask_aware():
+    torch.manual_seed(0)
+    head = SemanticHead(8, 8, 4)
+    z = torch.randn(2, 16, 8)
+    out = head(z)
+    assert out.shape == (2, 4) and torch.allclose(out.norm(dim=-1), torch.ones(2))
+    mask = torch.ones(2, 16, dtype=torch.bool)
+    mask[0, 10:] = False
+    spoiled = z.clone()
+    spoiled[0, 10:] = 100.0
+    assert torch.allclose(head(z, mask), head(spoiled, mask))
+    assert torch.allclose(head(z, mask)[0], head(z[:1, :10])[0], atol=1e-6)
+
+
+def test_semantic_loss_is_one_minus_cosine_with_a_frozen_teacher():
+    a = torch.tensor([[1.0, 0.0], [0.0, 1.0]], requires_grad=True)
+    teacher = torch.tensor([[1.0, 0.0], [1.0, 0.0]], requires_grad=True)
+    loss = semantic_loss(a, teacher)
+    assert torch.allclose(loss, torch.tensor(0.5))  # (0 + 1) / 2
+    loss.backward()
+    assert teacher.grad is None and a.grad is not None
+    assert torch.allclose(semantic_loss(a, teacher, weight=torch.tensor([1.0, 0.0])), torch.tensor(0.0))

@@ -1,0 +1,211 @@
+"""SeMoCo's training objective (paper eqs. reconstruction-objective and sup-semoco-weights).
+
+The reconstruction loss lives in joint space: both the decoded and the
+target records are de-normalised and materialised into joint positions
+(eq. umr-materialization: planar root integrated from the mean of the local
+and world displacements, absolute height and rotations, forward kinematics),
+then compared by
+
+    L1(P, P^) + 0.5 L1(dP, dP^) + 0.25 L1(d2P, d2P^) + 0.5 skate(P^) + 0.02 L_VQ (+ 0.15 L_sem)
+
+with d the first difference over frames (per frame, not per second, as the
+paper defines the terms as temporal differences) and skate the horizontal
+foot displacement per frame of the reconstruction at the target's contact
+frames. Positions are in metres.
+
+Anchor choice: a training window starts mid-clip, so its true anchor is not
+in the batch. It is not needed: frame 0 comes from the anchor alone (the
+same in P and P^, zero loss), and the anchor's root position shifts P and
+P^ by the same constant, which cancels in every term. The loss therefore
+materialises frames 1..T of a window with the planar root integrated from
+the origin. :func:`records_to_joints` takes an optional anchor to reproduce
+``semoco_motion.umr.materialize_motion`` exactly (frames 0..T).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from semoco_motion.kinematics import forward_kinematics
+from semoco_motion.rotations import rotation_6d_to_matrix
+from semoco_motion.skeleton import Skeleton, get_skeleton, joint_role
+from semoco_motion.stats import NormStats
+from semoco_motion.umr import UMRLayout
+from semoco_tokenizer.models.config import CodecConfig, LossWeights
+
+#: Keys of the loss dictionary, in the order of eq. reconstruction-objective.
+LOSS_TERMS: tuple[str, ...] = ("joints_m", "velocity_m_per_frame", "acceleration_m_per_frame2",
+                               "foot_skate_m_per_frame", "commitment", "semantic")  # fmt: skip
+
+
+def _from_yaw_frame(vec_xz: Tensor, forward: Tensor) -> Tensor:
+    """Rotate root-yaw-frame ``[..., 2]`` (x, z) vectors back to the world by the yaw of ``forward [..., 3]``.
+
+    The yaw's cosine and sine are read from the normalised horizontal part
+    of the root's forward axis (third column), which equals
+    ``atan2(fwd_x, fwd_z)`` of ``yaw_from_matrix`` without an atan2 whose
+    gradient is singular at a vertical forward axis.
+    """
+    fx, fz = forward[..., 0], forward[..., 2]
+    norm = torch.sqrt(fx * fx + fz * fz).clamp_min(1e-12)
+    c, s = fz / norm, fx / norm
+    x, z = vec_xz[..., 0], vec_xz[..., 1]
+    return torch.stack([c * x + s * z, -s * x + c * z], dim=-1)
+
+
+def records_to_joints(
+    records: Tensor,
+    skeleton: Skeleton,
+    layout: UMRLayout | None = None,
+    anchor: Tensor | None = None,
+) -> Tensor:
+    """Differentiable, batched UMR materialisation + FK (eq. umr-materialization).
+
+    Args:
+        records: ``[B, T, D]`` de-normalised records (record t = the
+            transition into frame t + 1).
+        skeleton: the skeleton the records were made on.
+        layout: the record layout (default: from the skeleton).
+        anchor: optional ``[B, 3 + 6J]`` clip anchors (frame 0).
+
+    Returns:
+        Joint positions in metres: ``[B, T, J, 3]`` for frames 1..T with the
+        planar root integrated from the origin, or, with an anchor,
+        ``[B, T + 1, J, 3]`` for frames 0..T exactly as
+        ``semoco_motion.umr.materialize_motion`` gives them.
+    """
+    layout = layout or UMRLayout.for_skeleton(skeleton)
+    if records.ndim != 3 or records.shape[-1] != layout.dim:
+        raise ValueError(f"records of shape {tuple(records.shape)}; expected [B, T, {layout.dim}]")
+    b, t, _ = records.shape
+    J = skeleton.num_joints
+    root_rot = rotation_6d_to_matrix(records[..., layout.root_rotation])  # [B, T, 3, 3]
+    joint_rot = rotation_6d_to_matrix(records[..., layout.joint_rotations].reshape(b, t, J - 1, 6))
+    local = torch.cat([root_rot[:, :, None], joint_rot], dim=2)
+    # the recovery of Sec. 3.1: average the two redundant displacements, then integrate
+    delta = 0.5 * _from_yaw_frame(records[..., layout.root_delta_local], root_rot[..., :, 2])
+    delta = delta + 0.5 * records[..., layout.root_delta_world]
+    root_xz = delta.cumsum(dim=1)
+    height = records[..., layout.root_height.start]
+    if anchor is not None:
+        if anchor.shape != (b, layout.anchor_dim):
+            raise ValueError(f"anchor of shape {tuple(anchor.shape)}; expected [{b}, {layout.anchor_dim}]")
+        anchor = anchor.to(records.dtype)
+        root_xz = torch.cat([torch.zeros_like(root_xz[:, :1]), root_xz], dim=1) + anchor[:, None, [0, 2]]
+        height = torch.cat([anchor[:, 1:2], height], dim=1)
+        local = torch.cat([rotation_6d_to_matrix(anchor[:, 3:].reshape(b, 1, J, 6)), local], dim=1)
+    root = torch.stack([root_xz[..., 0], height, root_xz[..., 1]], dim=-1)
+    return forward_kinematics(skeleton, root, local)[1]
+
+
+def _masked_l1(a: Tensor, b: Tensor, weight: Tensor) -> Tensor:
+    """Mean |a - b| over ``[B, F, J, 3]`` with frame weights ``[B, F]``."""
+    per_frame = (a - b).abs().mean(dim=(-2, -1))
+    return (per_frame * weight).sum() / weight.sum().clamp_min(1.0)
+
+
+class CodecLoss(nn.Module):
+    """The codec objective on normalised records; returns every term and the weighted total.
+
+    Holds the normalisation statistics as buffers (so it follows the model
+    to its device) and runs in float32 outside autocast: forward kinematics
+    over a 77-joint chain in bf16 would lose millimetres.
+    """
+
+    mean: Tensor
+    std: Tensor
+
+    def __init__(
+        self,
+        stats: NormStats,
+        skeleton: Skeleton,
+        weights: LossWeights | None = None,
+        layout: UMRLayout | None = None,
+        contact_joints: tuple[int, ...] | None = None,
+    ) -> None:
+        super().__init__()
+        self.skeleton = skeleton
+        self.layout = layout or UMRLayout.for_skeleton(skeleton)
+        self.weights = weights or LossWeights()
+        self.contact_joints = list(contact_joints or joint_role(skeleton, "contact"))
+        if len(self.contact_joints) != self.layout.num_contacts:
+            raise ValueError(
+                f"{len(self.contact_joints)} contact joints for {self.layout.num_contacts} contact channels"
+            )
+        if stats.mean.shape != (self.layout.dim,):
+            raise ValueError(f"statistics of dim {stats.mean.shape}; the layout has {self.layout.dim}")
+        self.register_buffer("mean", torch.as_tensor(stats.mean, dtype=torch.float32), persistent=False)
+        self.register_buffer("std", torch.as_tensor(stats.std, dtype=torch.float32), persistent=False)
+
+    @classmethod
+    def from_config(cls, config: CodecConfig, stats: NormStats) -> CodecLoss:
+        """The loss for ``config``'s skeleton and weights."""
+        return cls(stats, get_skeleton(config.skeleton), config.loss)
+
+    def denormalize(self, records: Tensor) -> Tensor:
+        """Normalised ``[B, T, D]`` -> physical units (float32)."""
+        return records.float() * self.std + self.mean
+
+    def joints(self, records: Tensor) -> Tensor:
+        """Normalised records ``[B, T, D]`` -> joints ``[B, T, J, 3]`` (frames 1..T, metres)."""
+        return records_to_joints(self.denormalize(records), self.skeleton, self.layout)
+
+    def forward(
+        self,
+        reconstruction: Tensor,
+        target: Tensor,
+        mask: Tensor | None = None,
+        commitment: Tensor | None = None,
+        semantic: Tensor | None = None,
+    ) -> dict[str, Tensor]:
+        """All loss terms.
+
+        Args:
+            reconstruction: ``[B, T, D]`` decoded normalised records.
+            target: ``[B, T, D]`` input normalised records.
+            mask: ``[B, T]`` bool, true at real frames.
+            commitment: scalar L_VQ from the codec (``CodecOutput.commitment``).
+            semantic: scalar L_sem (``semantic_loss``), when the caller has a teacher.
+
+        Returns:
+            ``{name: scalar}`` for the names in :data:`LOSS_TERMS` (commitment
+            and semantic only when given) and ``"total"``, the weighted sum.
+        """
+        if reconstruction.shape != target.shape:
+            raise ValueError(f"reconstruction {tuple(reconstruction.shape)} and target {tuple(target.shape)}")
+        b, t, _ = target.shape
+        w = self.weights
+        with torch.autocast(device_type=target.device.type, enabled=False):
+            frame = (
+                torch.ones(b, t, device=target.device) if mask is None else mask.to(target.device).float()
+            )
+            pred = self.joints(reconstruction)
+            with torch.no_grad():
+                tgt = self.joints(target)
+                contacts = self.denormalize(target)[..., self.layout.contacts] > 0.5  # [B, T, C]
+            terms: dict[str, Tensor] = {"joints_m": _masked_l1(pred, tgt, frame)}
+            v_pred, v_tgt = pred[:, 1:] - pred[:, :-1], tgt[:, 1:] - tgt[:, :-1]
+            v_frame = frame[:, 1:] * frame[:, :-1]
+            terms["velocity_m_per_frame"] = _masked_l1(v_pred, v_tgt, v_frame)
+            a_pred, a_tgt = v_pred[:, 1:] - v_pred[:, :-1], v_tgt[:, 1:] - v_tgt[:, :-1]
+            terms["acceleration_m_per_frame2"] = _masked_l1(a_pred, a_tgt, v_frame[:, 1:] * v_frame[:, :-1])
+            # record t's contact describes the transition into frame t + 1, i.e. v_pred[:, t - 1]
+            feet = v_pred[:, :, self.contact_joints][..., [0, 2]]  # [B, T-1, C, 2]
+            speed = torch.sqrt(feet.pow(2).sum(-1) + 1e-12)
+            on = contacts[:, 1:].float() * v_frame[..., None]
+            terms["foot_skate_m_per_frame"] = (speed * on).sum() / on.sum().clamp_min(1.0)
+            total = (
+                w.joints * terms["joints_m"]
+                + w.velocity * terms["velocity_m_per_frame"]
+                + w.acceleration * terms["acceleration_m_per_frame2"]
+                + w.foot_skate * terms["foot_skate_m_per_frame"]
+            )
+            if commitment is not None:
+                terms["commitment"] = commitment.float()
+                total = total + w.commitment * terms["commitment"]
+            if semantic is not None:
+                terms["semantic"] = semantic.float()
+                total = total + w.semantic * terms["semantic"]
+        terms["total"] = total
+        return terms
