@@ -13,6 +13,7 @@ Run: ``python -m benchmarks bench_reader`` or ``python -m benchmarks.bench_reade
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -75,7 +76,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--corpus", type=Path, default=None, help="an existing corpus (default: build one)")
     p.add_argument("--clips", type=int, default=48, help="clips of the temporary corpus")
     p.add_argument("--batches", type=int, default=60, help="batches of 32 windows timed per setting")
-    args = p.parse_args(argv)
+    # argv None = defaults: the `python -m benchmarks` runner calls main() with its own sys.argv
+    args = p.parse_args([] if argv is None else argv)
     with tempfile.TemporaryDirectory() as tmp:
         corpus = args.corpus
         if corpus is None:
@@ -91,4 +93,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

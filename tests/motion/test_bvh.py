@@ -76,6 +76,23 @@ def test_round_trip_near_gimbal_lock(tmp_path: Path) -> None:
     assert (back.local_rotations[:, keep].double() - motion.local_rotations[:, keep]).abs().max() < 1e-5
 
 
+def test_round_trip_skeleton_not_in_depth_first_order(tmp_path: Path) -> None:
+    # topological but not depth-first: the file lists root, arm, hand, leg
+    sk = Skeleton("toy", ("root", "arm", "leg", "hand"), (-1, 0, 0, 1),
+                  [[0, 1, 0], [0.3, 0.2, 0], [0.1, -0.5, 0], [0.25, 0, 0]])  # fmt: skip
+    g = torch.Generator().manual_seed(3)
+    motion = Motion(
+        sk, 24.0, torch.randn(5, 3, generator=g), quaternion_to_matrix(torch.randn(5, 4, 4, generator=g))
+    )
+    write_bvh(motion, tmp_path / "toy.bvh", order="YXZ")
+    plain = read_bvh(tmp_path / "toy.bvh")
+    assert plain.skeleton.joint_names == ("root", "arm", "hand", "leg")
+    back = read_bvh(tmp_path / "toy.bvh", skeleton=sk)
+    assert back.fps == 24.0
+    assert (back.local_rotations - motion.local_rotations).abs().max() < 1e-5
+    assert (back.joints() - motion.joints()).abs().max() < 1e-5
+
+
 def test_write_in_centimetres(tmp_path: Path) -> None:
     motion = random_soma77_motion(frames=4)
     path = tmp_path / "cm.bvh"

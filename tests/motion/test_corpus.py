@@ -112,9 +112,12 @@ def test_same_seed_gives_byte_identical_corpus_for_any_worker_count(corpus, tmp_
     # members carry fixed metadata
     with tarfile.open(corpus / next(k for k in a if k.endswith(".tar"))) as tar:
         assert {(m.mtime, m.uid, m.gid, m.uname, m.gname) for m in tar} == {(0, 0, 0, "", "")}
-    other = tmp_path / "other-seed"
-    build_corpus([fake_source([dup])], other, shard_mb=0.6, progress=False, seed=7)
-    assert file_bytes(other) != a
+    # the seed decides the split: another seed assigns the groups differently
+    groups = {"fake": [f"fake/g{i}" for i in range(40)]}
+    assert build_mod.assign_splits(groups, {}, 20260717) != build_mod.assign_splits(groups, {}, 7)
+    assert build_mod.assign_splits(groups, {}, 7) == build_mod.assign_splits(groups, {}, 7)
+    counts = list(build_mod.assign_splits(groups, {}, 7).values())
+    assert [counts.count(s) for s in ("train", "val", "test")] == [32, 2, 6]
 
 
 def test_groups_do_not_cross_splits_and_manifest_matches_shards(corpus):
@@ -281,7 +284,10 @@ def test_interrupted_build_leaves_no_shard_and_no_manifest(tmp_path, monkeypatch
     monkeypatch.setattr(build_mod.ShardWriter, "write", failing)
     out = tmp_path / "corpus"
     with pytest.raises(RuntimeError, match="power cut"):
-        build_corpus([fake_source()], out, shard_mb=0.3, progress=False)
+        small = Source.from_loader(
+            "fake", LOADER, [(i, n, g, caps) for i, (n, g, caps) in enumerate(CLIPS[4:9])]
+        )
+        build_corpus([small], out, shard_mb=0.3, progress=False)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []  # no staging folder, no temporary shard
     # ShardWriter alone: the open shard's temporary file is removed, finished shards stay whole
@@ -344,7 +350,8 @@ def test_corrupt_inputs_are_reported_in_skipped_json(tmp_path):
         pytest.skip("assimp-testmodels not installed")
     bvh = tmp_path / "bvh"
     bvh.mkdir()
-    _small_bvh(cmu, bvh / "good.bvh", 40)
+    _small_bvh(cmu, bvh / "good.bvh", 80)  # 0.66 s at 120 fps
+    (bvh / "good.csv").write_text("start,end,caption\n0.0,0.3,a person stands\n0.3,0.65,then shifts\n")
     (bvh / "truncated.bvh").write_text(cmu.read_text()[:1500])
     amass = tmp_path / "amass"
     _amass(amass / "S1" / "good.npz", 40, 1)
@@ -357,13 +364,23 @@ def test_corrupt_inputs_are_reported_in_skipped_json(tmp_path):
     files = {s["file"].split("#")[0]: s["reason"] for s in skipped}
     assert set(files) == {"truncated.bvh", "S1/nan.npz", "S2/short.npz", "S2/junk.npz"}
     assert "NaN" in files["S1/nan.npz"] and "too short" in files["S2/short.npz"]
-    assert manifest["skipped"]["count"] == 4 and manifest["totals"]["motions"] == 2
+    assert manifest["skipped"]["count"] == 4 and manifest["totals"]["motions"] == 3
     metas = [json.loads(m["json"]) for items in all_samples(out).values() for _, m in items]
     by_source = {m["source"]: m for m in metas}
     assert set(by_source) == {"bvh:bvh", "amass:amass"}
-    bvh_meta = by_source["bvh:bvh"]["provenance"]
-    assert bvh_meta["importer"] == "bvh" and bvh_meta["source_fps"] == pytest.approx(120.0, rel=1e-3)
-    assert bvh_meta["retarget"]["joint_map"] == "cmu"
+    cut = sorted(
+        (m["provenance"]["range_s"], m["captions"], m["frames"]) for m in metas if m["source"] == "bvh:bvh"
+    )
+    assert cut == [([0.0, 0.3], ["a person stands"], 16), ([0.3, 0.65], ["then shifts"], 18)]
+    lines = {m["captions"][0]: m["annotations"][0] for m in metas if m["source"] == "bvh:bvh"}
+    assert lines == {
+        "a person stands": {"kind": "timeline", "file": "bvh/good.csv", "line": 2},
+        "then shifts": {"kind": "timeline", "file": "bvh/good.csv", "line": 3},
+    }
+    bvh_meta = by_source["bvh:bvh"]
+    prov = bvh_meta["provenance"]
+    assert prov["importer"] == "bvh" and prov["source_fps"] == pytest.approx(120.0, rel=1e-3)
+    assert prov["retarget"]["joint_map"] == "cmu" and prov["cut"] == "timeline"
     assert by_source["amass:amass"]["group"] == "amass:amass/S1/good"
 
 

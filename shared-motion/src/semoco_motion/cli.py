@@ -30,7 +30,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
         motion, report = retarget_to_soma77(motion, get_joint_map(args.map))
         print(
             f"retargeted {path.name} to SOMA77 with map {args.map!r}: mean bone-direction error "
-            f"{report.mean_bone_direction_error_deg:.2f} deg over {len(report.mapped)} mapped joints"
+            f"{report.mean_bone_direction_error_deg:.2f} deg over {len(report.mapped_joints)} mapped joints"
         )
     if args.raw:
         motion = resample(motion, args.fps)

@@ -6,41 +6,50 @@ Built in: ``cmu`` (CMU BVH conversion, 31 joints), ``lafan1`` (Ubisoft LAFAN1,
 included) and ``boxing`` (assimp's ``Boxing_Toes.bvh``); any other map loads
 from a JSON file ``{"SOMA77 name": "source name", ...}``.
 
-The method is position based, so the source rest pose does not matter
-(LAFAN1's rest pose is not a T-pose at all):
+The method is position based: the bones of SOMA77 are laid along the
+source's posed bones, so the source rest pose matters only for calibrating
+twist (LAFAN1's rest pose is not a T-pose at all):
 
 1. Forward kinematics gives the source joint positions and global rotations.
 2. ``scale`` (metres per source unit) is the SOMA77 leg length (thigh plus
    shin) over the source's, from the rest offsets; without mapped legs, the
-   same ratio over every mapped bone. Leg length sets stride length, so this
-   keeps steps the size the SOMA77 legs can make; a vertical rest height
-   would need an upright rest pose.
-3. A *bone* is a mapped SOMA77 joint and its nearest mapped descendant. Its
-   SOMA77 rest vector must point along the source vector between the two
-   matched source joints; bones whose source joints coincide (CMU places
-   ``Neck`` and both ``Shoulder`` joints on ``Spine1``) have no direction and
-   are left out.
+   same ratio over every mapped bone. Leg length sets stride length, so the
+   SOMA77 feet keep the source's steps; a vertical rest height would need an
+   upright rest pose.
+3. A *bone* is a mapped SOMA77 joint and its nearest mapped descendant; the
+   unmapped joints between them stay at rest. Its SOMA77 rest vector must
+   point along the source vector between the two matched source joints.
+   Bones whose source joints coincide (CMU puts ``Neck`` and both
+   ``Shoulder`` joints on ``Spine1``) have no direction and are left out.
 4. SOMA77 joints are solved in topological order, as global rotations:
 
-   * two or more bones (the pelvis, a chest with neck and clavicles): the
-     least-squares rotation of Wahba's problem over the bone directions,
-     plus, on the pelvis and spine, the left-right hip / shoulder vector;
-   * one bone: the source joint's own global rotation, carried into the
-     SOMA77 frame by a per-joint calibration, then turned by the smallest
-     rotation that puts the bone exactly on the source bone. The twist about
-     the bone thus comes from the source (a head turn, a forearm roll),
-     which positions cannot give. Where the source rotation does not follow
-     the bone (more than 30 degrees off on average) the twist is that of the
-     parent, or of the hip / shoulder line on the spine and neck;
+   * one bone (limbs, spine segments): the source joint's global rotation,
+     carried into the SOMA77 frame by a constant per-joint calibration, then
+     turned by the smallest rotation that lays the bone exactly on the source
+     bone. The twist about the bone thus comes from the source (a head turn,
+     a forearm roll), which positions cannot give. Where the source rotation
+     does not follow the bone (more than 30 degrees off on average) the twist
+     is that of the parent, or of the hip / shoulder line on spine and neck;
+   * two or more bones (pelvis, chest, a hand with fingers): the
+     least-squares rotation of Wahba's problem over the bone directions, with
+     the hip / shoulder line added on the pelvis and spine when the source
+     bones are parallel (Boxing's neck and collars). If the rest poses agree
+     (below), pelvis, spine, neck and head take the source frame instead: the
+     torso frames of two upright rest poses agree, and their bones differ by
+     anatomy (CMU's hip joints sit 20 degrees forward of SOMA77's), not pose;
    * no bone (a LAFAN1 hand or head): the calibrated source rotation;
    * unmapped joints (fingers, face) keep the rest local rotation (identity).
 
-   The calibration maps the SOMA77 rest frame to the source rest frame. When
-   the two rest poses agree (both T-poses facing +Z, as in CMU, Mixamo and
-   ``Boxing_Toes``: mean angle between matched rest bones under 30 degrees) it
-   is the rotation that best aligns the rest bones; otherwise it is the mean
-   over the clip of the rotation between the source joint and the
-   position-based solution.
+   Calibration, per joint: for thighs, shins, upper arms and forearms, the
+   knee / elbow bend plane, whose normal is the hinge axis in SOMA77's rest
+   frame (+x for knees, -y / +y for the left / right elbow), weighted by how
+   far the limb bends; this makes SOMA77 knees and elbows flex about their own
+   axes whatever the source's convention (CMU's elbow axis is 30 degrees off).
+   Otherwise, when the rest poses agree (mean angle between matched rest
+   bones under 30 degrees: the T-poses of CMU, Mixamo, ``Boxing_Toes``), the
+   rotation between the rest bones; otherwise the mean over the clip of the
+   rotation from the source joint to the position-based solution. A joint
+   without bones takes its nearest mapped ancestor's calibration.
 5. The root translation is the matched source root position times ``scale``.
 
 The source world must be y-up like SOMA77 (BVH files usually are).
@@ -61,7 +70,7 @@ from semoco_motion.atomic import atomic_write_text
 from semoco_motion.errors import MotionInputError
 from semoco_motion.kinematics import forward_kinematics, global_to_local
 from semoco_motion.motion import Motion
-from semoco_motion.rotations import skew
+from semoco_motion.rotations import axis_angle_to_matrix, skew
 from semoco_motion.skeleton import Skeleton, soma77
 
 # --- joint maps -------------------------------------------------------------------------
@@ -270,6 +279,25 @@ def _align(rot: Tensor, v: Tensor, u: Tensor) -> Tensor:
     return _rotation_between(_unit((rot @ v[:, None])[..., 0]), u) @ rot
 
 
+def _twisted(rot: Tensor, v: Tensor, u: Tensor, s_rest: Tensor, s_posed: Tensor) -> Tensor:
+    """``rot`` aligned so that ``v -> u`` exactly and ``s_rest`` turns towards ``s_posed`` about ``u``.
+
+    The two-vector (TRIAD) frame: the bone fixes the direction, the side vector only
+    the twist about it. Where ``s_posed`` is parallel to ``u`` it says nothing, and
+    the twist of ``rot`` stays.
+    """
+    aligned = _align(rot, v, u)
+    s_from = (aligned @ s_rest[:, None])[..., 0]
+    # both side vectors projected onto the plane across the bone
+    a = s_from - (s_from * u).sum(-1, keepdim=True) * u
+    b = s_posed - (s_posed * u).sum(-1, keepdim=True) * u
+    usable = (a.norm(dim=-1) > 1e-6) & (b.norm(dim=-1) > 1e-6)
+    a, b = _unit(a), _unit(b)
+    twist = torch.atan2((torch.cross(a, b, dim=-1) * u).sum(-1), (a * b).sum(-1))
+    twist = torch.where(usable, twist, torch.zeros_like(twist))
+    return axis_angle_to_matrix(u * twist[..., None]) @ aligned
+
+
 def _project_so3(m: Tensor) -> Tensor:
     """The rotation nearest to ``m`` in the Frobenius norm, ``[..., 3, 3]``."""
     u, _, vh = torch.linalg.svd(m)
@@ -279,16 +307,25 @@ def _project_so3(m: Tensor) -> Tensor:
     return (u * fix[..., None, :]) @ vh
 
 
-def _wahba(pairs: list[tuple[Tensor, Tensor, float]], prior: Tensor, prior_weight: float = 0.01) -> Tensor:
+def _wahba(pairs: list[tuple[Tensor, Tensor, float]], prior: Tensor, prior_weight: float = 1e-6) -> Tensor:
     """Rotation ``R`` maximising ``sum w u.(R v)`` for ``(v [3], u [..., 3], w)`` pairs.
 
-    A small pull towards ``prior [..., 3, 3]`` decides the rotation when the pairs
-    leave it free (all directions parallel).
+    A faint pull towards ``prior [..., 3, 3]`` decides the rotation only where the
+    pairs leave it free (all directions parallel); elsewhere it moves the answer by
+    about ``prior_weight`` radians.
     """
     b = prior_weight * prior
     for v, u, w in pairs:
         b = b + w * u[..., :, None] * v[None, :]
     return _project_so3(b)
+
+
+def _parallel(directions: list[Tensor]) -> bool:
+    """Whether unit vectors ``[3]`` lie (nearly) along one line, which leaves a fit a free twist."""
+    if len(directions) < 2:
+        return True
+    spread = torch.linalg.svdvals(torch.stack(directions))
+    return bool(spread[1] < _PARALLEL_SIN * spread[0])
 
 
 def _angle_deg(a: Tensor, b: Tensor) -> Tensor:
@@ -337,6 +374,7 @@ _HEAD_CHAIN = ("Neck1", "Neck2", "Head")
 _TORSO_CHAIN = (*_TORSO_SHOULDER_SHARE, *_HEAD_CHAIN)
 _LEG_JOINTS = ("LeftLeg", "LeftShin", "RightLeg", "RightShin")
 _REST_AGREEMENT_DEG = 30.0
+_PARALLEL_SIN = 0.2  # bones within ~11 degrees of one line leave the twist about it to other cues
 _TWIST_FALLBACK_DEG = 30.0
 # Knees and elbows: the limb joint, the SOMA77 joint whose bone is the lower segment, and the
 # hinge axis in the SOMA77 rest frame (cross product of the upper and the flexed lower bone).
@@ -390,21 +428,7 @@ def retarget_to_soma77(
     extent = float((rest_s.max(0).values - rest_s.min(0).values).norm())
     children = [tgt.children(j) for j in range(J)]
 
-    # bones: each mapped joint and its nearest mapped descendants
-    bones: dict[int, list[_Bone]] = {j: [] for j in mapping}
-    for j, k in mapping.items():
-        stack = list(children[j])
-        while stack:
-            d = stack.pop()
-            if d not in mapping:
-                stack.extend(children[d])
-                continue
-            vt = rest_t[d] - rest_t[j]
-            vs = rest_s[mapping[d]] - rest_s[k]
-            if float(vs.norm()) <= 1e-4 * extent or float(vt.norm()) <= 1e-9:
-                continue  # the two source joints coincide: the bone has no direction
-            u = _unit(p_src[:, mapping[d]] - p_src[:, k])
-            bones[j].append(_Bone(j, d, _unit(vt), _unit(vs), u, float(vt.norm()), float(vs.norm())))
+    bones = _find_bones(tgt, mapping, rest_t, rest_s, p_src, extent)
     all_bones = [b for j in sorted(bones) for b in bones[j]]
     if not all_bones:
         raise MotionInputError(
@@ -450,9 +474,11 @@ def retarget_to_soma77(
         name = tgt.joint_names[j]
         jb = bones[j]
         side = side_reference(name)
-        # on the pelvis and spine the hip / shoulder line joins the bones in the fits
+        # On the pelvis and spine the hip / shoulder line joins the bone fit only where the source
+        # bones are parallel (Boxing's neck and collars leave the chest's twist free): the shoulder
+        # line moves with the clavicles, so it must not pull on a chest that the bones fix.
         torso_pairs, torso_rest_pairs = [], []
-        if side is not None and name in _TORSO_SHOULDER_SHARE:
+        if side is not None and name in _TORSO_SHOULDER_SHARE and _parallel([b.r for b in jb]):
             torso_pairs, torso_rest_pairs = [(side[0], side[2], 1.0)], [(side[0], side[1], 1.0)]
 
         # the position-based solution, and the rotation from the SOMA77 to the source rest frame
@@ -466,13 +492,12 @@ def retarget_to_soma77(
                 rest_rot = _wahba([(b.v, b.r, 1.0) for b in jb] + torso_rest_pairs, eye)
         elif jb:
             b = jb[0]
-            base, rest_base = parent_rot, eye
-            if side is not None:
+            if side is None:
+                position_rot, rest_rot = _align(parent_rot, b.v, b.u), _align(eye, b.v, b.r)
+            else:
                 # the bone decides; the hip / shoulder line only fixes the twist about it
-                base = _wahba([(b.v, b.u, 100.0), (side[0], side[2], 1.0)], parent_rot)
-                rest_base = _wahba([(b.v, b.r, 100.0), (side[0], side[1], 1.0)], eye)
-            position_rot = _align(base, b.v, b.u)
-            rest_rot = _align(rest_base, b.v, b.r)
+                position_rot = _twisted(parent_rot, b.v, b.u, side[0], side[2])
+                rest_rot = _twisted(eye, b.v, b.r, side[0], side[1])
         else:
             position_rot, rest_rot = parent_rot, None
 
@@ -501,8 +526,12 @@ def retarget_to_soma77(
             else:
                 glob.append(_wahba([(b.v, b.u, 1.0) for b in jb] + torso_pairs, source_rot))
         elif jb:
+            b = jb[0]
             follows = float(_angle_deg(_unit((source_rot @ b.v[:, None])[..., 0]), b.u).mean())
             glob.append(_align(source_rot if follows <= _TWIST_FALLBACK_DEG else position_rot, b.v, b.u))
+        elif not children[j] and name.endswith("End"):
+            # an end point (head top, finger tip) has no rotation of its own to carry
+            glob.append(parent_rot)
         else:
             glob.append(source_rot)
 
@@ -536,6 +565,28 @@ def retarget_to_soma77(
     return out, report
 
 
+def _find_bones(
+    tgt: Skeleton, mapping: dict[int, int], rest_t: Tensor, rest_s: Tensor, p_src: Tensor, extent: float
+) -> dict[int, list[_Bone]]:
+    """For each mapped SOMA77 joint, the bones to its nearest mapped descendants."""
+    children = [tgt.children(j) for j in range(tgt.num_joints)]
+    bones: dict[int, list[_Bone]] = {j: [] for j in mapping}
+    for j, k in mapping.items():
+        stack = list(children[j])
+        while stack:
+            d = stack.pop()
+            if d not in mapping:
+                stack.extend(children[d])
+                continue
+            vt = rest_t[d] - rest_t[j]
+            vs = rest_s[mapping[d]] - rest_s[k]
+            if float(vs.norm()) <= 1e-4 * extent or float(vt.norm()) <= 1e-9:
+                continue  # the two source joints coincide: the bone has no direction
+            u = _unit(p_src[:, mapping[d]] - p_src[:, k])
+            bones[j].append(_Bone(j, d, _unit(vt), _unit(vs), u, float(vt.norm()), float(vs.norm())))
+    return bones
+
+
 def _hinge_frame(
     tgt: Skeleton, name: str, bones: dict[int, list[_Bone]], parent_rot: Tensor
 ) -> tuple[Tensor, Tensor] | None:
@@ -560,7 +611,7 @@ def _hinge_frame(
         return None
     b = bones[tgt.index(name)][0]
     rest_axis = torch.tensor(axis, dtype=torch.float64)
-    frame = _align(_wahba([(b.v, b.u, 100.0), (rest_axis, _unit(normal), 1.0)], parent_rot), b.v, b.u)
+    frame = _twisted(parent_rot, b.v, b.u, rest_axis, normal)
     return frame, weight
 
 

@@ -23,6 +23,12 @@ Pipeline:
    compute normalisation statistics from the train records; write
    ``stats.json``, ``skipped.json`` and, last, ``manifest.json``.
 
+Determinism: the same inputs, seed and options give byte-identical shards
+for any ``workers`` (items are imported with one torch thread each and
+consumed in item order; tar members carry fixed metadata), on the same
+platform and library versions: floating-point results of the importers may
+differ across CPU instruction sets or torch builds.
+
 Everything is written into a hidden staging folder beside ``out`` that is
 renamed onto ``out`` only when complete, so an interrupted build leaves no
 partial shard and no manifest (and an ``--overwrite`` build that fails
@@ -192,7 +198,8 @@ def _process_packed(args: tuple[int, WorkItem, str]) -> ItemResult:
 
 
 def _init_worker() -> None:
-    # one thread per process: K workers x all cores each would oversubscribe the CPU
+    # one thread per process: K workers x all cores each would oversubscribe the CPU, and the
+    # in-process path uses one thread too, so that results do not depend on the worker count
     torch.set_num_threads(1)
 
 
@@ -368,9 +375,16 @@ def build_corpus(
         bar = _progress(len(items), "corpus import", "item", progress)
         jobs = [(i, it, str(stage)) for i, it in enumerate(items)]
         if workers == 1 or len(items) <= 1:
-            for job in jobs:
-                results.append(_process_packed(job))
-                bar.update(1)
+            # the same single torch thread as a pool worker: intra-op parallel reductions may
+            # round differently with another thread count (and on small clips threads only contend)
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                for job in jobs:
+                    results.append(_process_packed(job))
+                    bar.update(1)
+            finally:
+                torch.set_num_threads(threads)
         else:
             with mp.get_context("spawn").Pool(min(workers, len(items)), initializer=_init_worker) as pool:
                 # imap keeps item order, so the output is identical to workers=1

@@ -21,6 +21,10 @@ order, so the readers of one epoch see disjoint shards that together cover
 the split. A corpus with fewer shards than readers leaves some idle: build
 it with a smaller ``--shard-mb``.
 
+Under DDP, ranks may get different numbers of samples per epoch (shards
+differ in size); use ``repeat=True`` with a step budget (``max_steps``) so
+that no rank runs out first and leaves the others waiting in a collective.
+
 Every random choice is drawn from a hash of ``(seed, epoch, ...)``, so an
 epoch's windows and order repeat exactly for the same seed, shards, rank and
 worker count. Call :meth:`CorpusDataset.set_epoch` before each epoch (or use
@@ -45,7 +49,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 from semoco_motion.corpus.shards import iter_shard
 from semoco_motion.errors import MotionInputError
 from semoco_motion.stats import NormStats
-from semoco_motion.umr import SOMA77_LAYOUT
+from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout
 
 WINDOW = 64
 STRIDE = 32
@@ -207,7 +211,9 @@ def window_starts(
     return starts
 
 
-def window_anchor(records: np.ndarray, anchor: np.ndarray, start: int, layout=SOMA77_LAYOUT) -> np.ndarray:
+def window_anchor(
+    records: np.ndarray, anchor: np.ndarray, start: int, layout: UMRLayout = SOMA77_LAYOUT
+) -> np.ndarray:
     """The anchor ``[465]`` of a window starting at record ``start`` (unnormalised records).
 
     It is the state of frame ``start``: root height and all rotations from
@@ -366,17 +372,22 @@ class CorpusDataset(IterableDataset):
     def set_epoch(self, epoch: int) -> None:
         """Choose the epoch whose shard order, windows and shuffle the next iteration uses."""
         self.epoch = int(epoch)
-        self._node = node_rank_world() if node_rank_world() != (0, 1) else self._node
+        self._remember_node()
+
+    def _remember_node(self) -> None:
+        # DataLoader workers started with "spawn" do not inherit the process group, so the
+        # rank seen in the main process (at creation or set_epoch) is kept for them
+        live = node_rank_world()
+        if live != (0, 1):
+            self._node = live
 
     def rank_world(self) -> tuple[int, int]:
-        """``(rank, world size)``: explicit values, else torch.distributed's (when initialised here
-        or when this dataset was created or last given an epoch)."""
-        live = node_rank_world()
-        node = live if live != (0, 1) else self._node
-        return (
-            self._rank if self._rank is not None else node[0],
-            self._world if self._world is not None else node[1],
-        )
+        """``(rank, world size)``: the explicit values, else torch.distributed's (live, or as seen
+        in the main process when this dataset was created or last given an epoch), else ``(0, 1)``."""
+        self._remember_node()
+        rank = self._rank if self._rank is not None else self._node[0]
+        world = self._world if self._world is not None else self._node[1]
+        return rank, world
 
     def reader_shards(
         self, epoch: int | None = None, worker: int | None = None, num_workers: int | None = None

@@ -6,12 +6,15 @@ Spec grammar (``kind:ARG[:option...]``; options are ``key=value``):
 ``synthetic:N[:seed=S]``             N clips of :func:`semoco_motion.synth.synthesize_clip`
                                      (seed defaults to the corpus seed); group = ``clip.group``
 ``bvh:DIR[:MAP][:scale=F]``          every ``*.bvh`` under DIR, retargeted to SOMA77 with the
-                                     named or JSON joint map MAP (guessed from the joint names
-                                     when absent); ``scale`` converts file units to metres;
+                                     named or JSON joint map MAP (the first built-in map whose
+                                     joints the file has when absent); ``scale`` = metres per
+                                     file unit (informative: retargeting rescales to the SOMA77
+                                     template's leg length anyway);
                                      group = the file (one recording)
 ``amass:DIR[:texts=T]``              every AMASS ``*.npz`` under DIR (SMPL-H / SMPL-X) through
                                      SMPL-22 to SOMA77; captions from HumanML3D-style files in
-                                     T (or the build's ``--texts``); group = the file
+                                     T (or the build's ``--texts``); ``shape.npz`` files are
+                                     not motions and are passed over; group = the file
 ==================================== ==========================================================
 
 Options for file sources: ``name=LABEL`` (the source label in tables,
@@ -49,7 +52,14 @@ from semoco_motion.io.humanml3d import (
     read_caption_file,
     read_split_lists,
 )
-from semoco_motion.io.timeline import Segment, cut_motion, find_timeline, fixed_windows, read_timeline
+from semoco_motion.io.timeline import (
+    Segment,
+    cut_motion,
+    find_timeline,
+    fixed_windows,
+    read_timeline,
+    segment_frames,
+)
 from semoco_motion.motion import Motion
 
 SOURCE_KINDS = ("synthetic", "bvh", "amass")
@@ -360,7 +370,8 @@ def parse_source(
     texts_dir = Path(texts_opt) if texts_opt else (Path(texts) if texts is not None else None)
     if texts_dir is not None and not texts_dir.is_dir():
         raise MotionInputError(f"source {spec!r}: caption folder {texts_dir} not found")
-    files = _files(root, ".npz", spec)
+    # AMASS keeps each subject's body shape in a motion-less shape.npz: not an input
+    files = [f for f in _files(root, ".npz", spec) if f.name != "shape.npz"]
     assignment, split_inputs = _official_split(options, texts_dir, spec)
     inputs.update(split_inputs)
     work, overrides = [], {}
@@ -458,7 +469,7 @@ def _cut(
         except MotionInputError as e:
             result.skipped.append({"file": clip_id, "reason": str(e)})
             continue
-        start = round(seg.start_s * motion.fps)
+        start, _ = segment_frames(seg, motion.fps, motion.num_frames)
         annotations = [
             {"kind": annotation_kind, "file": annotation_file, "line": line} for line in seg.lines
         ] or [{"kind": annotation_kind, "file": annotation_file} for _ in seg.captions]

@@ -4,8 +4,9 @@ A config is a YAML file (or the name of a built-in one: ``paper``, ``tiny``)
 with the sections ``seed``, ``model`` (:class:`RetrievalConfig`), ``loss``
 (:class:`LossConfig`), ``optim`` (:class:`OptimConfig`), ``data``
 (:class:`DataConfig`), ``module`` (``init_from``, ``freeze_decoder``,
-``val_gallery``), ``checkpoint`` (``every_n_steps``) and ``trainer`` (keyword
-arguments of ``lightning.Trainer``, passed through). ``--set a.b=value``
+``val_gallery``), ``checkpoint`` (``every_n_steps``), ``threads`` (torch
+CPU threads; null keeps torch's default) and ``trainer`` (keyword arguments of
+``lightning.Trainer``, passed through). ``--set a.b=value``
 overrides any entry; the value is parsed as YAML.
 
 The text encoder is never run here: ``text_width`` and ``text_encoder_id``
@@ -21,6 +22,7 @@ from importlib import resources
 from pathlib import Path
 
 import lightning as L
+import torch
 import yaml
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger
@@ -32,7 +34,7 @@ from semoco_motion.retrieval.module import RetrievalModule
 from semoco_motion.text.store import TextFeatureStore
 
 BUILTIN_CONFIGS = ("paper", "tiny")
-_SECTIONS = {"seed", "model", "loss", "optim", "data", "module", "checkpoint", "trainer"}
+_SECTIONS = {"seed", "threads", "model", "loss", "optim", "data", "module", "checkpoint", "trainer"}
 
 
 def config_path(name_or_path: str | Path) -> Path:
@@ -81,6 +83,10 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
     out_dir = Path(out_dir)
     seed = int(config.get("seed", 3407))
     L.seed_everything(seed, workers=True, verbose=False)
+    if config.get("threads"):
+        # Small models on a shared CPU run many times faster on one thread than on
+        # several threads that wait for each other.
+        torch.set_num_threads(int(config["threads"]))
 
     store = TextFeatureStore(text_store)
     model_cfg = dict(config.get("model", {}))

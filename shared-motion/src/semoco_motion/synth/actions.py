@@ -157,6 +157,7 @@ def still(n: int, state: State, perf: Performer) -> Channels:
         foot_pitch=np.tile([state.feet[0].pitch, state.feet[1].pitch], (n, 1)),
         knee_out=np.zeros((n, 2)),
         knee_up=np.zeros((n, 2)),
+        reach=np.full(n, LEG_REACH),
         planted=np.ones((n, 2), dtype=bool),
     )
 
@@ -165,6 +166,40 @@ def _blend(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``a + (b - a) w`` with ``w`` ``[n]`` broadcast over trailing axes."""
     w = w.reshape(w.shape + (1,) * (np.ndim(a) - 1)) if np.ndim(a) > 1 else w
     return a + (b - a) * w
+
+
+def hand_blend(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Blend wrist targets ``[n, 3]`` (or ``[3]``) about the shoulder: direction by slerp, distance linearly.
+
+    A straight-line blend between, say, a hanging and a raised hand passes next
+    to the shoulder and folds the elbow shut; moving on the shoulder's sphere
+    keeps the arm's length and lets it swing like an arm.
+    """
+    n = w.shape[0]
+    ra = np.broadcast_to(a - SHOULDER_IN_CHEST, (n, 3))
+    rb = np.broadcast_to(b - SHOULDER_IN_CHEST, (n, 3))
+    la = np.linalg.norm(ra, axis=-1, keepdims=True)
+    lb = np.linalg.norm(rb, axis=-1, keepdims=True)
+    ua, ub = ra / la, rb / lb
+    cos = np.clip(np.sum(ua * ub, axis=-1, keepdims=True), -0.999, 1.0)
+    omega = np.arccos(cos)
+    sin = np.sin(omega)
+    ww = w[:, None]
+    near = sin < 1e-4
+    k0 = np.where(near, 1.0 - ww, np.sin((1.0 - ww) * omega) / np.maximum(sin, 1e-4))
+    k1 = np.where(near, ww, np.sin(ww * omega) / np.maximum(sin, 1e-4))
+    u = k0 * ua + k1 * ub
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    return SHOULDER_IN_CHEST + u * (la + (lb - la) * ww)
+
+
+def hand_keyframes(t: np.ndarray, times: list[float], keys: list[np.ndarray]) -> np.ndarray:
+    """Wrist targets ``[n, 3]`` through keys (minimum-jerk in time, :func:`hand_blend` in space)."""
+    times_a = np.asarray(times, dtype=np.float64)
+    keys_a = np.stack(keys)
+    k = np.clip(np.searchsorted(times_a, t, side="right") - 1, 0, len(times_a) - 2)
+    w = minjerk((t - times_a[k]) / np.maximum(times_a[k + 1] - times_a[k], 1e-9))
+    return hand_blend(keys_a[k], keys_a[k + 1], w)
 
 
 def _time(n: int) -> np.ndarray:
@@ -176,13 +211,13 @@ def _time(n: int) -> np.ndarray:
 
 def _walk_gait(speed: float, perf: Performer) -> Gait:
     # cadence rises with speed (about 1.65 Hz slow to 2.1 Hz fast), step length follows
-    freq = (1.45 + 0.42 * speed) * perf.cadence
+    freq = (1.55 + 0.38 * speed) * perf.cadence
     return Gait(
         step_freq=freq,
         stance=0.62,
         clearance=0.065,
         peak=0.45,
-        heel_off=0.6,
+        heel_off=0.9,
         heel_strike=0.14,
         bob=0.02,
         crouch=0.04,
@@ -199,9 +234,9 @@ def _jog_gait(speed: float, perf: Performer) -> Gait:
     return Gait(
         step_freq=(2.45 + 0.1 * speed) * perf.cadence,
         stance=0.42,
-        clearance=0.15,
-        peak=0.4,
-        heel_off=0.65,
+        clearance=0.2,
+        peak=0.38,
+        heel_off=0.85,
         heel_strike=0.1,
         bob=0.025,
         crouch=0.06,
@@ -216,11 +251,11 @@ def _jog_gait(speed: float, perf: Performer) -> Gait:
 
 def _run_gait(speed: float, perf: Performer) -> Gait:
     return Gait(
-        step_freq=(2.55 + 0.12 * speed) * perf.cadence,
+        step_freq=(2.45 + 0.13 * speed) * perf.cadence,
         stance=0.34,
-        clearance=0.24,
-        peak=0.38,
-        heel_off=0.7,
+        clearance=0.32,
+        peak=0.35,
+        heel_off=0.9,
         heel_strike=0.08,
         bob=0.03,
         crouch=0.07,
@@ -269,8 +304,8 @@ def _locomotion(
     else:
         heading = np.full(n, state.heading)
     xz = integrate_path(state.root_xz, heading, sp, direction)
-    swings = gait_swings(xz, heading, gait, perf.stance, first_side, steps=steps)
-    toe, yaw, pitch, planted = feet_from_swings(n, state.feet, swings)
+    swings = gait_swings(xz, heading, gait, perf.stance, first_side, lead=0.25, start_heel=0.2, steps=steps)
+    toe, yaw, pitch, planted = feet_from_swings(n, state.feet, swings, root_xz=xz)
     ch.root_xz, ch.heading = xz, heading
     ch.toe, ch.foot_yaw, ch.foot_pitch, ch.planted = toe, yaw, pitch, planted
     # gait intensity: the speed fraction for travel, a time envelope for turning on the spot
@@ -294,6 +329,7 @@ def _gait_body(ch: Channels, perf: Performer, gait: Gait, g: np.ndarray, heading
     """Pelvis bob, sway, roll and twist, trunk lean and arm swing that follow the planned feet."""
     n = ch.num_frames
     count = gaussian_smooth(ch.planted.sum(axis=1).astype(np.float64), 2.5)
+    ch.reach = ch.reach - gait.knee_margin * g
     # fewer feet on the ground -> higher pelvis (walking peaks in single support, running in flight)
     ch.height = ch.height - gait.crouch * g + gait.bob * (2.0 - count) * np.clip(g * 1.5, 0, 1)
     support = gaussian_smooth((ch.planted[:, 0].astype(float) - ch.planted[:, 1].astype(float)), 4.0)
@@ -308,7 +344,7 @@ def _gait_body(ch: Channels, perf: Performer, gait: Gait, g: np.ndarray, heading
     ch.spine[:, 0] += gait.spine_lean * g
     bent = SHOULDER_IN_CHEST + np.array([0.02, -0.33, 0.22])
     hang = neutral_hand(perf)
-    base = _blend(np.tile(hang, (n, 1)), np.tile(bent, (n, 1)), gait.arm_bend * g)
+    base = hand_blend(hang, bent, gait.arm_bend * g)
     for side, sgn in ((LEFT, 1.0), (RIGHT, -1.0)):
         # arms swing against the legs: the left hand leads when the right foot does
         z = sgn * gait.arm_swing * diff
@@ -326,7 +362,7 @@ def _draw_speed(rng: np.random.Generator, classes: dict[str, tuple[float, float]
     return name, float(rng.uniform(lo, hi))
 
 
-WALK_SPEEDS = {"slow": (0.65, 0.95), "normal": (1.05, 1.35), "fast": (1.5, 1.8)}
+WALK_SPEEDS = {"slow": (0.65, 0.95), "normal": (1.05, 1.35), "fast": (1.45, 1.7)}
 
 
 def draw_walk(rng: np.random.Generator, perf: Performer, position: str) -> dict:
@@ -361,7 +397,7 @@ def render_jog(state: State, perf: Performer, p: dict) -> tuple[Channels, State]
 
 def draw_run(rng: np.random.Generator, perf: Performer, position: str) -> dict:
     return {
-        "speed": float(rng.uniform(3.2, 4.2)) * perf.speed,
+        "speed": float(rng.uniform(3.0, 3.8)) * perf.speed,
         "duration": float(rng.uniform(2.6, 4.2)),
         "first_foot": SIDES[int(rng.integers(2))],
     }
@@ -521,7 +557,7 @@ def render_spin(state: State, perf: Performer, p: dict) -> tuple[Channels, State
     env = window(_time(ch.num_frames), 0.0, p["duration"], 0.45)
     out = SHOULDER_IN_CHEST + np.array([0.38, -0.32, 0.05])
     for side in (LEFT, RIGHT):
-        ch.hand[:, side] = _blend(ch.hand[:, side], np.tile(out, (ch.num_frames, 1)), env)
+        ch.hand[:, side] = hand_blend(ch.hand[:, side], out, env)
         ch.elbow[:, side] = _blend(ch.elbow[:, side], np.tile(ELBOW_DOWN, (ch.num_frames, 1)), env)
     ch.neck[:, 2] += 0.25 * sgn * env
     return ch, end
@@ -570,7 +606,7 @@ def _arm_pose(ch: Channels, side: int, hand: np.ndarray, elbow: np.ndarray, w: n
     n = ch.num_frames
     hand = np.broadcast_to(hand, (n, 3))
     elbow = np.broadcast_to(elbow, (n, 3))
-    ch.hand[:, side] = _blend(ch.hand[:, side], hand, w)
+    ch.hand[:, side] = hand_blend(ch.hand[:, side], hand, w)
     ch.elbow[:, side] = _blend(ch.elbow[:, side], elbow, w)
 
 
@@ -641,7 +677,7 @@ def render_punch(state: State, perf: Performer, p: dict) -> tuple[Channels, Stat
             side = SIDES.index(p["hand"])
         t0 = 0.65 + i * p["period"]
         ext = keyframes(t, [t0, t0 + 0.17, t0 + 0.24, t0 + 0.45], [0.0, 1.0, 1.0, 0.0])
-        ch.hand[:, side] = _blend(ch.hand[:, side], np.tile(reach, (n, 1)), ext)
+        ch.hand[:, side] = hand_blend(ch.hand[:, side], reach, ext)
         # the punching shoulder drives forward: the chest turns away from the punching side
         twist += (-0.32 if side == LEFT else 0.32) * ext
     ch.spine[:, 2] += twist * perf.energy
@@ -796,7 +832,9 @@ def render_squat(state: State, perf: Performer, p: dict) -> tuple[Channels, Stat
     ch.neck[:, 0] -= 0.5 * d * prof
     ch.knee_out[:] = 0.2 * prof[:, None]
     if p["arms_forward"]:
-        front = SHOULDER_IN_CHEST + np.array([-0.02, 0.0, 0.55])
+        # level in the world: raise the arms in the chest frame by as much as the trunk pitches
+        pitch = ch.pelvis[:, 0] + ch.spine[:, 0] - perf.posture
+        front = SHOULDER_IN_CHEST + 0.55 * np.stack([np.full(n, -0.04), np.sin(pitch), np.cos(pitch)], -1)
         for side in (LEFT, RIGHT):
             _arm_pose(ch, side, front, ELBOW_DOWN, arms)
     else:
@@ -862,7 +900,7 @@ def render_sit(state: State, perf: Performer, p: dict) -> tuple[Channels, State]
     ch.shift[:, 2] = keyframes(t, times, seq["shift"])
     ch.pelvis[:, 0] = keyframes(t, times, seq["pelvis"])
     ch.spine[:, 0] = keyframes(t, times, seq["spine"])
-    hand = keyframes(t, times, np.stack(seq["hand"]))
+    hand = hand_keyframes(t, times, seq["hand"])
     for side in (LEFT, RIGHT):
         ch.hand[:, side] = hand
     end = state.copy()
@@ -873,7 +911,7 @@ def render_sit(state: State, perf: Performer, p: dict) -> tuple[Channels, State]
 def draw_kneel(rng: np.random.Generator, perf: Performer, position: str) -> dict:
     variant = "down" if position in ("last", "only") and rng.random() < 0.4 else "down_up"
     hold = float(rng.uniform(0.8, 1.8))
-    dur = 0.15 + 0.6 + 0.9 + hold + (0.9 + 0.6 + 0.2 if variant == "down_up" else 0.0)
+    dur = 0.3 + 0.55 + 0.9 + hold + (0.9 + 0.6 + 0.25 if variant == "down_up" else 0.0)
     return {
         "knee": SIDES[int(rng.integers(2))],
         "variant": variant,
@@ -907,10 +945,10 @@ def render_kneel(state: State, perf: Performer, p: dict) -> tuple[Channels, Stat
     back_toe_xz = state.root_xz + sgn * (hw + 0.02) * left + toe_z * fwd
     yaw = state.heading + sgn * perf.toe_out * 0.5
     back = Plant(np.array([back_toe_xz[0], 0.0, back_toe_xz[1]]), float(yaw))
-    t_step0, t_step1 = 0.15, 0.75
+    t_step0, t_step1 = 0.3, 0.85
     t_down = t_step1 + 0.9
     t_rise = t_down + p["hold"]
-    swings = [Swing(side, t_step0, t_step1, back, clearance=0.06, heel_off=0.3, heel_time=0.12, heel_strike=0.0)]
+    swings = [Swing(side, t_step0, t_step1, back, clearance=0.06, heel_off=0.3, heel_time=0.2, heel_strike=0.0)]
     if p["variant"] == "down_up":
         t_up = t_rise + 0.9
         swings.append(
@@ -945,7 +983,7 @@ def render_kneel(state: State, perf: Performer, p: dict) -> tuple[Channels, Stat
     ch.spine[:, 0] += 0.08 * bump(np.clip((t - t_step1) / 1.0, 0, 1))
     # the front-side hand rests on the front knee
     front_knee = np.array([0.1, -0.32, 0.3])
-    ch.hand[:, other] = _blend(ch.hand[:, other], np.tile(front_knee, (n, 1)), env)
+    ch.hand[:, other] = hand_blend(ch.hand[:, other], front_knee, env)
     end = state.copy()
     if p["variant"] == "down":
         end.posture = "kneel"
@@ -1016,14 +1054,22 @@ def render_kick(state: State, perf: Performer, p: dict) -> tuple[Channels, State
     return ch, state.copy()
 
 
+JUMP_PHASES = (0.5, 0.24, 0.3, 0.55)  # crouch, push, absorb, recover (seconds)
+
+
+def _flight_time(rise: float) -> float:
+    return 2.0 * np.sqrt(2.0 * GRAVITY * rise) / GRAVITY
+
+
 def draw_jump(rng: np.random.Generator, perf: Performer, position: str, forward: bool) -> dict:
     reps = int(rng.integers(1, 3)) if forward else int(rng.integers(1, 4))
+    rise = float(rng.uniform(0.14, 0.3)) * perf.energy
     return {
         "reps": reps,
         "distance": float(rng.uniform(0.45, 1.0)) if forward else 0.0,
-        "rise": float(rng.uniform(0.14, 0.3)) * perf.energy,
+        "rise": rise,
         "crouch": float(rng.uniform(0.14, 0.22)),
-        "duration": 0.15 + reps * 1.75 + 0.3,
+        "duration": 0.15 + reps * (sum(JUMP_PHASES) + _flight_time(rise)) + 0.2,
     }
 
 
@@ -1043,8 +1089,8 @@ def render_jump(state: State, perf: Performer, p: dict) -> tuple[Channels, State
     fwd, left = heading_vectors(np.asarray(state.heading))
     h0 = neutral_height(perf)
     v_up = np.sqrt(2 * GRAVITY * p["rise"])
-    t_flight = 2 * v_up / GRAVITY
-    t_crouch, t_push, t_absorb, t_recover = 0.5, 0.24, 0.3, 0.55
+    t_flight = _flight_time(p["rise"])
+    t_crouch, t_push, t_absorb, t_recover = JUMP_PHASES
     push_pitch = 0.75
     root_xz = np.tile(state.root_xz, (n, 1))
     height = np.full(n, h0)
@@ -1126,8 +1172,9 @@ def render_jump(state: State, perf: Performer, p: dict) -> tuple[Channels, State
         root_xz[after] = end_root
         feet = land
         cur_root = end_root
-        hand_keys_t += [a0, a1, a2, a2 + 0.5 * t_flight, a3 + 0.5 * t_absorb, a5]
-        hand_keys += [neutral_hand(perf), back_hand, up_hand, up_hand, land_hand, neutral_hand(perf)]
+        # arms swing back while crouching and forward-up through the push into the flight
+        hand_keys_t += [a0, a1 - 0.08, a2 + 0.5 * t_flight, a3 + 0.5 * t_absorb, a5]
+        hand_keys += [neutral_hand(perf), back_hand, up_hand, land_hand, neutral_hand(perf)]
         lean_t += [a0, a1, a2, a3, a3 + t_absorb, a5]
         lean_v += [0.0, 0.45, 0.05, 0.1, 0.4, 0.0]
         t_cur = a5
@@ -1137,7 +1184,7 @@ def render_jump(state: State, perf: Performer, p: dict) -> tuple[Channels, State
     lean_v.append(0.0)
     ch.root_xz, ch.height = root_xz, height
     ch.toe, ch.foot_yaw, ch.foot_pitch, ch.planted = toe, yaw, pitch, planted
-    hands = keyframes(t, hand_keys_t, np.stack(hand_keys))
+    hands = hand_keyframes(t, hand_keys_t, hand_keys)
     for side in (LEFT, RIGHT):
         ch.hand[:, side] = hands
     lean = keyframes(t, lean_t, lean_v)

@@ -111,6 +111,8 @@ class Channels:
         foot_pitch: ``[N, 2]`` foot pitch (positive: heel up / toes down).
         knee_out: ``[N, 2]`` outward rotation of the knee pole, radians.
         knee_up: ``[N, 2]`` upward tilt of the knee pole (kicks), radians.
+        reach: ``[N]`` longest hip-to-ankle distance the pelvis height allows, metres (at most
+            :data:`LEG_REACH`; gaits keep a little more knee bend so that landings do not snap the knee).
         planted: ``[N, 2]`` planned foot contact (informative; the solver does not read it).
     """
 
@@ -130,6 +132,7 @@ class Channels:
     foot_pitch: np.ndarray
     knee_out: np.ndarray
     knee_up: np.ndarray
+    reach: np.ndarray
     planted: np.ndarray
 
     @property
@@ -273,17 +276,19 @@ def root_positions(ch: Channels, height: np.ndarray | None = None) -> np.ndarray
 
 
 def reach_limited_height(ch: Channels, ankles: np.ndarray, r_pelvis: np.ndarray) -> np.ndarray:
-    """The planned root height, lowered smoothly wherever a leg would exceed :data:`LEG_REACH`."""
+    """The planned root height, lowered smoothly wherever a leg would exceed ``ch.reach``."""
     root = root_positions(ch, np.zeros(ch.num_frames))
     limit = np.full(ch.num_frames, np.inf)
     for side in (0, 1):
         hip_rel = apply(r_pelvis, HIP_OFFSET[side])
         hip = root + hip_rel
         dxz = np.hypot(hip[:, 0] - ankles[:, side, 0], hip[:, 2] - ankles[:, side, 2])
-        # hips can only come down, so a foot further than the reach horizontally is a planning bug;
-        # clip to keep the numbers finite (the IK then misses that foot by the excess)
-        dy = np.sqrt(np.maximum(LEG_REACH**2 - dxz**2, 1e-6))
-        limit = np.minimum(limit, ankles[:, side, 1] + dy - hip_rel[:, 1])
+        # lowering the hips cannot help a foot that is out of reach horizontally (a planning slip,
+        # only ever a swinging foot); leave it to the IK, which then stops that foot short
+        reach = np.minimum(ch.reach, LEG_REACH)
+        dy = np.sqrt(np.maximum(reach**2 - dxz**2, 0.0))
+        foot_limit = np.where(dxz < reach, ankles[:, side, 1] + dy - hip_rel[:, 1], np.inf)
+        limit = np.minimum(limit, foot_limit)
     planned = ch.height + ch.shift[:, 1]
     excess = np.maximum(planned - limit, 0.0)
     lowered = upper_smooth(excess, radius=6)
@@ -386,7 +391,8 @@ def solve(ch: Channels) -> Pose:
         toe_y = ch.toe[:, side, 1]
         pitch = ch.foot_pitch[:, side]
         hang = np.arcsin(np.clip(toe_y / TOE_LENGTH, 0.0, 1.0))
-        toe_pitch = np.where(pitch > 0, np.minimum(pitch, hang), pitch)
+        # smooth minimum (never above either), so the toe does not flap when the foot lifts
+        toe_pitch = 0.5 * (pitch + hang - np.sqrt((pitch - hang) ** 2 + 0.04**2))
         G[:, to] = foot_rotation(ch.foot_yaw[:, side], toe_pitch)
         given[[th, sh, ft, to]] = True
 

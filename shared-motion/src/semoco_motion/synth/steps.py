@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from semoco_motion.synth.body import ankle_ground, flat_toe
-from semoco_motion.synth.curves import FPS, bump, heading_vectors, minjerk, smoothstep, wrap_angle
+from semoco_motion.synth.curves import FPS, bump, heading_vectors, hermite, minjerk, wrap_angle
 
 LEFT, RIGHT = 0, 1
 
@@ -58,6 +58,8 @@ class Swing:
     heel_off: float = 0.5
     heel_time: float = 0.15
     heel_strike: float = 0.12
+    #: how much of the root's motion the swinging foot carries mid-swing (0: straight world path)
+    follow: float = 0.0
 
 
 @dataclass
@@ -88,6 +90,12 @@ class Gait:
     twist: float = 0.18
     #: where in its stance a foot passes below the root (0.5 = mid-stance; less = shorter reach forward)
     plant_phase: float = 0.4
+    #: fraction of the stance (at its end) during which the heel rises
+    heel_phase: float = 0.5
+    #: swing feet move relative to the root and leave / land at rest in the world (see feet_from_swings)
+    follow: float = 1.0
+    #: extra knee bend kept while travelling: hip-to-ankle stays this much shorter than the reach (m)
+    knee_margin: float = 0.008
     extras: dict = field(default_factory=dict)
 
 
@@ -111,8 +119,14 @@ def plant_at(root_xz: np.ndarray, heading: float, side: int, stance: Stance, for
     return Plant(flat_toe(ground, yaw), float(yaw))
 
 
-def feet_from_swings(n: int, start: list[Plant], swings: list[Swing]):
+def feet_from_swings(n: int, start: list[Plant], swings: list[Swing], root_xz: np.ndarray | None = None):
     """Foot channels from start plants and a list of swings.
+
+    A swing with ``follow`` > 0 travels relative to the root path ``root_xz``
+    ``[n, 2]`` in its middle part: a fast gait's foot keeps up with the hips
+    instead of trailing behind them (and out of the leg's reach) early in the
+    swing, and its peak speed stays near twice the body's instead of the
+    1.9 x average of a plain minimum-jerk path.
 
     Returns:
         ``(toe [n, 2, 3], yaw [n, 2], pitch [n, 2], planted [n, 2] bool)``.
@@ -133,19 +147,32 @@ def feet_from_swings(n: int, start: list[Plant], swings: list[Swing]):
             pre = (t >= sw.t0 - sw.heel_time) & (t < sw.t0)
             if np.any(pre):
                 u = (t[pre] - (sw.t0 - sw.heel_time)) / max(sw.heel_time, 1e-6)
-                pitch[pre, side] = cur.pitch + (sw.heel_off - cur.pitch) * smoothstep(u)
+                pitch[pre, side] = cur.pitch + (sw.heel_off - cur.pitch) * minjerk(u)
             during = (t >= sw.t0) & (t < sw.t1)
             s = (t[during] - sw.t0) / (sw.t1 - sw.t0)
             travel = minjerk((s - 0.08) / 0.86)
             toe[during, side] = cur.toe + (tgt.toe - cur.toe) * travel[:, None]
+            if sw.follow > 0 and root_xz is not None:
+                xz = _follow_path(t, root_xz, sw, cur.toe[[0, 2]], tgt.toe[[0, 2]], s, during)
+                toe[np.nonzero(during)[0], side, 0] = xz[:, 0]
+                toe[np.nonzero(during)[0], side, 2] = xz[:, 1]
             d_yaw = float(wrap_angle(tgt.yaw - cur.yaw))
             yaw[during, side] = cur.yaw + d_yaw * minjerk((s - 0.05) / 0.9)
             p0 = sw.heel_off if sw.heel_time > 0 else cur.pitch
             pit = p0 + (tgt.pitch - p0) * minjerk(s / 0.55)
             pit = pit - sw.heel_strike * bump((s - 0.35) / 0.65, peak=0.7)
             pitch[during, side] = pit
+            # a short, slow step (turning on the spot) barely lifts the foot: a lifted foot that moves
+            # slowly would read as a foot on the ground (contact = slow and low)
+            travel_len = min(
+                float(np.linalg.norm((tgt.toe - cur.toe)[[0, 2]])),
+                float(np.linalg.norm(ankle_ground(tgt.toe, tgt.yaw) - ankle_ground(cur.toe, cur.yaw))),
+            )
+            peak_speed = 1.9 * travel_len / max(sw.t1 - sw.t0, 1e-6)
+            fast = float(np.clip((peak_speed - 0.2) / 0.3, 0.0, 1.0))
+            clearance = fast * sw.clearance + (1.0 - fast) * min(sw.clearance, 0.012)
             # lift, plus whatever keeps the heel above the floor while the toes point up
-            lift = sw.clearance * bump(s, peak=sw.peak) + np.maximum(0.0, -0.165 * np.sin(pit))
+            lift = clearance * bump(s, peak=sw.peak) + np.maximum(0.0, -0.165 * np.sin(pit))
             toe[during, side, 1] = cur.toe[1] + (tgt.toe[1] - cur.toe[1]) * travel + lift
             planted[during, side] = False
             after = t >= sw.t1
@@ -154,6 +181,31 @@ def feet_from_swings(n: int, start: list[Plant], swings: list[Swing]):
             pitch[after, side] = tgt.pitch
             cur = tgt
     return toe, yaw, pitch, planted
+
+
+def _follow_path(
+    t: np.ndarray, root_xz: np.ndarray, sw: Swing, a: np.ndarray, b: np.ndarray, s: np.ndarray, during
+) -> np.ndarray:
+    """Swing (x, z) ``[m, 2]`` planned relative to the moving root.
+
+    Relative to the root the foot moves on a cubic Hermite from its lift-off
+    offset to its landing offset, leaving and arriving with minus the root's
+    velocity (times ``follow``), so that in the world it is at rest at both
+    ends and in the middle keeps up with the hips.
+    """
+    span = sw.t1 - sw.t0
+
+    def at(time: float) -> np.ndarray:
+        return np.array([np.interp(time, t, root_xz[:, 0]), np.interp(time, t, root_xz[:, 1])])
+
+    h = 1.0 / FPS
+    r0, r1 = at(sw.t0), at(sw.t1)
+    v0 = (at(sw.t0 + h) - at(sw.t0 - h)) / (2 * h)
+    v1 = (at(sw.t1 + h) - at(sw.t1 - h)) / (2 * h)
+    rel0, rel1 = a - r0, b - r1
+    m0, m1 = -sw.follow * v0 * span, -sw.follow * v1 * span
+    rel = np.stack([hermite(s, rel0[c], rel1[c], m0[c], m1[c]) for c in (0, 1)], axis=-1)
+    return root_xz[during] + rel
 
 
 # --- paths ----------------------------------------------------------------------------
@@ -213,7 +265,9 @@ def gait_swings(
         tau = duration if i >= k - 2 else min(t1 + gait.plant_phase * t_stance, duration)
         r = np.array([np.interp(tau, t, root_xz[:, 0]), np.interp(tau, t, root_xz[:, 1])])
         h = float(np.interp(tau, t, heading))
-        heel_time = min(start_heel if i < 2 else 0.45 * t_stance, 0.45 * t_stance)
+        # the first step leaves from standing: a short, partial heel rise; the second foot has been
+        # standing since the start and rolls off fully like any later step
+        heel_time = min(start_heel if i == 0 else gait.heel_phase * t_stance, gait.heel_phase * t_stance)
         swings.append(
             Swing(
                 side=side,
@@ -222,9 +276,10 @@ def gait_swings(
                 target=plant_at(r, h, side, stance),
                 clearance=gait.clearance,
                 peak=gait.peak,
-                heel_off=gait.heel_off * (0.5 if i < 2 else 1.0),
+                heel_off=gait.heel_off * (0.5 if i == 0 else 1.0),
                 heel_time=heel_time,
                 heel_strike=gait.heel_strike,
+                follow=gait.follow,
             )
         )
     return swings

@@ -433,7 +433,13 @@ class SplitQuantizer(nn.Module):
             kin = self.kinematic(k, valid)
             z_q = self.sem_out(e_sem) + self.kin_out(kin.quantized)
             import os
-            quantized = h + (z_q - h).detach() if os.environ.get("ST_A") else _straight_through(h, z_q)
+            mode = os.environ.get("ST_MODE", "")
+            if mode == "A":
+                quantized = h + (z_q - h).detach()
+            elif mode == "B":
+                quantized = self.sem_out(s + (e_sem - s).detach()) + self.kin_out(k + (kin.quantized - k).detach())
+            else:
+                quantized = _straight_through(h, z_q)
             # the head's input: straight-through in semantic code space, so L_sem reaches P_sem_in
             semantic = self.sem_out(s + (e_sem - s).detach())
             commit_sem = _masked_mse(s, e_sem, valid)

@@ -1,6 +1,7 @@
 # A retrieval model that trains in about a minute on two CPU cores (demo corpus, tests).
 # Same objective and data pipeline as paper.yaml; smaller and shorter.
 seed: 3407
+threads: 1   # a tiny model gains nothing from intra-op threads; on a busy CPU they cost a lot
 
 model:
   latent_dim: 64
