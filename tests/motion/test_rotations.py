@@ -46,9 +46,10 @@ def test_6d_round_trip_and_layout(rotations):
 def test_euler_round_trip(order, rotations):
     angles = matrix_to_euler(rotations, order)
     assert torch.allclose(euler_to_matrix(angles, order), rotations, atol=1e-10)
-    locked = torch.tensor([[0.4, math.pi / 2, -0.3]], dtype=torch.float64)
-    m = euler_to_matrix(locked, order)
-    assert torch.allclose(euler_to_matrix(matrix_to_euler(m, order), order), m, atol=1e-7)
+    # exactly at and just inside gimbal lock
+    for b in (math.pi / 2, math.pi / 2 - 1e-4, -math.pi / 2 + 1e-6):
+        m = euler_to_matrix(torch.tensor([[0.4, b, -0.3]], dtype=torch.float64), order)
+        assert torch.allclose(euler_to_matrix(matrix_to_euler(m, order), order), m, atol=1e-9)
 
 
 def test_euler_is_intrinsic_in_listed_order():

@@ -211,13 +211,15 @@ def matrix_to_euler(m: Tensor, order: str) -> Tensor:
     i, j, k = (_AXIS[a] for a in order)
     # parity of the permutation (i, j, k): +1 for cyclic XYZ/YZX/ZXY
     sign = 1.0 if (j - i) % 3 == 1 else -1.0
-    # For R = R_i(a) R_j(b) R_k(c): R[i, k] = sign * sin(b)
-    sin_b = (sign * m[..., i, k]).clamp(-1.0, 1.0)
-    b = torch.asin(sin_b)
+    # For R = R_i(a) R_j(b) R_k(c): R[i, k] = sign * sin(b), and |cos b| is the norm of
+    # (R[i, i], R[i, j]); atan2 of the two stays accurate right up to b = +-90 deg.
+    sin_b = sign * m[..., i, k]
+    cos_b = torch.sqrt(m[..., i, i] ** 2 + m[..., i, j] ** 2)
+    b = torch.atan2(sin_b, cos_b)
     a = torch.atan2(-sign * m[..., j, k], m[..., k, k])
     c = torch.atan2(-sign * m[..., i, j], m[..., i, i])
-    # gimbal lock: cos(b) ~ 0, put everything into a
-    lock = sin_b.abs() > 1 - 1e-7
+    # gimbal lock: a and c rotate about the same axis; put everything into a
+    lock = cos_b < 1e-12
     a_lock = torch.atan2(sign * m[..., k, j], m[..., j, j])
     a = torch.where(lock, a_lock, a)
     c = torch.where(lock, torch.zeros_like(c), c)

@@ -518,25 +518,8 @@ def _fps_from_frame_time(frame_time: float) -> float:
 
 
 def _euler_degrees(m: Tensor, order: str) -> np.ndarray:
-    """Intrinsic Euler angles in degrees, ``[..., 3, 3] -> [..., 3]``, float64.
-
-    :func:`matrix_to_euler` treats ``|sin b| > 1 - 1e-7`` as gimbal lock and sets
-    the third angle to zero, which is exact only at ``b = +-90 deg`` and costs up to
-    ~3e-4 in the matrix just inside that band; the regular formulas are accurate
-    there in float64, so they are used unless the lock is really exact.
-    """
-    m = m.double()
-    angles = matrix_to_euler(m, order)
-    i, j, k = (_AXIS[a] for a in order)
-    sign = 1.0 if (j - i) % 3 == 1 else -1.0
-    cos_b = torch.sqrt(m[..., i, i] ** 2 + m[..., i, j] ** 2)
-    refine = (angles[..., 1].abs() > math.pi / 2 - 1e-3) & (cos_b > 1e-12)
-    if refine.any():
-        a = torch.atan2(-sign * m[..., j, k], m[..., k, k])
-        b = torch.atan2(sign * m[..., i, k], cos_b)
-        c = torch.atan2(-sign * m[..., i, j], m[..., i, i])
-        angles = torch.where(refine[..., None], torch.stack([a, b, c], dim=-1), angles)
-    return np.rad2deg(angles.numpy())
+    """Intrinsic Euler angles in degrees, ``[..., 3, 3] -> [..., 3]``, float64."""
+    return np.rad2deg(matrix_to_euler(m.double(), order).numpy())
 
 
 def write_bvh(

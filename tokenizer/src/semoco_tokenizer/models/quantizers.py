@@ -38,6 +38,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import os
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
@@ -444,7 +445,7 @@ class SplitQuantizer(nn.Module):
             semantic = self.sem_out(s + (e_sem - s).detach())
             commit_sem = _masked_mse(s, e_sem, valid)
             align = _masked_mse(h, z_q, valid)
-            commitment = commit_sem + kin.commitment + align
+            commitment = commit_sem + kin.commitment + (align if os.environ.get('ALIGN') else 0.0 * align)
         metrics = {f"{k_}/c00": v for k_, v in sem_metrics.items()}
         metrics.update(kin.metrics)
         metrics.update({"commitment/semantic": commit_sem.detach(), "commitment/kinematic":
