@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from semoco_motion.synth.body import ankle_ground, flat_toe
+from semoco_motion.synth.body import ANKLE_HEIGHT, ankle_from_toe, ankle_ground, flat_toe
 from semoco_motion.synth.curves import FPS, bump, heading_vectors, hermite, minjerk, wrap_angle
 
 LEFT, RIGHT = 0, 1
@@ -162,18 +162,14 @@ def feet_from_swings(n: int, start: list[Plant], swings: list[Swing], root_xz: n
             pit = p0 + (tgt.pitch - p0) * minjerk(s / 0.55)
             pit = pit - sw.heel_strike * bump((s - 0.35) / 0.65, peak=0.7)
             pitch[during, side] = pit
-            # a short, slow step (turning on the spot) barely lifts the foot: a lifted foot that moves
-            # slowly would read as a foot on the ground (contact = slow and low)
-            travel_len = min(
-                float(np.linalg.norm((tgt.toe - cur.toe)[[0, 2]])),
-                float(np.linalg.norm(ankle_ground(tgt.toe, tgt.yaw) - ankle_ground(cur.toe, cur.yaw))),
-            )
-            peak_speed = 1.9 * travel_len / max(sw.t1 - sw.t0, 1e-6)
-            fast = float(np.clip((peak_speed - 0.2) / 0.3, 0.0, 1.0))
-            clearance = fast * sw.clearance + (1.0 - fast) * min(sw.clearance, 0.012)
             # lift, plus whatever keeps the heel above the floor while the toes point up
-            lift = clearance * bump(s, peak=sw.peak) + np.maximum(0.0, -0.165 * np.sin(pit))
-            toe[during, side, 1] = cur.toe[1] + (tgt.toe[1] - cur.toe[1]) * travel + lift
+            base_y = cur.toe[1] + (tgt.toe[1] - cur.toe[1]) * travel + np.maximum(0.0, -0.165 * np.sin(pit))
+            idx = np.nonzero(during)[0]
+            clearance = sw.clearance
+            for clearance in (sw.clearance, min(sw.clearance, 0.012)):
+                toe[during, side, 1] = base_y + clearance * bump(s, peak=sw.peak)
+                if not _lifted_and_slow(toe[:, side], yaw[:, side], pitch[:, side], idx):
+                    break
             planted[during, side] = False
             after = t >= sw.t1
             toe[after, side] = tgt.toe
@@ -181,6 +177,24 @@ def feet_from_swings(n: int, start: list[Plant], swings: list[Swing], root_xz: n
             pitch[after, side] = tgt.pitch
             cur = tgt
     return toe, yaw, pitch, planted
+
+
+def _lifted_and_slow(toe: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, idx: np.ndarray) -> bool:
+    """Whether a swing has a frame where the foot is clearly off the floor yet slow and low.
+
+    Such a frame reads as a contact under the FootSkate rule (slow and below
+    12 cm) with the foot in the air; a short, slow step (turning on the spot)
+    then only shuffles, lifting the foot barely off the floor.
+    """
+    if len(idx) == 0:
+        return False
+    k = np.concatenate([[max(idx[0] - 1, 0)], idx])
+    ankle = ankle_from_toe(toe[k], yaw[k], pitch[k])
+    slow_ankle = np.linalg.norm(np.diff(ankle, axis=0), axis=-1) * FPS < 0.2
+    slow_toe = np.linalg.norm(np.diff(toe[k], axis=0), axis=-1) * FPS < 0.2
+    sole = np.minimum(toe[idx, 1], ankle[1:, 1] - ANKLE_HEIGHT)
+    low_ankle, low_toe = ankle[1:, 1] < 0.125, toe[idx, 1] < 0.125
+    return bool(np.any((sole > 0.015) & ((slow_ankle & low_ankle) | (slow_toe & low_toe))))
 
 
 def _follow_path(
