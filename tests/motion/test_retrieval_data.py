@@ -175,12 +175,18 @@ def write_fake_corpus(
         with tarfile.open(root / split / "shard-000000.tar", "w") as tar:
             for action in actions:
                 for i in range(count):
-                    n = int(FPS * (seconds[0] + (seconds[1] - seconds[0]) * float(torch.rand((), generator=g))))
+                    n = int(
+                        FPS * (seconds[0] + (seconds[1] - seconds[0]) * float(torch.rand((), generator=g)))
+                    )
                     joints = synth_joints(action, n, g)
                     picks = torch.randperm(3, generator=g)[:2].tolist()
                     key = f"{split}_{action}_{i:03d}"
-                    meta = {"key": key, "group": key, "source": f"synthetic/{action}",
-                            "captions": [ACTIONS[action][p] for p in picks]}  # fmt: skip
+                    meta = {
+                        "key": key,
+                        "group": key,
+                        "source": f"synthetic/{action}",
+                        "captions": [ACTIONS[action][p] for p in picks],
+                    }
                     _add(tar, f"{key}.records.npy", _npy(np.zeros((n - 1, 499), np.float32)))
                     _add(tar, f"{key}.anchor.npy", _npy(np.zeros(465, np.float32)))
                     _add(tar, f"{key}.joints.npy", _npy(joints))
@@ -244,7 +250,11 @@ def test_resampling_keeps_linear_motion() -> None:
 def test_fake_corpus_reads_back(tmp_path: Path) -> None:
     write_fake_corpus(tmp_path, {"train": 2}, actions=["walk_forward", "wave_left"])
     clips = list(iter_clips(tmp_path, "train"))
-    assert [c["key"] for c in clips] == ["train_walk_forward_000", "train_walk_forward_001",
-                                         "train_wave_left_000", "train_wave_left_001"]  # fmt: skip
+    assert [c["key"] for c in clips] == [
+        "train_walk_forward_000",
+        "train_walk_forward_001",
+        "train_wave_left_000",
+        "train_wave_left_001",
+    ]
     assert clips[0]["joints"].shape[1:] == (77, 3) and len(clips[0]["captions"]) == 2
     assert len(corpus_captions(tmp_path)) == 8

@@ -194,14 +194,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_optional_commands(sub: argparse._SubParsersAction) -> None:
     """Corpus, text and retrieval commands live with their modules."""
-    import importlib  # TEMPORARY while the modules are written
+    from semoco_motion.corpus.cli import add_corpus_commands
+    from semoco_motion.retrieval.cli import add_retrieval_commands
+    from semoco_motion.text.cli import add_text_commands
 
-    for mod, fn in (("semoco_motion.corpus.cli", "add_corpus_commands"), ("semoco_motion.text.cli", "add_text_commands"),
-                    ("semoco_motion.retrieval.cli", "add_retrieval_commands")):
-        try:
-            getattr(importlib.import_module(mod), fn)(sub)
-        except (ImportError, AttributeError):
-            pass
+    add_corpus_commands(sub)
+    add_text_commands(sub)
+    add_retrieval_commands(sub)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,8 +24,15 @@ def _export(args: argparse.Namespace) -> int:
     from semoco_motion.retrieval.export import export_checkpoint
 
     model = export_checkpoint(args.checkpoint, args.out)
-    print(json.dumps({"out": str(args.out), "model_id": model.model_id,
-                      "text_encoder_id": model.config.text_encoder_id}))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "out": str(args.out),
+                "model_id": model.model_id,
+                "text_encoder_id": model.config.text_encoder_id,
+            }
+        )
+    )
     return 0
 
 
@@ -34,22 +41,34 @@ def _evaluate(args: argparse.Namespace) -> int:
     from semoco_motion.retrieval.model import RetrievalModel
 
     model = RetrievalModel.from_pretrained(args.model, args.device)
-    report = evaluate_retrieval(model, args.corpus, args.split, args.text_store, args.gallery_size,
-                                args.repeats, args.seed)  # fmt: skip
+    report = evaluate_retrieval(
+        model, args.corpus, args.split, args.text_store, args.gallery_size, args.repeats, args.seed
+    )
     report["model_dir"] = str(args.model)
     write_report(report, args.out)
     g = report["gallery"]
-    summary = {"model_id": report["model_id"], "out": str(args.out), "full_t2m_R@1": report["full"]["t2m"]["R@1"]}
+    summary = {
+        "model_id": report["model_id"],
+        "out": str(args.out),
+        "full_t2m_R@1": report["full"]["t2m"]["R@1"],
+    }
     if g:
-        summary.update({"gallery_t2m_R@1": g["t2m"]["R@1"]["mean"], "gallery_m2t_R@1": g["m2t"]["R@1"]["mean"],
-                        "chance_R@1": g["chance"]["R@1"]})  # fmt: skip
+        summary.update(
+            {
+                "gallery_t2m_R@1": g["t2m"]["R@1"]["mean"],
+                "gallery_m2t_R@1": g["m2t"]["R@1"]["mean"],
+                "chance_R@1": g["chance"]["R@1"],
+            }
+        )
     print(json.dumps(summary))
     return 0
 
 
 def add_retrieval_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register ``retrieval fit | export | evaluate``; each sets ``func(args) -> int``."""
-    retrieval = subparsers.add_parser("retrieval", help="the TMR-style retrieval model (teacher and evaluator)")
+    retrieval = subparsers.add_parser(
+        "retrieval", help="the TMR-style retrieval model (teacher and evaluator)"
+    )
     sub = retrieval.add_subparsers(dest="retrieval_command", required=True)
 
     fit = sub.add_parser(
@@ -64,8 +83,12 @@ def add_retrieval_commands(subparsers: argparse._SubParsersAction) -> None:
     fit.add_argument("--out", required=True, help="run directory")
     fit.add_argument("--seed", type=int, help="override the config's seed (train the evaluator with another)")
     fit.add_argument("--max-steps", type=int, help="override trainer.max_steps")
-    fit.add_argument("--set", action="append", metavar="KEY=VALUE",
-                     help="override a config entry, e.g. --set data.batch_size=64 (repeatable)")  # fmt: skip
+    fit.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a config entry, e.g. --set data.batch_size=64 (repeatable)",
+    )
     fit.set_defaults(func=_fit)
 
     export = sub.add_parser(

@@ -60,7 +60,9 @@ class DataConfig:
     def from_dict(cls, data: dict) -> DataConfig:
         known = {f.name for f in fields(cls)}
         if set(data) - known:
-            raise MotionInputError(f"unknown data settings {sorted(set(data) - known)}; known: {sorted(known)}")
+            raise MotionInputError(
+                f"unknown data settings {sorted(set(data) - known)}; known: {sorted(known)}"
+            )
         return cls(**data)
 
     @property

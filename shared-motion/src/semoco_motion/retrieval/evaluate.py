@@ -1,11 +1,11 @@
 """Text-to-motion and motion-to-text retrieval of a corpus split with an exported model.
 
-Protocol (reference.md "Evaluation protocols"): every (clip, caption) pair
-stays a separate pair. Galleries of 32 distinct clips with one random caption
-each, 30 repeats, mean and std; and the full split (every caption against
-every clip). Captions equal after normalisation count as the same text, so a
-query is also right on a clip that has its exact caption. Chance levels are
-computed for the same galleries. Clips are embedded from their first
+Protocol (reference.md "Evaluation protocols"; ``metrics.retrieval``): every
+(clip, caption) pair is one row, several captions of one motion staying
+separate pairs. Galleries of 32 pairs (1 true + 31 others), 30 repeats, mean
+and std; the full split as one gallery; chance levels of both. A candidate
+outranks the true item only when it scores strictly higher, so two captions
+of one clip do not cost each other rank. Clips are embedded from their first
 ``max_frames`` (the model's training crop length).
 """
 
@@ -16,17 +16,60 @@ import json
 from pathlib import Path
 
 import torch
+from torch import Tensor
 
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.errors import MotionInputError
+from semoco_motion.metrics.retrieval import (
+    DEFAULT_KS,
+    chance_median_rank,
+    chance_recall_at_k,
+    gallery_retrieval,
+)
 from semoco_motion.retrieval.data import load_clips
 from semoco_motion.retrieval.features import motion_features
-from semoco_motion.retrieval.losses import normalize_caption
-from semoco_motion.retrieval.metrics import DEFAULT_KS, full_split_retrieval, gallery_retrieval, pair_positives
 from semoco_motion.retrieval.model import RetrievalModel
 from semoco_motion.text.store import TextFeatureStore
 
 REPORT_FORMAT = "semoco-retrieval-report/1"
+
+
+def _chance(gallery_size: int) -> dict[str, float]:
+    out = {f"R@{k}": chance_recall_at_k(k, gallery_size) for k in DEFAULT_KS}
+    out["MedR"] = chance_median_rank(gallery_size)
+    return out
+
+
+def pair_retrieval(
+    text_emb: Tensor,
+    motion_emb: Tensor,
+    text_clip: Tensor,
+    gallery_size: int = 32,
+    repeats: int = 30,
+    seed: int = 0,
+) -> dict:
+    """Retrieval metrics of captions ``text_emb [Nt, D]`` paired with clips ``motion_emb [Nc, D]``.
+
+    ``text_clip [Nt]`` is the clip index of each caption. Returns
+    ``{"gallery": {"t2m" | "m2t": {"R@k" | "MedR": {"mean", "std", "n"}}, "chance": ...} | None,
+    "full": {"t2m" | "m2t": {...: float}, "chance": ...}}``; the gallery part is
+    None when there are fewer pairs than ``gallery_size``.
+    """
+    motion_rows = motion_emb[text_clip]
+    n = len(text_emb)
+    size = gallery_size if n >= gallery_size else None
+    res = gallery_retrieval(
+        text_emb, motion_rows, gallery_size=size or n, repeats=repeats if size else 1, seed=seed, full=True
+    )
+    out: dict = {"num_pairs": n, "gallery": None, "full": {"size": n, "chance": _chance(n)}}
+    names = [f"R@{k}" for k in DEFAULT_KS] + ["MedR"]
+    for d in ("t2m", "m2t"):
+        out["full"][d] = {m: res[f"{d}_full_{m}"].mean for m in names}
+    if size:
+        out["gallery"] = {"size": size, "repeats": repeats, "seed": seed, "chance": _chance(size)}
+        for d in ("t2m", "m2t"):
+            out["gallery"][d] = {m: res[f"{d}_g{size}_{m}"]._asdict() for m in names}
+    return out
 
 
 def evaluate_retrieval(
@@ -47,17 +90,22 @@ def evaluate_retrieval(
     if not clips:
         raise MotionInputError(f"{corpus}: no captioned clips in split {split!r}")
     max_frames = model.config.max_frames
-    motion = torch.cat([
-        model.embed_features([motion_features(c.joints30[:max_frames]) for c in clips[i : i + batch_size]])
-        for i in range(0, len(clips), batch_size)
-    ]).cpu()  # fmt: skip
+    motion = torch.cat(
+        [
+            model.embed_features(
+                [motion_features(c.joints30[:max_frames]) for c in clips[i : i + batch_size]]
+            )
+            for i in range(0, len(clips), batch_size)
+        ]
+    ).cpu()
     captions = [c for clip in clips for c in clip.captions]
     text_clip = torch.tensor([i for i, clip in enumerate(clips) for _ in clip.captions])
-    text = torch.cat([model.embed_text(*store.batch(captions[i : i + batch_size]))
-                      for i in range(0, len(captions), batch_size)]).cpu()  # fmt: skip
-    groups: dict[str, int] = {}
-    text_group = torch.tensor([groups.setdefault(normalize_caption(c), len(groups)) for c in captions])
-    positives = pair_positives(text_clip, text_group, len(clips))
+    text = torch.cat(
+        [
+            model.embed_text(*store.batch(captions[i : i + batch_size]))
+            for i in range(0, len(captions), batch_size)
+        ]
+    ).cpu()
     report: dict = {
         "format": REPORT_FORMAT,
         "model_id": model.model_id,
@@ -67,17 +115,12 @@ def evaluate_retrieval(
         "text_store": str(text_store),
         "num_clips": len(clips),
         "num_captions": len(captions),
-        "num_unique_captions": len(groups),
+        "num_unique_captions": len(set(captions)),
         "max_frames_30fps": max_frames,
-        "ks": list(DEFAULT_KS),
+        "similarity": "cosine",
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     }
-    if len(clips) >= gallery_size:
-        report["gallery"] = gallery_retrieval(text, motion, text_clip, positives, gallery_size, repeats, seed)
-    else:
-        report["gallery"] = None
-        report["gallery_skipped"] = f"{len(clips)} clips < gallery size {gallery_size}"
-    report["full"] = full_split_retrieval(text, motion, positives)
+    report.update(pair_retrieval(text, motion, text_clip, gallery_size, repeats, seed))
     return report
 
 

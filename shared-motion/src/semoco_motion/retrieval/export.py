@@ -28,7 +28,9 @@ def export_checkpoint(checkpoint: str | Path, out_dir: str | Path) -> RetrievalM
         hparams = ckpt["hyper_parameters"]
         state = ckpt["state_dict"]
     except (KeyError, TypeError):
-        raise MotionInputError(f"{checkpoint}: no hyper_parameters / state_dict (not a Lightning checkpoint)") from None
+        raise MotionInputError(
+            f"{checkpoint}: no hyper_parameters / state_dict (not a Lightning checkpoint)"
+        ) from None
     model = RetrievalModel(RetrievalConfig.from_dict(hparams["model"]))
     weights = {k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")}
     missing, unexpected = model.load_state_dict(weights, strict=False)

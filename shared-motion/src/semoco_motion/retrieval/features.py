@@ -128,9 +128,7 @@ def motion_features(joints30: Tensor, fps: float = FEATURE_FPS) -> Tensor:
     vel = _rotate_xz(vel, yaw[..., None])
     contacts = detect_foot_contacts(pos[..., list(_CONTACTS30), :], fps).float()
     lead = pos.shape[:-2]
-    return torch.cat(
-        [root, heading, local.reshape(*lead, -1), vel.reshape(*lead, -1), contacts], dim=-1
-    )
+    return torch.cat([root, heading, local.reshape(*lead, -1), vel.reshape(*lead, -1), contacts], dim=-1)
 
 
 def joints_to_features(joints: Tensor, fps: float) -> Tensor:

@@ -68,7 +68,9 @@ def load_config(name_or_path: str | Path, overrides: list[str] | None = None) ->
         _set(config, key.strip(), yaml.safe_load(raw))
     unknown = set(config) - _SECTIONS
     if unknown:
-        raise MotionInputError(f"{path}: unknown config sections {sorted(unknown)}; known: {sorted(_SECTIONS)}")
+        raise MotionInputError(
+            f"{path}: unknown config sections {sorted(unknown)}; known: {sorted(_SECTIONS)}"
+        )
     return config
 
 
@@ -98,18 +100,32 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
     dm = RetrievalDataModule(corpus, text_store, data_cfg, store.encoder_id)
     dm.setup("fit")
     module_cfg = dict(config.get("module", {}))
-    module = RetrievalModule(model=model_cfg, loss=config.get("loss", {}), optim=config.get("optim", {}),
-                             seed=seed, **module_cfg)  # fmt: skip
+    module = RetrievalModule(
+        model=model_cfg, loss=config.get("loss", {}), optim=config.get("optim", {}), seed=seed, **module_cfg
+    )
 
     ckpt_dir = out_dir / "checkpoints"
     every = int(config.get("checkpoint", {}).get("every_n_steps", 5000))
-    periodic = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:07d}", auto_insert_metric_name=False,
-                               every_n_train_steps=every, save_top_k=-1, save_last=True)  # fmt: skip
+    periodic = ModelCheckpoint(
+        dirpath=ckpt_dir,
+        filename="step{step:07d}",
+        auto_insert_metric_name=False,
+        every_n_train_steps=every,
+        save_top_k=-1,
+        save_last=True,
+    )
     callbacks = [periodic]
     trainer_kwargs = dict(config.get("trainer", {}))
     if dm.has_val:
-        best = ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val/rsum", mode="max",
-                               save_top_k=1, save_on_train_epoch_end=False, enable_version_counter=False)  # fmt: skip
+        best = ModelCheckpoint(
+            dirpath=ckpt_dir,
+            filename="best",
+            monitor="val/rsum",
+            mode="max",
+            save_top_k=1,
+            save_on_train_epoch_end=False,
+            enable_version_counter=False,
+        )
         callbacks.append(best)
     else:
         best = None
@@ -124,7 +140,8 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
     trainer.fit(module, datamodule=dm)
     result = {
         "best": best.best_model_path if best is not None and best.best_model_path else None,
-        "best_score": float(best.best_model_score) if best is not None and best.best_model_score is not None
+        "best_score": float(best.best_model_score)
+        if best is not None and best.best_model_score is not None
         else None,
         "last": periodic.last_model_path or None,
         "steps": trainer.global_step,
@@ -134,7 +151,7 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
         "corpus": str(corpus),
         "text_store": str(text_store),
         "config": config,
-    }  # fmt: skip
+    }
     if trainer.is_global_zero:
         atomic_write_text(out_dir / "fit.json", json.dumps(result, indent=1))
     return result

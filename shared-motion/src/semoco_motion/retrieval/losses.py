@@ -42,7 +42,9 @@ class LossConfig:
     def from_dict(cls, data: dict) -> LossConfig:
         known = {f.name for f in fields(cls)}
         if set(data) - known:
-            raise MotionInputError(f"unknown loss settings {sorted(set(data) - known)}; known: {sorted(known)}")
+            raise MotionInputError(
+                f"unknown loss settings {sorted(set(data) - known)}; known: {sorted(known)}"
+            )
         return cls(**data)
 
 
@@ -58,9 +60,7 @@ def reparameterize(mu: Tensor, logvar: Tensor) -> Tensor:
 
 def gaussian_kl(mu_q: Tensor, logvar_q: Tensor, mu_p: Tensor, logvar_p: Tensor) -> Tensor:
     """Mean over batch and dimensions of KL(q || p) for diagonal Gaussians."""
-    return 0.5 * (
-        logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1.0
-    ).mean()
+    return 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1.0).mean()
 
 
 def masked_smooth_l1(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:
@@ -69,7 +69,9 @@ def masked_smooth_l1(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:
     return (err * mask).sum() / mask.sum().clamp_min(1)
 
 
-def info_nce(text_z: Tensor, motion_z: Tensor, logit_scale: Tensor, same_text: Tensor | None = None) -> Tensor:
+def info_nce(
+    text_z: Tensor, motion_z: Tensor, logit_scale: Tensor, same_text: Tensor | None = None
+) -> Tensor:
     """Symmetric InfoNCE of paired latents ``[B, D]`` (L2-normalised here).
 
     ``same_text [B, B]`` bool marks pairs whose captions count as the same

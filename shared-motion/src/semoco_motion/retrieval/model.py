@@ -301,7 +301,9 @@ class RetrievalModel(nn.Module):
         """
         joints = torch.as_tensor(joints)
         if joints.ndim != 4 or joints.shape[1] < 2:
-            raise MotionInputError(f"windows are [B, N >= 2, 77, 3] joint positions, got {tuple(joints.shape)}")
+            raise MotionInputError(
+                f"windows are [B, N >= 2, 77, 3] joint positions, got {tuple(joints.shape)}"
+            )
         with torch.no_grad():
             feats = joints_to_features(joints.to(self.device), fps)
             return self.embed_features(feats).detach()
@@ -321,10 +323,17 @@ class RetrievalModel(nn.Module):
             "model_id": self.model_id,
             "config": asdict(self.config),
             "text_encoder_id": self.config.text_encoder_id,
-            "features": {"fps": FEATURE_FPS, "dim": FEATURE_DIM, "joints_soma77": list(EVALUATOR30),
-                         "slices": {k: [s.start, s.stop] for k, s in FEATURE_SLICES.items()}},  # fmt: skip
-            "feature_stats": {"count": int(self.feature_count), "mean": self.feature_mean.tolist(),
-                              "std": self.feature_std.tolist()},  # fmt: skip
+            "features": {
+                "fps": FEATURE_FPS,
+                "dim": FEATURE_DIM,
+                "joints_soma77": list(EVALUATOR30),
+                "slices": {k: [s.start, s.stop] for k, s in FEATURE_SLICES.items()},
+            },
+            "feature_stats": {
+                "count": int(self.feature_count),
+                "mean": self.feature_mean.tolist(),
+                "std": self.feature_std.tolist(),
+            },
             **(extra or {}),
         }
         atomic_write_text(directory / CONFIG_NAME, json.dumps(config, indent=1))
@@ -337,9 +346,13 @@ class RetrievalModel(nn.Module):
         try:
             meta = json.loads((directory / CONFIG_NAME).read_text())
         except FileNotFoundError:
-            raise MotionInputError(f"{directory}: no {CONFIG_NAME}; not an exported retrieval model") from None
+            raise MotionInputError(
+                f"{directory}: no {CONFIG_NAME}; not an exported retrieval model"
+            ) from None
         if meta.get("format") != MODEL_FORMAT:
-            raise MotionInputError(f"{directory / CONFIG_NAME}: format {meta.get('format')!r}, expected {MODEL_FORMAT!r}")
+            raise MotionInputError(
+                f"{directory / CONFIG_NAME}: format {meta.get('format')!r}, expected {MODEL_FORMAT!r}"
+            )
         model = cls(RetrievalConfig.from_dict(meta["config"]))
         weights = directory / WEIGHTS_NAME
         if not weights.is_file():

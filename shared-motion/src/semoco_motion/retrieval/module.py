@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -13,8 +12,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from semoco_motion.errors import MotionInputError
+from semoco_motion.metrics.retrieval import DEFAULT_KS, gallery_retrieval
 from semoco_motion.retrieval.losses import LossConfig, near_duplicates, tmr_loss
-from semoco_motion.retrieval.metrics import DEFAULT_KS, gallery_retrieval, pair_positives
 from semoco_motion.retrieval.model import RetrievalConfig, RetrievalModel
 
 
@@ -36,7 +35,9 @@ class OptimConfig:
     def from_dict(cls, data: dict) -> OptimConfig:
         known = {f.name for f in fields(cls)}
         if set(data) - known:
-            raise MotionInputError(f"unknown optim settings {sorted(set(data) - known)}; known: {sorted(known)}")
+            raise MotionInputError(
+                f"unknown optim settings {sorted(set(data) - known)}; known: {sorted(known)}"
+            )
         data = dict(data)
         if "betas" in data:
             data["betas"] = tuple(float(b) for b in data["betas"])
@@ -49,12 +50,6 @@ def warmup_cosine(step: int, warmup: int, total: int, min_ratio: float) -> float
         return (step + 1) / warmup
     progress = min(1.0, (step - warmup) / max(1, total - warmup))
     return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
-
-
-def _text_codes(captions: list[str], device: torch.device) -> Tensor:
-    """63-bit ids of normalised captions, gatherable across processes."""
-    vals = [int.from_bytes(hashlib.sha256(c.encode()).digest()[:8], "little") >> 1 for c in captions]
-    return torch.tensor(vals, dtype=torch.int64, device=device)
 
 
 class RetrievalModule(L.LightningModule):
@@ -131,8 +126,16 @@ class RetrievalModule(L.LightningModule):
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
         motion, motion_dist, text_dist = self._encode(batch)
-        out = tmr_loss(self.loss_cfg, self.model.decode, motion, batch["motion_mask"], text_dist, motion_dist,
-                       self.model.logit_scale, self._same_text(batch))  # fmt: skip
+        out = tmr_loss(
+            self.loss_cfg,
+            self.model.decode,
+            motion,
+            batch["motion_mask"],
+            text_dist,
+            motion_dist,
+            self.model.logit_scale,
+            self._same_text(batch),
+        )
         bs = motion.shape[0]
         self.log("train/loss", out.total, prog_bar=True, batch_size=bs)
         for name, value in out.terms.items():
@@ -142,33 +145,36 @@ class RetrievalModule(L.LightningModule):
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         motion, motion_dist, text_dist = self._encode(batch)
-        out = tmr_loss(self.loss_cfg, self.model.decode, motion, batch["motion_mask"], text_dist, motion_dist,
-                       self.model.logit_scale, self._same_text(batch), sample=False)  # fmt: skip
+        out = tmr_loss(
+            self.loss_cfg,
+            self.model.decode,
+            motion,
+            batch["motion_mask"],
+            text_dist,
+            motion_dist,
+            self.model.logit_scale,
+            self._same_text(batch),
+            sample=False,
+        )
         bs = motion.shape[0]
         self.log("val/loss", out.total, prog_bar=True, batch_size=bs, sync_dist=True)
         self.log("val/recon", out.terms["recon"], batch_size=bs, sync_dist=True)
-        t = F.normalize(text_dist[0], dim=-1)
-        m = F.normalize(motion_dist[0], dim=-1)
-        self._val.append((t, m, _text_codes(batch["caption"], t.device)))
+        self._val.append((F.normalize(text_dist[0], dim=-1), F.normalize(motion_dist[0], dim=-1)))
 
     def on_validation_epoch_end(self) -> None:
         if not self._val:
             return
-        t, m, codes = (torch.cat(x) for x in zip(*self._val, strict=True))
+        t, m = (torch.cat(x) for x in zip(*self._val, strict=True))
         self._val.clear()
         if self.trainer.world_size > 1:
-            t, m, codes = (self.all_gather(x).flatten(0, 1) for x in (t, m, codes))
-        t, m, codes = t.float().cpu(), m.float().cpu(), codes.cpu()
-        _, group = torch.unique(codes, return_inverse=True)
-        text_clip = torch.arange(len(t))
-        pos = pair_positives(text_clip, group, len(m))
-        size = min(self.val_gallery, len(m))
-        res = gallery_retrieval(t, m, text_clip, pos, gallery_size=size, repeats=10, seed=0)
-        rsum = sum(res[d][f"R@{k}"]["mean"] for d in ("t2m", "m2t") for k in DEFAULT_KS)
+            t, m = (self.all_gather(x).flatten(0, 1) for x in (t, m))
+        size = min(self.val_gallery, len(t))
+        res = gallery_retrieval(t.float().cpu(), m.float().cpu(), gallery_size=size, repeats=10, full=False)
+        rsum = sum(res[f"{d}_g{size}_R@{k}"].mean for d in ("t2m", "m2t") for k in DEFAULT_KS)
         # Every rank computed the same numbers from the gathered embeddings: no further sync.
-        self.log("val/t2m_R@1", res["t2m"]["R@1"]["mean"])
-        self.log("val/m2t_R@1", res["m2t"]["R@1"]["mean"])
-        self.log("val/t2m_R@5", res["t2m"]["R@5"]["mean"])
+        self.log("val/t2m_R@1", res[f"t2m_g{size}_R@1"].mean)
+        self.log("val/m2t_R@1", res[f"m2t_g{size}_R@1"].mean)
+        self.log("val/t2m_R@5", res[f"t2m_g{size}_R@5"].mean)
         self.log("val/rsum", rsum, prog_bar=True)
 
     def configure_optimizers(self):

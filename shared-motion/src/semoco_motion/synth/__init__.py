@@ -138,7 +138,7 @@ def synthesize_corpus(n: int, seed: int, start: int = 0) -> Iterator[SynthClip]:
 
 def motion_from_pose(pose: Pose, captions: list[str], source: str) -> Motion:
     """A float32 :class:`Motion` from a solved pose (parent-local rotations, root translation)."""
-    local = torch.from_numpy(pose.local_rotations().astype(np.float32))
+    local = torch.from_numpy(pose.local.astype(np.float32))
     root = torch.from_numpy(pose.root.astype(np.float32))
     return Motion(SKELETON, FPS, root, local, list(captions), source)
 

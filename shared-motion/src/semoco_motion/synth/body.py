@@ -148,19 +148,12 @@ class Channels:
 
 @dataclass
 class Pose:
-    """Solved clip: ``root [N, 3]``, global rotations ``[N, J, 3, 3]``, positions ``[N, J, 3]``, metres."""
+    """Solved clip, metres: ``root [N, 3]``, parent-local rotations ``[N, J, 3, 3]`` (joint 0: world)
+    and the joint positions ``[N, J, 3]`` that forward kinematics of those gives."""
 
     root: np.ndarray
-    rotations: np.ndarray
+    local: np.ndarray
     positions: np.ndarray
-
-    def local_rotations(self) -> np.ndarray:
-        """Parent-local rotations ``[N, J, 3, 3]`` (joint 0 keeps its world rotation)."""
-        g = self.rotations
-        parent = g[:, np.maximum(PARENTS, 0)]
-        local = np.swapaxes(parent, -1, -2) @ g
-        local[:, 0] = g[:, 0]
-        return local
 
 
 # --- IK -------------------------------------------------------------------------------
@@ -305,6 +298,9 @@ def _clavicle(side: int, hand: np.ndarray) -> np.ndarray:
     return rot_z(sgn * lift) @ rot_y(-sgn * forward)
 
 
+_HAS_CHILDREN = np.isin(np.arange(NUM_JOINTS), PARENTS)
+
+
 def solve(ch: Channels) -> Pose:
     """Solve the channels into a SOMA77 pose sequence (see the module docstring)."""
     n = ch.num_frames
@@ -312,7 +308,8 @@ def solve(ch: Channels) -> Pose:
     G = np.zeros((n, J, 3, 3))
     P = np.zeros((n, J, 3))
     local = np.broadcast_to(np.eye(3), (n, J, 3, 3)).copy()
-    given = np.zeros(J, dtype=bool)
+    given = np.zeros(J, dtype=bool)  # G known
+    is_global = np.zeros(J, dtype=bool)  # G set by IK / plan; its local rotation is derived at the end
 
     r_pelvis = pelvis_rotation(ch)
     foot_r = foot_rotation(ch.foot_yaw, ch.foot_pitch)  # [n, 2, 3, 3]
@@ -331,17 +328,17 @@ def solve(ch: Channels) -> Pose:
         wr = ch.wrist[:, side] * np.array([1.0, sgn, sgn])
         local[:, HAND[side]] = euler_xzy(wr)
         curl = ch.curl[:, side]
+        # fingers flex towards the palm (-y in the rest pose): about -z on the left, +z on the right;
+        # knuckles and the thumb take half the bend of the finger joints
+        full, half = rot_z(-sgn * curl), rot_z(-sgn * 0.5 * curl)
         for j in FINGERS[side]:
             is_thumb = j < FINGER_BASES[side][1]
-            amount = curl * (0.5 if is_thumb else 1.0)
-            # fingers flex towards the palm (-y in the rest pose): about -z on the left, +z on the right
-            local[:, j] = rot_z(-sgn * amount)
-            if j in FINGER_BASES[side] and not is_thumb:
-                local[:, j] = rot_z(-sgn * 0.5 * amount)
+            local[:, j] = half if is_thumb or j in FINGER_BASES[side] else full
 
     G[:, HIPS] = r_pelvis
     P[:, HIPS] = root
     given[HIPS] = True
+    is_global[HIPS] = True
 
     def fk_until(last: int) -> None:
         for j in range(1, last + 1):
@@ -375,6 +372,7 @@ def solve(ch: Channels) -> Pose:
         G[:, FOREARM[side]] = fore
         P[:, FOREARM[side]] = elbow
         given[[ua, FOREARM[side]]] = True
+        is_global[[ua, FOREARM[side]]] = True
 
     for side in (0, 1):
         hip = root + apply(r_pelvis, HIP_OFFSET[side])
@@ -395,11 +393,15 @@ def solve(ch: Channels) -> Pose:
         toe_pitch = 0.5 * (pitch + hang - np.sqrt((pitch - hang) ** 2 + 0.04**2))
         G[:, to] = foot_rotation(ch.foot_yaw[:, side], toe_pitch)
         given[[th, sh, ft, to]] = True
+        is_global[[th, sh, ft, to]] = True
 
-    # remaining joints (hands, fingers, toe ends) and all positions in one topological pass
+    # remaining rotations (hands, fingers), every position, and the local rotations of the IK joints
+    local[:, HIPS] = r_pelvis
     for j in range(1, J):
         p = PARENTS[j]
-        if not given[j]:
+        if is_global[j]:
+            local[:, j] = np.swapaxes(G[:, p], -1, -2) @ G[:, j]
+        elif not given[j] and _HAS_CHILDREN[j]:
             G[:, j] = G[:, p] @ local[:, j]
-        P[:, j] = P[:, p] + apply(G[:, p], OFFSETS[j])
-    return Pose(root=root, rotations=G, positions=P)
+        P[:, j] = P[:, p] + G[:, p] @ OFFSETS[j]
+    return Pose(root=root, local=local, positions=P)

@@ -44,7 +44,7 @@ def _pick(rng: np.random.Generator, options) -> str:
 
 
 def _direction(side: str, rng: np.random.Generator) -> str:
-    return _pick(rng, (f"to the {side}", f"to the {side}", f"to {'their' if rng.random() < 0.3 else 'the'} {side}"))
+    return _pick(rng, (f"to the {side}", f"to the {side}", f"to {{pos}} {side}"))
 
 
 # each phrase function returns the list of templates; {pos} is the possessive of the subject
@@ -243,13 +243,13 @@ def _jump_forward(p: dict, rng: np.random.Generator) -> list[str]:
 
 def _jump_in_place(p: dict, rng: np.random.Generator) -> list[str]:
     r = p["reps"]
-    where = _pick(rng, ("in place", "on the spot", "straight up"))
+    where = _pick(rng, ("in place", "on the spot"))
     if r == 1:
         return [
             f"jumps {where}",
             f"jumps up {where}",
             "does a vertical jump",
-            f"jumps up and down once {where}",
+            "jumps straight up once",
             f"leaps up {where}",
         ]
     c = _count(r, rng)

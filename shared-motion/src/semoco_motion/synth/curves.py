@@ -125,24 +125,39 @@ def rot_x(a: np.ndarray | float) -> np.ndarray:
     """``[...] -> [..., 3, 3]``; positive angles pitch +z towards -y (a forward bend)."""
     a = np.asarray(a, dtype=np.float64)
     c, s = np.cos(a), np.sin(a)
-    o, i = np.zeros_like(a), np.ones_like(a)
-    return np.stack([i, o, o, o, c, -s, o, s, c], axis=-1).reshape(*a.shape, 3, 3)
+    m = np.zeros((*a.shape, 3, 3))
+    m[..., 0, 0] = 1.0
+    m[..., 1, 1] = c
+    m[..., 1, 2] = -s
+    m[..., 2, 1] = s
+    m[..., 2, 2] = c
+    return m
 
 
 def rot_y(a: np.ndarray | float) -> np.ndarray:
     """``[...] -> [..., 3, 3]``; positive angles turn +z towards +x (the character's left)."""
     a = np.asarray(a, dtype=np.float64)
     c, s = np.cos(a), np.sin(a)
-    o, i = np.zeros_like(a), np.ones_like(a)
-    return np.stack([c, o, s, o, i, o, -s, o, c], axis=-1).reshape(*a.shape, 3, 3)
+    m = np.zeros((*a.shape, 3, 3))
+    m[..., 0, 0] = c
+    m[..., 0, 2] = s
+    m[..., 1, 1] = 1.0
+    m[..., 2, 0] = -s
+    m[..., 2, 2] = c
+    return m
 
 
 def rot_z(a: np.ndarray | float) -> np.ndarray:
     """``[...] -> [..., 3, 3]``; positive angles turn +x towards +y."""
     a = np.asarray(a, dtype=np.float64)
     c, s = np.cos(a), np.sin(a)
-    o, i = np.zeros_like(a), np.ones_like(a)
-    return np.stack([c, -s, o, s, c, o, o, o, i], axis=-1).reshape(*a.shape, 3, 3)
+    m = np.zeros((*a.shape, 3, 3))
+    m[..., 0, 0] = c
+    m[..., 0, 1] = -s
+    m[..., 1, 0] = s
+    m[..., 1, 1] = c
+    m[..., 2, 2] = 1.0
+    return m
 
 
 def euler_xzy(angles: np.ndarray) -> np.ndarray:

@@ -20,8 +20,16 @@ def _cache(args: argparse.Namespace) -> int:
     store = build_text_store(
         captions, encoder, args.out, batch_size=args.batch_size, chunk_size=args.chunk_size, log=print
     )
-    print(json.dumps({"store": str(args.out), "encoder_id": store.encoder_id, "width": store.width,
-                      "captions": len(store)}))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "store": str(args.out),
+                "encoder_id": store.encoder_id,
+                "width": store.width,
+                "captions": len(store),
+            }
+        )
+    )
     return 0
 
 
@@ -29,8 +37,17 @@ def _info(args: argparse.Namespace) -> int:
     from semoco_motion.text.store import TextFeatureStore
 
     store = TextFeatureStore(args.store)
-    print(json.dumps({"store": str(args.store), "encoder_id": store.encoder_id, "width": store.width,
-                      "max_tokens": store.max_tokens, "captions": len(store)}))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "store": str(args.store),
+                "encoder_id": store.encoder_id,
+                "width": store.width,
+                "max_tokens": store.max_tokens,
+                "captions": len(store),
+            }
+        )
+    )
     return 0
 
 
@@ -48,9 +65,10 @@ def add_text_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     cache.add_argument("--corpus", required=True, help="corpus directory (with train/ val/ test/ shards)")
     cache.add_argument(
-        "--encoder", default="minilm", help="encoder spec: minilm (default), t5:/dir, siglip:/dir, "
-        "qwen3:/dir, hash[:width]",
-    )  # fmt: skip
+        "--encoder",
+        default="minilm",
+        help="encoder spec: minilm (default), t5:/dir, siglip:/dir, qwen3:/dir, hash[:width]",
+    )
     cache.add_argument("--out", required=True, help="store directory to create or extend")
     cache.add_argument("--splits", nargs="+", default=["train", "val", "test"], help="splits to read")
     cache.add_argument("--batch-size", type=int, default=64, help="captions per encoder call")

@@ -154,8 +154,14 @@ class TextFeatureStore:
 
 
 def _empty_index(encoder: TextEncoder) -> dict:
-    return {"format": STORE_FORMAT, "encoder_id": encoder.encoder_id, "width": encoder.width,
-            "max_tokens": encoder.max_tokens, "dtype": "float16", "chunks": []}  # fmt: skip
+    return {
+        "format": STORE_FORMAT,
+        "encoder_id": encoder.encoder_id,
+        "width": encoder.width,
+        "max_tokens": encoder.max_tokens,
+        "dtype": "float16",
+        "chunks": [],
+    }
 
 
 def build_text_store(

@@ -20,6 +20,8 @@ from typing import Any, Literal
 
 QuantizerKind = Literal["split", "single_chain"]
 QUANTIZER_KINDS: tuple[str, ...] = ("split", "single_chain")
+StraightThrough = Literal["code", "latent"]
+STRAIGHT_THROUGH: tuple[str, ...] = ("code", "latent")
 
 #: Version tag written into ``to_dict`` so that a future layout change is an error, not a silent misread.
 CONFIG_FORMAT = "semoco-codec-config/1"
@@ -56,6 +58,12 @@ class CodecConfig:
         dropout: dropout at the end of every residual block.
         quantizer: ``"split"`` (the paper's SeMoCo: semantic VQ + kinematic
             RVQ in parallel) or ``"single_chain"`` (one RVQ, the ablation).
+        straight_through: split quantizer only: where its one
+            straight-through step per branch is taken, ``"code"`` (in each
+            branch's code space, before the output projections) or
+            ``"latent"`` (on the latent itself, d(out)/d(h) = I); see
+            ``quantizers.py`` for the trade-off. The single chain has no
+            projections and both read the same.
         codebook_size: entries per codebook.
         code_dim: width of every code vector.
         kinematic_levels: residual levels after the semantic code. A packet
@@ -85,6 +93,7 @@ class CodecConfig:
     dilations: tuple[int, ...] = (1, 3, 9)
     dropout: float = 0.2
     quantizer: QuantizerKind = "split"
+    straight_through: StraightThrough = "code"
     codebook_size: int = 1024
     code_dim: int = 512
     kinematic_levels: int = 15
@@ -100,6 +109,8 @@ class CodecConfig:
     def __post_init__(self) -> None:
         if self.quantizer not in QUANTIZER_KINDS:
             raise ValueError(f"quantizer {self.quantizer!r}: expected one of {QUANTIZER_KINDS}")
+        if self.straight_through not in STRAIGHT_THROUGH:
+            raise ValueError(f"straight_through {self.straight_through!r}: expected one of {STRAIGHT_THROUGH}")
         for name in ("input_dim", "width", "latent_dim", "downsample", "down_kernel", "codebook_size",
                      "code_dim", "kinematic_levels", "semantic_hidden", "semantic_dim"):  # fmt: skip
             if int(getattr(self, name)) < 1:

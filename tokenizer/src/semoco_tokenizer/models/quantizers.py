@@ -14,31 +14,45 @@ Four pieces, each on top of the previous one:
   bias-free projections (eqs. semoco-projections, split-quantization).
 * :class:`SingleChainQuantizer`: the ablation: one 16-level RVQ on the latent.
 
-Straight-through (reference.md, "Pitfalls"): the decoder input is
-``q + (h - sg(h))``, one straight-through step on the summed output, so
-d(decoder input)/d(latent) is exactly the identity however many levels are
-active. A per-level estimator would hand the encoder (number of levels) x
-identity. In the split quantizer the projections stay trainable:
+Straight-through (reference.md, "Pitfalls"): every quantization path gets
+ONE straight-through step, on its summed output, written ``q + (x - sg(x))``
+(bit-exactly ``q`` in value, identity in gradient w.r.t. ``x``). A per-level
+estimator would hand the encoder (number of active levels) x identity.
 
-* the output projections are applied to the (constant) code vectors inside
-  ``q``, so the reconstruction loss reaches them directly;
-* the input projections learn from the per-branch commitment terms, which
-  pull ``P_in h`` towards its codes (eq. reconstruction-objective, L_VQ);
-* an alignment term ``||h - q||^2`` pulls the quantized output and the latent
-  together. It plays the role of the VQ-VAE codebook loss for the output
-  projections, and it keeps the identity assumed by the straight-through
-  step close to true: the encoder is trained as if the decoder read ``h``.
+* Single chain: ``x`` is the latent, so d(decoder input)/d(latent) = I.
+* Split, ``straight_through="code"`` (default): the step is taken in each
+  branch's code space, on the semantic code and on the sum of the active
+  kinematic levels, and the output projections act on the results:
+  ``P_sem_out(e_sem + s - sg(s)) + P_kin_out(sum_l e_l + k - sg(k))``. Each
+  branch passes exactly the identity in code space, so
+  d(decoder input)/d(latent) = P_sem_out P_sem_in + P_kin_out P_kin_in: the
+  Jacobian of the same network with the quantizers removed, and exactly I
+  at initialisation (orthogonal P_in, P_out = P_in^T / 2, see
+  :meth:`SplitQuantizer.reset_projections`). All four projections get the
+  reconstruction gradient; the input projections also get the commitment
+  terms ``||s - sg(e_sem)||^2`` and ``||k - sg(prefix_l)||^2``, the usual
+  L_VQ of both branches (eq. reconstruction-objective).
+* Split, ``straight_through="latent"``: the step is taken on the latent,
+  ``z_q + h - sg(h)`` with ``z_q`` the projected sum of constant codes, so
+  d(decoder input)/d(latent) = I exactly at every step. The output
+  projections then see no reconstruction gradient; they are trained by an
+  alignment term ``||h - z_q||^2`` (the VQ-VAE codebook loss with P_out as
+  the codebook's last layer, which also commits the encoder to z_q). On a
+  tiny CPU run (16-entry codebooks, 100 AdamW steps on 24 windows) this
+  variant let the latent run away (mean h^2 1.1 at step 25, 6.1 at step
+  100; "code": 1.4 and 2.5) with ``||h - z_q||^2`` at 70 % of it, and ended
+  with a 35 % higher joint error (0.111 m against 0.082 m), which is why
+  "code" is the default.
 
-The semantic branch's output for the head G passes its own straight-through
-step in code space, ``P_sem_out(s + sg(e - s))``, so that the semantic loss
-(eq. semantic-alignment) shapes P_sem_in, P_sem_out and the encoder.
+The semantic branch's output for the head G is ``P_sem_out(e_sem + s -
+sg(s))`` in both modes, so the semantic loss (eq. semantic-alignment) shapes
+P_sem_in, P_sem_out and the encoder.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
-import os
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
@@ -381,9 +395,9 @@ class QuantizerOutput(NamedTuple):
 def _straight_through(latent: Tensor, quantized: Tensor) -> Tensor:
     """``quantized`` in value, identity in gradient w.r.t. ``latent``.
 
-    Written ``q + (h - sg(h))`` rather than ``h + sg(q - h)``: the value is then
-    bit-exactly ``q``, equal to what :meth:`decode` computes from the codes,
-    and any gradient path inside ``q`` (the output projections) is kept.
+    Written ``q + (x - sg(x))`` rather than ``x + sg(q - x)``: the value is
+    then bit-exactly ``q``, equal to what ``decode`` computes from the codes.
+    ``q`` itself is a sum of codebook vectors, which carry no gradient.
     """
     return quantized + (latent - latent.detach())
 
@@ -402,6 +416,7 @@ class SplitQuantizer(nn.Module):
         super().__init__()
         c = config
         self.latent_dim = c.latent_dim
+        self.straight_through = c.straight_through
         self.sem_in = nn.Linear(c.latent_dim, c.code_dim, bias=False)
         self.kin_in = nn.Linear(c.latent_dim, c.code_dim, bias=False)
         self.sem_out = nn.Linear(c.code_dim, c.latent_dim, bias=False)
@@ -416,9 +431,10 @@ class SplitQuantizer(nn.Module):
     def reset_projections(self) -> None:
         """Orthogonal input projections and output projections 0.5 x their transposes.
 
-        Each branch then starts as (nearly) an isometry into code space and
-        back, and the two halves sum to about the latent itself: the
-        straight-through identity is close to true from the first step.
+        Then P_sem_out P_sem_in + P_kin_out P_kin_in = I (for code_dim >=
+        latent_dim): the quantizer starts as a gradient identity and, with
+        fine enough codes, as a value identity, so the encoder and decoder
+        start from a working auto-encoder instead of a random linear map.
         """
         for p_in, p_out in ((self.sem_in, self.sem_out), (self.kin_in, self.kin_out)):
             nn.init.orthogonal_(p_in.weight)
@@ -432,25 +448,23 @@ class SplitQuantizer(nn.Module):
             s, k = self.sem_in(h), self.kin_in(h)
             sem_codes, e_sem, sem_metrics = self.semantic(s, valid)
             kin = self.kinematic(k, valid)
-            z_q = self.sem_out(e_sem) + self.kin_out(kin.quantized)
-            import os
-            mode = os.environ.get("ST_MODE", "")
-            if mode == "A":
-                quantized = h + (z_q - h).detach()
-            elif mode == "B":
-                quantized = self.sem_out(s + (e_sem - s).detach()) + self.kin_out(k + (kin.quantized - k).detach())
-            else:
-                quantized = _straight_through(h, z_q)
-            # the head's input: straight-through in semantic code space, so L_sem reaches P_sem_in
-            semantic = self.sem_out(s + (e_sem - s).detach())
+            sem_st = _straight_through(s, e_sem)
+            semantic = self.sem_out(sem_st)
             commit_sem = _masked_mse(s, e_sem, valid)
-            align = _masked_mse(h, z_q, valid)
-            commitment = commit_sem + kin.commitment + (align if os.environ.get('ALIGN') else 0.0 * align)
+            commitment = commit_sem + kin.commitment
+            extra: dict[str, Tensor] = {}
+            if self.straight_through == "code":
+                quantized = semantic + self.kin_out(_straight_through(k, kin.quantized))
+            else:
+                z_q = self.sem_out(e_sem) + self.kin_out(kin.quantized)
+                align = _masked_mse(h, z_q, valid)
+                quantized = _straight_through(h, z_q.detach())
+                commitment = commitment + align
+                extra["commitment/align"] = align.detach()
         metrics = {f"{k_}/c00": v for k_, v in sem_metrics.items()}
         metrics.update(kin.metrics)
         metrics.update({"commitment/semantic": commit_sem.detach(), "commitment/kinematic":
-                        kin.commitment.detach(), "commitment/align": align.detach(),
-                        "active_levels": kin.active.float().mean()})  # fmt: skip
+                        kin.commitment.detach(), "active_levels": kin.active.float().mean(), **extra})  # fmt: skip
         codes = torch.cat([sem_codes[..., None], kin.codes], dim=-1)
         return QuantizerOutput(quantized, codes, semantic, commitment, kin.active, metrics)
 
