@@ -38,44 +38,91 @@ def warmed_up(kind: str, steps: int = 3, **overrides) -> SplitQuantizer | Single
 # --- straight-through --------------------------------------------------------------
 
 
-@pytest.mark.parametrize("dropout", [0.0, 1.0])
-@pytest.mark.parametrize("kind", KINDS)
-def test_straight_through_is_exactly_the_identity(kind, dropout):
-    torch.manual_seed(0)
-    q = warmed_up(kind, quantizer_dropout=dropout)
-    x = torch.randn(3, 2, 8)
-    out = q(x)
-    if dropout:
-        assert (out.active_levels < q_levels(q)).all()  # every sample really truncated
+def quantizer_jacobian(q, x: torch.Tensor) -> torch.Tensor:
+    """d(decoder input)/d(latent) as an ``[n, n]`` matrix, n = x.numel()."""
     jac = torch.autograd.functional.jacobian(lambda z: q(z).quantized, x)
-    n = x.numel()
-    assert torch.equal(jac.reshape(n, n), torch.eye(n))
-    # and the value is the quantized sum, not the latent
-    assert not torch.allclose(out.quantized, x)
+    return jac.reshape(x.numel(), x.numel())
 
 
 def q_levels(q: SplitQuantizer | SingleChainQuantizer) -> int:
     return q.kinematic.levels if isinstance(q, SplitQuantizer) else q.chain.levels - 1
 
 
+@pytest.mark.parametrize("dropout", [0.0, 1.0])
+def test_single_chain_gradient_is_exactly_the_identity(dropout):
+    torch.manual_seed(0)
+    q = warmed_up("single_chain", quantizer_dropout=dropout)
+    x = torch.randn(3, 2, 8)
+    out = q(x)
+    if dropout:
+        assert (out.active_levels < q_levels(q)).all()  # every sample really truncated
+    assert not torch.allclose(out.quantized, x)  # the value is the quantized sum ...
+    assert torch.equal(quantizer_jacobian(q, x), torch.eye(x.numel()))  # ... the gradient the identity
+
+
+@pytest.mark.parametrize("dropout", [0.0, 1.0])
+def test_split_gradient_is_the_identity_in_code_space(dropout):
+    torch.manual_seed(0)
+    q = warmed_up("split", quantizer_dropout=dropout)
+    x = torch.randn(3, 2, 8)
+    # at initialisation the projections compose to I, so the whole quantizer passes I
+    assert torch.allclose(quantizer_jacobian(q, x), torch.eye(x.numel()), atol=1e-5)
+    # with any projections, the Jacobian is that of the network without quantizers:
+    # P_sem_out P_sem_in + P_kin_out P_kin_in per packet (a per-level estimator would
+    # weigh P_kin_out P_kin_in by the number of active levels)
+    with torch.no_grad():
+        for lin in (q.sem_in, q.kin_in, q.sem_out, q.kin_out):
+            lin.weight.normal_(0, 0.3)
+    w = q.sem_out.weight @ q.sem_in.weight + q.kin_out.weight @ q.kin_in.weight
+    expect = torch.block_diag(*[w] * 6)
+    assert torch.allclose(quantizer_jacobian(q, x), expect, atol=1e-5)
+    # identity projections halved on the way out: exactly I, bit for bit
+    with torch.no_grad():
+        for lin, scale in ((q.sem_in, 1.0), (q.kin_in, 1.0), (q.sem_out, 0.5), (q.kin_out, 0.5)):
+            lin.weight.copy_(scale * torch.eye(8))
+    assert torch.equal(quantizer_jacobian(q, x), torch.eye(x.numel()))
+
+
+@pytest.mark.parametrize("dropout", [0.0, 1.0])
+def test_split_latent_straight_through_is_exactly_the_identity(dropout):
+    torch.manual_seed(0)
+    q = warmed_up("split", quantizer_dropout=dropout, straight_through="latent")
+    with torch.no_grad():
+        q.kin_out.weight.normal_(0, 0.3)
+    x = torch.randn(3, 2, 8)
+    assert torch.equal(quantizer_jacobian(q, x), torch.eye(x.numel()))
+
+
 def test_split_projections_receive_gradients():
     torch.manual_seed(0)
     q = warmed_up("split")
     h = torch.randn(4, 5, 8, requires_grad=True)
-    out = q(h)
-    # the decoder's gradient reaches the output projections (through the code vectors) ...
-    out.quantized.pow(2).sum().backward()
-    assert q.sem_out.weight.grad.abs().sum() > 0 and q.kin_out.weight.grad.abs().sum() > 0
-    assert q.sem_in.weight.grad is None and q.kin_in.weight.grad is None
-    # ... the commitment loss reaches the input projections and the latent ...
+    projections = (q.sem_in, q.kin_in, q.sem_out, q.kin_out)
+    # code-space straight-through: the decoder's gradient reaches all four projections ...
+    q(h).quantized.pow(2).sum().backward()
+    assert all(p.weight.grad.abs().sum() > 0 for p in projections)
+    # ... the commitment loss the input projections ...
     q.zero_grad()
     q(h).commitment.backward()
     assert q.sem_in.weight.grad.abs().sum() > 0 and q.kin_in.weight.grad.abs().sum() > 0
-    # ... and the semantic embeddings carry the head's gradient back to P_sem_in and the latent
+    # ... and the semantic embeddings carry the head's gradient to P_sem_in, P_sem_out and the latent
     q.zero_grad()
     h.grad = None
     q(h).semantic.sum().backward()
-    assert q.sem_in.weight.grad.abs().sum() > 0 and h.grad.abs().sum() > 0
+    assert q.sem_in.weight.grad.abs().sum() > 0 and q.sem_out.weight.grad.abs().sum() > 0
+    assert h.grad.abs().sum() > 0
+
+
+def test_latent_straight_through_trains_projections_through_the_vq_loss():
+    torch.manual_seed(0)
+    q = warmed_up("split", straight_through="latent")
+    h = torch.randn(4, 5, 8, requires_grad=True)
+    q(h).quantized.pow(2).sum().backward()
+    assert all(p.weight.grad is None for p in (q.sem_in, q.kin_in, q.sem_out, q.kin_out))
+    out = q(h)
+    assert "commitment/align" in out.metrics
+    out.commitment.backward()
+    assert all(p.weight.grad.abs().sum() > 0 for p in (q.sem_in, q.kin_in, q.sem_out, q.kin_out))
 
 
 # --- EMA codebook -------------------------------------------------------------------

@@ -177,9 +177,7 @@ class CodecLoss(nn.Module):
         b, t, _ = target.shape
         w = self.weights
         with torch.autocast(device_type=target.device.type, enabled=False):
-            frame = (
-                torch.ones(b, t, device=target.device) if mask is None else mask.to(target.device).float()
-            )
+            frame = torch.ones(b, t, device=target.device) if mask is None else mask.to(target.device).float()
             pred = self.joints(reconstruction)
             with torch.no_grad():
                 tgt = self.joints(target)

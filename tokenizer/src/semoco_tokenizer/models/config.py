@@ -110,7 +110,9 @@ class CodecConfig:
         if self.quantizer not in QUANTIZER_KINDS:
             raise ValueError(f"quantizer {self.quantizer!r}: expected one of {QUANTIZER_KINDS}")
         if self.straight_through not in STRAIGHT_THROUGH:
-            raise ValueError(f"straight_through {self.straight_through!r}: expected one of {STRAIGHT_THROUGH}")
+            raise ValueError(
+                f"straight_through {self.straight_through!r}: expected one of {STRAIGHT_THROUGH}"
+            )
         for name in ("input_dim", "width", "latent_dim", "downsample", "down_kernel", "codebook_size",
                      "code_dim", "kinematic_levels", "semantic_hidden", "semantic_dim"):  # fmt: skip
             if int(getattr(self, name)) < 1:

@@ -26,8 +26,8 @@ estimator would hand the encoder (number of active levels) x identity.
   ``P_sem_out(e_sem + s - sg(s)) + P_kin_out(sum_l e_l + k - sg(k))``. Each
   branch passes exactly the identity in code space, so
   d(decoder input)/d(latent) = P_sem_out P_sem_in + P_kin_out P_kin_in: the
-  Jacobian of the same network with the quantizers removed, and exactly I
-  at initialisation (orthogonal P_in, P_out = P_in^T / 2, see
+  Jacobian of the same network with the quantizers removed, and I (up to
+  rounding) at initialisation (orthogonal P_in, P_out = P_in^T / 2, see
   :meth:`SplitQuantizer.reset_projections`). All four projections get the
   reconstruction gradient; the input projections also get the commitment
   terms ``||s - sg(e_sem)||^2`` and ``||k - sg(prefix_l)||^2``, the usual
@@ -448,6 +448,8 @@ class SplitQuantizer(nn.Module):
             s, k = self.sem_in(h), self.kin_in(h)
             sem_codes, e_sem, sem_metrics = self.semantic(s, valid)
             kin = self.kinematic(k, valid)
+            # one straight-through step per branch, on its summed output ("Pitfalls"): d/ds = I, and
+            # d/dk = I however many kinematic levels are active
             sem_st = _straight_through(s, e_sem)
             semantic = self.sem_out(sem_st)
             commit_sem = _masked_mse(s, e_sem, valid)

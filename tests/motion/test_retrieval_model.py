@@ -1,0 +1,151 @@
+"""Retrieval model: the loss terms, the teacher and evaluator roles, and the evaluation protocol."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from semoco_motion.errors import MotionInputError
+from semoco_motion.retrieval import RetrievalConfig, RetrievalModel, load_evaluator, load_teacher
+from semoco_motion.retrieval.evaluate import pair_retrieval
+from semoco_motion.retrieval.losses import (
+    LossConfig,
+    gaussian_kl,
+    info_nce,
+    near_duplicates,
+    normalize_caption,
+    tmr_loss,
+)
+from tests.motion.test_retrieval_data import synth_joints
+
+TINY = {"latent_dim": 32, "num_layers": 1, "decoder_layers": 1, "num_heads": 2, "ff_dim": 64, "text_width": 16,
+        "text_encoder_id": "hash:16@tokens-v1"}  # fmt: skip
+
+
+def _model(seed: int = 0) -> RetrievalModel:
+    torch.manual_seed(seed)
+    model = RetrievalModel(RetrievalConfig(**TINY))
+    model.set_feature_stats(torch.zeros(186), torch.ones(186) * 0.5, 10)
+    return model
+
+
+@pytest.fixture(scope="module")
+def windows() -> torch.Tensor:
+    g = torch.Generator().manual_seed(3)
+    clips = [torch.from_numpy(synth_joints(a, 80, g)) for a in ("walk_forward", "jump", "wave_left")]
+    return torch.stack([c[:64] for c in clips])
+
+
+def test_paper_defaults() -> None:
+    cfg = RetrievalConfig()
+    assert (cfg.latent_dim, cfg.num_layers, cfg.decoder_layers, cfg.num_heads, cfg.ff_dim, cfg.dropout) == (
+        256, 6, 6, 4, 1024, 0.1,
+    )  # fmt: skip
+    model = RetrievalModel(cfg)
+    assert math.isclose(1 / model.logit_scale.exp().item(), 0.1, rel_tol=1e-6)
+    layer = model.motion_encoder.layers.layers[0]
+    assert layer.activation is F.gelu and layer.self_attn.num_heads == 4
+    loss = LossConfig()
+    assert (loss.recon, loss.contrastive, loss.latent, loss.kl, loss.cross_kl) == (1.0, 0.1, 1e-5, 1e-5, 1e-5)
+
+
+def test_loss_terms() -> None:
+    mu = torch.randn(4, 8)
+    lv = torch.randn(4, 8) * 0.1
+    assert gaussian_kl(mu, lv, mu, lv).abs() < 1e-6
+    ref = torch.distributions.kl_divergence(
+        torch.distributions.Normal(mu, (0.5 * lv).exp()), torch.distributions.Normal(0.0, 1.0)
+    ).mean()
+    assert torch.allclose(gaussian_kl(mu, lv, torch.zeros_like(mu), torch.zeros_like(lv)), ref, atol=1e-6)
+    # Perfectly aligned pairs at a small temperature: InfoNCE near zero; masking a duplicate pair
+    # whose latents coincide removes the only confusable negative.
+    z = F.normalize(torch.randn(4, 8), dim=-1)
+    z[1] = z[0]
+    scale = torch.tensor(math.log(100.0))
+    same = near_duplicates(torch.randn(4, 3), ["a", "a", "b", "c"], 0.99)
+    assert same[0, 1] and same[1, 0] and not same[0, 2]
+    assert info_nce(z, z, scale, same) < 1e-3 < info_nce(z, z, scale)
+    assert normalize_caption("A man, walks!  ") == "a man walks"
+
+
+def test_tmr_loss_combines_weighted_terms() -> None:
+    model = _model()
+    motion = torch.randn(3, 10, 186)
+    mask = torch.ones(3, 10, dtype=torch.bool)
+    mask[2, 6:] = False
+    text = torch.randn(3, 5, 16)
+    tmask = torch.ones(3, 5, dtype=torch.bool)
+    model.eval()
+    out = tmr_loss(LossConfig(), model.decode, motion, mask, model.encode_text(text, tmask),
+                   model.encode_motion(motion, mask), model.logit_scale, sample=False)  # fmt: skip
+    expected = sum(getattr(LossConfig(), k) * v for k, v in out.terms.items())
+    assert torch.allclose(out.total, expected) and set(out.terms) == {"recon", "contrastive", "latent", "kl", "cross_kl"}
+    out.total.backward()
+    assert model.logit_scale.grad is not None and model.text_encoder.proj.weight.grad is not None
+
+
+def test_teacher_descriptors_unit_deterministic_frozen(windows: torch.Tensor) -> None:
+    model = _model()
+    model.train()  # the descriptor must not depend on the mode the caller left the model in
+    d1 = model.window_descriptor(windows)
+    d2 = model.window_descriptor(windows)
+    assert d1.shape == (3, 32) and torch.equal(d1, d2)
+    assert torch.allclose(d1.norm(dim=-1), torch.ones(3), atol=1e-5)
+    assert not d1.requires_grad and model.training
+    single = model.window_descriptor(windows[1:2])
+    assert torch.allclose(single[0], d1[1], atol=1e-5)
+    with pytest.raises(MotionInputError):
+        model.window_descriptor(windows[0])
+
+
+def test_embed_motion_list_equals_padded(windows: torch.Tensor) -> None:
+    model = _model()
+    clips = [windows[0, :50], windows[1], windows[2, :30]]
+    from_list = model.embed_motion(clips, fps=50.0)
+    padded = torch.zeros(3, 64, 77, 3)
+    for i, c in enumerate(clips):
+        padded[i, : len(c)] = c
+    from_batch = model.embed_motion(padded, lengths=[50, 64, 30], fps=50.0)
+    assert from_list.shape == (3, 32)
+    assert torch.allclose(from_list, from_batch, atol=1e-5)
+    text = model.embed_text(torch.randn(2, 4, 16), torch.tensor([[1, 1, 0, 0], [1, 1, 1, 1]], dtype=torch.bool))
+    assert torch.allclose(text.norm(dim=-1), torch.ones(2), atol=1e-5)
+
+
+def test_save_load_identical_and_roles(tmp_path: Path, windows: torch.Tensor) -> None:
+    model = _model()
+    model_id = model.save_pretrained(tmp_path / "teacher", extra={"training": {"seed": 1}})
+    loaded = load_teacher(tmp_path / "teacher")
+    assert loaded.model_id == model_id and model_id.startswith("tmr-")
+    assert not any(p.requires_grad for p in loaded.parameters())
+    assert torch.equal(loaded.window_descriptor(windows), model.window_descriptor(windows))
+    assert torch.equal(loaded.feature_std, model.feature_std)
+    with pytest.raises(MotionInputError, match="is the teacher"):
+        load_evaluator(tmp_path / "teacher", teacher=tmp_path / "teacher")
+    _model(seed=5).save_pretrained(tmp_path / "same_seed", extra={"training": {"seed": 1}})
+    with pytest.raises(MotionInputError, match="same seed"):
+        load_evaluator(tmp_path / "same_seed", teacher=tmp_path / "teacher")
+    _model(seed=5).save_pretrained(tmp_path / "evaluator", extra={"training": {"seed": 2}})
+    assert load_evaluator(tmp_path / "evaluator", teacher=tmp_path / "teacher").model_id != model_id
+
+
+def test_pair_retrieval_planted_case() -> None:
+    n = 40
+    motion = torch.eye(n)
+    text = torch.eye(n)
+    # Texts 20..39 point at the next clip's motion: their own clip ranks second.
+    text[20:] = F.normalize(0.9 * torch.roll(torch.eye(n), -1, dims=1)[20:] + 0.1 * torch.eye(n)[20:], dim=-1)
+    res = pair_retrieval(text, motion, torch.arange(n), gallery_size=32, repeats=5)
+    full = res["full"]
+    assert full["t2m"]["R@1"] == 0.5 and full["t2m"]["R@2"] == 1.0 and full["t2m"]["MedR"] == 1.5
+    assert full["chance"]["R@1"] == 1 / n and full["chance"]["MedR"] == (n + 1) / 2
+    gal = res["gallery"]
+    assert gal["size"] == 32 and gal["chance"]["R@1"] == 1 / 32
+    assert 0.5 <= gal["t2m"]["R@1"]["mean"] <= 1.0 and gal["t2m"]["R@2"]["mean"] == 1.0
+    # Two captions of one clip share its motion row and never cost each other rank.
+    res = pair_retrieval(torch.eye(4)[[0, 0, 1, 2, 3]], torch.eye(4), torch.tensor([0, 0, 1, 2, 3]), gallery_size=32)
+    assert res["gallery"] is None and res["full"]["t2m"]["R@1"] == 1.0 and res["full"]["m2t"]["R@1"] == 1.0
