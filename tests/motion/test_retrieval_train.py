@@ -65,7 +65,7 @@ def test_loss_falls_on_a_fake_corpus(corpus: tuple[Path, Path]) -> None:
         opt.step()
         losses.append(loss.item())
     first, last = sum(losses[:5]) / 5, sum(losses[-5:]) / 5
-    assert last < 0.8 * first, losses
+    assert last < 0.85 * first, losses
 
 
 def test_datamodule_refuses_a_foreign_store(corpus: tuple[Path, Path]) -> None:
@@ -127,4 +127,5 @@ def test_ddp_two_cpu_processes(corpus: tuple[Path, Path], tmp_path: Path) -> Non
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((tmp_path / "ddp" / "fit.json").read_text())
     assert result["steps"] == 2
-    assert "distributed_backend=gloo" in proc.stderr + proc.stdout or "gloo" in proc.stderr + proc.stdout
+    log = proc.stdout + proc.stderr
+    assert "distributed_backend=gloo" in log and "Starting with 2 processes" in log

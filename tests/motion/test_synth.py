@@ -9,7 +9,7 @@ RightToeBase, FootSkate as the mean horizontal speed over those contacts.
 from __future__ import annotations
 
 import json
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -43,15 +43,17 @@ def foot_skate(positions: np.ndarray) -> tuple[float, int]:
     return stats.foot_skate_m_s, stats.num_contacts
 
 
-@lru_cache(maxsize=None)
+@cache
 def _sample() -> tuple[SynthClip, ...]:
     return tuple(synthesize_corpus(SAMPLE_SIZE, seed=SAMPLE_SEED))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _family_clips() -> tuple[SynthClip, ...]:
     # every family alone, twice, with different performers and parameters
-    return tuple(synthesize_clip(11, 7 * k + 3 * i, [fam]) for k, fam in enumerate(ACTION_FAMILIES) for i in (0, 1))
+    return tuple(
+        synthesize_clip(11, 7 * k + 3 * i, [fam]) for k, fam in enumerate(ACTION_FAMILIES) for i in (0, 1)
+    )
 
 
 # id -> (clip, positions); holding the clip keeps its id from being reused by another object
@@ -86,7 +88,10 @@ def plausibility(clip: SynthClip) -> dict[str, float]:
     left_elbow, right_elbow = local[:, 13], local[:, 41]
     elbow_flex = np.degrees(
         np.concatenate(
-            [np.arctan2(-left_elbow[:, 0, 2], left_elbow[:, 0, 0]), np.arctan2(right_elbow[:, 0, 2], right_elbow[:, 0, 0])]
+            [
+                np.arctan2(-left_elbow[:, 0, 2], left_elbow[:, 0, 0]),
+                np.arctan2(right_elbow[:, 0, 2], right_elbow[:, 0, 0]),
+            ]
         )
     )
     elbow_off_axis = max(np.abs(left_elbow[:, 1, [0, 2]]).max(), np.abs(right_elbow[:, 1, [0, 2]]).max())
@@ -320,3 +325,44 @@ def test_speed_classes_are_ordered():
 
     for index in range(3):
         assert top_speed("walk", index) < top_speed("jog", index) < top_speed("run", index)
+
+
+def _unwrapped_facing(pos: np.ndarray) -> np.ndarray:
+    return np.unwrap([_facing_yaw(pos, f) for f in range(pos.shape[0])])
+
+
+def test_curves_and_spins_turn_the_named_way():
+    for index in range(4):
+        curve = synthesize_clip(8, index, ["walk_curve"])
+        p = curve.params["actions"][0]["params"]
+        yaw = _unwrapped_facing(positions_of(curve))
+        sign = 1.0 if p["direction"] == "left" else -1.0  # turning left is a positive yaw
+        assert abs((yaw[-1] - yaw[0]) - sign * np.radians(p["angle_deg"])) < np.radians(20), p
+        spin = synthesize_clip(8, index, ["spin"])
+        sign = 1.0 if spin.params["actions"][0]["params"]["direction"] == "left" else -1.0
+        yaw = _unwrapped_facing(positions_of(spin))
+        assert abs((yaw[-1] - yaw[0]) - sign * 2 * np.pi) < np.radians(20)
+
+
+@pytest.mark.parametrize(
+    ("family", "key", "joints", "measure"),
+    [
+        # the punching hand reaches furthest in front of the chest (the character faces +Z)
+        ("punch", "hand", (14, 42), lambda pos, j: (pos[:, j, 2] - pos[:, 3, 2]).max()),
+        ("raise_arms", "arms", (14, 42), lambda pos, j: pos[:, j, 1].max()),
+        ("kick", "foot", (69, 74), lambda pos, j: pos[:, j, 1].max()),
+        ("kneel", "knee", (68, 73), lambda pos, j: -pos[:, j, 1].min()),  # that knee goes to the floor
+    ],
+)
+def test_left_and_right_variants_use_the_named_limb(family, key, joints, measure):
+    seen = set()
+    for index in range(16):
+        clip = synthesize_clip(13, index, [family])
+        side = clip.params["actions"][0]["params"][key]
+        if side not in ("left", "right"):
+            continue
+        seen.add(side)
+        pos = positions_of(clip)
+        named, other = joints if side == "left" else joints[::-1]
+        assert measure(pos, named) > measure(pos, other) + 0.15, (family, side)
+    assert seen == {"left", "right"}

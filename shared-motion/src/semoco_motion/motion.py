@@ -12,6 +12,12 @@ from semoco_motion.kinematics import forward_kinematics
 from semoco_motion.skeleton import Skeleton
 
 
+def _all_finite(x: Tensor) -> bool:
+    # One reduction first: NaN and inf propagate through a sum, and an elementwise
+    # isfinite over [N, J, 3, 3] is far slower under thread contention.
+    return bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())
+
+
 @dataclass
 class Motion:
     """A skeletal motion clip.
@@ -47,7 +53,7 @@ class Motion:
                 f"{where}: local rotations have shape {tuple(self.local_rotations.shape)}, "
                 f"expected [{n}, {J}, 3, 3] for skeleton {self.skeleton.name!r}"
             )
-        if not (torch.isfinite(self.root_translation).all() and torch.isfinite(self.local_rotations).all()):
+        if not (_all_finite(self.root_translation) and _all_finite(self.local_rotations)):
             raise MotionInputError(f"{where}: motion contains NaN or infinite values")
         if not self.fps > 0:
             raise MotionInputError(f"{where}: fps must be positive, got {self.fps}")

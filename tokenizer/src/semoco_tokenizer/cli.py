@@ -1,23 +1,275 @@
-"""``semoco-tokenizer``: train, export, cache and evaluate the SeMoCo codec."""
+"""``semoco-tokenizer``: train, export, cache, encode/decode and evaluate the SeMoCo codec.
+
+Commands (each has ``--help``)::
+
+    fit       --config CONFIG [--trainer.max_steps N ...]   train (Lightning CLI; YAML configs)
+    validate  --config CONFIG --ckpt_path CKPT              validation loss of a checkpoint
+    export    CKPT --out codec/                             model.safetensors + config.json
+    cache     --codec codec/ --corpus corpus/ --out packets/ [--rank R --world-size W]
+    encode    motion.npz --codec codec/ --out packets.npz
+    decode    packets.npz --codec codec/ --out motion.npz [--levels K]
+              (or --shard packets/test/shard-r0-000000.tar --key KEY)
+    evaluate  --codec codec/ --corpus corpus/ --split test --out report.json
+              [--levels K | --per-level] [--teacher DIR] [--checkpoint CKPT]
+    ablation  --corpus corpus/ --teacher DIR --out DIR [--max-steps N]
+
+``--config`` takes a YAML path or the name of a built-in config
+(``semoco``, ``tiny``, ``single_chain``, ``single_chain_sem_l0``,
+``single_chain_sem_l01``, ``split_nosem``; with or without ``.yaml``).
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
+from importlib import resources
+from pathlib import Path
+from typing import Any
 
 from semoco_tokenizer import __version__
 
+LIGHTNING_COMMANDS = ("fit", "validate")
+BUILTIN_CONFIGS = ("semoco", "tiny", "single_chain", "single_chain_sem_l0", "single_chain_sem_l01", "split_nosem")
+
+
+def config_path(name_or_path: str | Path) -> Path:
+    """A built-in config's path by name (``tiny`` or ``tiny.yaml``) unless ``name_or_path`` is a file."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    stem = p.name[: -len(".yaml")] if p.name.endswith(".yaml") else p.name
+    if p.parent == Path(".") and stem in BUILTIN_CONFIGS:
+        return Path(str(resources.files("semoco_tokenizer") / "configs" / f"{stem}.yaml"))
+    return p
+
+
+def _resolve_configs(args: list[str]) -> list[str]:
+    out = list(args)
+    for i, a in enumerate(out):
+        if a == "--config" and i + 1 < len(out):
+            out[i + 1] = str(config_path(out[i + 1]))
+        elif a.startswith("--config="):
+            out[i] = "--config=" + str(config_path(a.split("=", 1)[1]))
+    return out
+
+
+def run_lightning(command: str, args: list[str]) -> Any:
+    """Run ``fit`` or ``validate`` through :class:`lightning.pytorch.cli.LightningCLI`; return the CLI object."""
+    import torch
+    from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
+
+    from semoco_tokenizer.data import CodecDataModule
+    from semoco_tokenizer.module import SeMoCoModule
+
+    class CodecCLI(LightningCLI):
+        def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
+            parser.add_argument(
+                "--threads", type=int | None, default=None, help="torch CPU threads (null: torch's default)"
+            )
+
+        def before_instantiate_classes(self) -> None:
+            threads = self.config[self.subcommand].get("threads")
+            if threads:
+                torch.set_num_threads(int(threads))
+
+    return CodecCLI(
+        SeMoCoModule,
+        CodecDataModule,
+        args=[command, *_resolve_configs(args)],
+        seed_everything_default=3407,
+        save_config_kwargs={"overwrite": True},
+        trainer_defaults={
+            "logger": {
+                "class_path": "lightning.pytorch.loggers.CSVLogger",
+                "init_args": {"save_dir": "runs/tokenizer", "name": "semoco"},
+            }
+        },
+    )
+
+
+# --- argparse commands ------------------------------------------------------------------
+
+
+def _print(obj: dict) -> None:
+    print(json.dumps(obj, indent=1))
+
+
+def _export(a: argparse.Namespace) -> int:
+    from semoco_tokenizer.export import export_checkpoint
+
+    meta = export_checkpoint(a.checkpoint, a.out)
+    _print({"out": str(a.out), "codec_id": meta["codec_id"], "teacher": meta["teacher"]})
+    return 0
+
+
+def _cache(a: argparse.Namespace) -> int:
+    from semoco_tokenizer.cache import cache_packets
+
+    result = cache_packets(
+        a.codec, a.corpus, a.out, rank=a.rank, world_size=a.world_size, splits=a.splits,
+        shard_mb=a.shard_mb, overwrite=a.overwrite, device=a.device,
+    )  # fmt: skip
+    _print({k: result[k] for k in ("rank", "world_size", "counts", "merged")})
+    return 0
+
+
+def _encode(a: argparse.Namespace) -> int:
+    from semoco_tokenizer.cache import encode_motion_file
+
+    info = encode_motion_file(a.motion, a.codec, a.out, device=a.device)
+    _print(info)
+    return 0
+
+
+def _decode(a: argparse.Namespace) -> int:
+    from semoco_tokenizer.cache import decode_packets_file
+
+    if (a.packets is None) == (a.shard is None):
+        raise SystemExit("decode: give either a packets .npz or --shard SHARD --key KEY")
+    if a.shard is not None and a.key is None:
+        raise SystemExit("decode: --shard needs --key")
+    info = decode_packets_file(
+        a.packets, a.codec, a.out, levels=a.levels, shard=a.shard, key=a.key, world=a.world, device=a.device
+    )
+    _print(info)
+    return 0
+
+
+def _evaluate(a: argparse.Namespace) -> int:
+    from semoco_tokenizer.evaluate import evaluate_codec
+
+    report = evaluate_codec(
+        a.codec, a.corpus, a.split, a.out, levels=a.levels, per_level=a.per_level, teacher=a.teacher,
+        checkpoint=a.checkpoint, max_clips=a.max_clips, gif=not a.no_gif, device=a.device,
+    )  # fmt: skip
+    o = report["overall"]
+    _print({"out": str(a.out), "num_clips": o["num_clips"], "mpjpe22_mm": o["mpjpe22_mm"],
+            "mpjpe77_mm": o["mpjpe77_mm"], "pa_mpjpe22_mm": o["pa_mpjpe22_mm"], "files": report["files"]})  # fmt: skip
+    return 0
+
+
+def _ablation(a: argparse.Namespace) -> int:
+    from semoco_tokenizer.ablation import run_ablation
+
+    result = run_ablation(
+        a.corpus, a.out, teacher=a.teacher, max_steps=a.max_steps, base_config=a.config,
+        variants=a.variants, split=a.split, max_clips=a.max_clips,
+    )  # fmt: skip
+    _print({"table": result["files"], "variants": [r["variant"] for r in result["rows"]]})
+    return 0
+
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="semoco-tokenizer", description=__doc__)
+    p = argparse.ArgumentParser(
+        prog="semoco-tokenizer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--version", action="version", version=f"semoco-tokenizer {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name in LIGHTNING_COMMANDS:
+        sub.add_parser(name, help=f"{name} through the Lightning CLI (see `semoco-tokenizer {name} --help`)",
+                       add_help=False)  # fmt: skip
+
+    e = sub.add_parser("export", help="training checkpoint -> codec/ (model.safetensors + config.json)")
+    e.add_argument("checkpoint", help="Lightning checkpoint of `semoco-tokenizer fit` (reads)")
+    e.add_argument("--out", required=True, help="codec directory to write")
+    e.set_defaults(func=_export)
+
+    c = sub.add_parser(
+        "cache",
+        help="encode every clip of a corpus into packet shards",
+        description="Reads corpus/{split}/*.tar; writes packets/{split}/shard-r{rank}-NNNNNN.tar "
+        "(codes.npy int16 [T, 16], anchor.npy, json) and, once every rank is done, packets/meta.json.",
+    )
+    c.add_argument("--codec", required=True, help="exported codec directory (reads)")
+    c.add_argument("--corpus", required=True, help="corpus directory (reads)")
+    c.add_argument("--out", required=True, help="packet directory (writes)")
+    c.add_argument("--rank", type=int, default=None, help="this process's rank (default: RANK or 0)")
+    c.add_argument("--world-size", type=int, default=None, help="number of processes (default: WORLD_SIZE or 1)")
+    c.add_argument("--splits", nargs="+", default=None, help="splits to encode (default: all)")
+    c.add_argument("--shard-mb", type=float, default=64.0, help="packet shard size cap in MiB")
+    c.add_argument("--overwrite", action="store_true", help="replace this rank's earlier shards")
+    c.add_argument("--device", default="cpu")
+    c.set_defaults(func=_cache)
+
+    n = sub.add_parser(
+        "encode",
+        help="tokenize a motion file",
+        description="Reads a semoco-motion/1 .npz on the codec's skeleton (resampled to 50 fps and "
+        "canonicalised as corpus clips are); writes packets .npz (codes int16 [T, 16], anchor, canonical).",
+    )
+    n.add_argument("motion", help="motion .npz (reads)")
+    n.add_argument("--codec", required=True, help="exported codec directory (reads)")
+    n.add_argument("--out", required=True, help="packets .npz (writes)")
+    n.add_argument("--device", default="cpu")
+    n.set_defaults(func=_encode)
+
+    d = sub.add_parser(
+        "decode",
+        help="packets -> motion file",
+        description="Reads a packets .npz (from `encode`) or one sample of a packet shard; writes a "
+        "semoco-motion/1 .npz at 50 fps.",
+    )
+    d.add_argument("packets", nargs="?", default=None, help="packets .npz (reads)")
+    d.add_argument("--shard", default=None, help="a packet shard (instead of a packets .npz)")
+    d.add_argument("--key", default=None, help="sample key inside --shard")
+    d.add_argument("--codec", required=True, help="exported codec directory (reads)")
+    d.add_argument("--out", required=True, help="motion .npz (writes)")
+    d.add_argument("--levels", type=int, default=None, help="kinematic levels after the semantic code (0-15)")
+    d.add_argument("--world", action="store_true", help="undo the canonicalisation recorded by `encode`")
+    d.add_argument("--device", default="cpu")
+    d.set_defaults(func=_decode)
+
+    v = sub.add_parser(
+        "evaluate",
+        help="reconstruction report of a codec on a corpus split",
+        description="Reads the codec and corpus/{split}; writes report.json, report.cdf.png (per-sequence "
+        "MPJPE CDF), report.worst_median.gif and, with --per-level, report.levels.png.",
+    )
+    v.add_argument("--codec", required=True, help="exported codec directory (reads)")
+    v.add_argument("--corpus", required=True, help="corpus directory (reads)")
+    v.add_argument("--split", default="test")
+    v.add_argument("--out", required=True, help="report .json (writes; plots beside it)")
+    g = v.add_mutually_exclusive_group()
+    g.add_argument("--levels", type=int, default=None, help="kinematic levels used after the semantic code")
+    g.add_argument("--per-level", action="store_true", help="evaluate every prefix k = 0..15 in one run")
+    v.add_argument("--teacher", default=None, help="teacher directory: teacher-space agreement (reads)")
+    v.add_argument("--checkpoint", default=None, help="training checkpoint: semantic-head cosine (reads)")
+    v.add_argument("--max-clips", type=int, default=None, help="evaluate only the first N clips")
+    v.add_argument("--no-gif", action="store_true", help="skip the worst / median GIF")
+    v.add_argument("--device", default="cpu")
+    v.set_defaults(func=_evaluate)
+
+    b = sub.add_parser(
+        "ablation",
+        help="train the tokenizer-table variants with matched settings and compare them",
+        description="Writes DIR/<variant>/ (training run, codec/, report.json) and DIR/ablation.md + .json.",
+    )
+    b.add_argument("--corpus", required=True, help="corpus directory (reads)")
+    b.add_argument("--teacher", default=None, help="teacher directory (needed by the semantic variants)")
+    b.add_argument("--out", required=True, help="output directory (writes)")
+    b.add_argument("--max-steps", type=int, default=None, help="training steps per variant")
+    b.add_argument("--config", default="tiny", help="base config (default: tiny)")
+    b.add_argument("--variants", nargs="+", default=None, help="variants (default: the four of the table)")
+    b.add_argument("--split", default="test")
+    b.add_argument("--max-clips", type=int, default=None)
+    b.set_defaults(func=_ablation)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    build_parser().print_help()
-    return 0
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in LIGHTNING_COMMANDS:
+        run_lightning(argv[0], argv[1:])
+        return 0
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 0
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    return int(args.func(args))
 
 
 if __name__ == "__main__":

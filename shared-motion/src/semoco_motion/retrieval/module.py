@@ -171,11 +171,11 @@ class RetrievalModule(L.LightningModule):
         size = min(self.val_gallery, len(t))
         res = gallery_retrieval(t.float().cpu(), m.float().cpu(), gallery_size=size, repeats=10, full=False)
         rsum = sum(res[f"{d}_g{size}_R@{k}"].mean for d in ("t2m", "m2t") for k in DEFAULT_KS)
-        # Every rank computed the same numbers from the gathered embeddings: no further sync.
-        self.log("val/t2m_R@1", res[f"t2m_g{size}_R@1"].mean)
-        self.log("val/m2t_R@1", res[f"m2t_g{size}_R@1"].mean)
-        self.log("val/t2m_R@5", res[f"t2m_g{size}_R@5"].mean)
-        self.log("val/rsum", rsum, prog_bar=True)
+        # Every rank computed the same numbers from the gathered embeddings; the sync is a no-op mean.
+        self.log("val/t2m_R@1", res[f"t2m_g{size}_R@1"].mean, sync_dist=True)
+        self.log("val/m2t_R@1", res[f"m2t_g{size}_R@1"].mean, sync_dist=True)
+        self.log("val/t2m_R@5", res[f"t2m_g{size}_R@5"].mean, sync_dist=True)
+        self.log("val/rsum", rsum, prog_bar=True, sync_dist=True)
 
     def configure_optimizers(self):
         cfg = self.optim_cfg

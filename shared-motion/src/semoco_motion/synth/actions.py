@@ -31,7 +31,6 @@ from semoco_motion.synth.body import (
     SHOULDER_IN_CHEST,
     STAND_HEIGHT,
     Channels,
-    ankle_from_toe,
 )
 from semoco_motion.synth.curves import (
     FPS,
@@ -43,7 +42,6 @@ from semoco_motion.synth.curves import (
     keyframes,
     minjerk,
     rot_x,
-    rot_y,
     smoothstep,
     window,
 )
@@ -125,7 +123,7 @@ ELBOW_OUT = np.array([1.0, -0.1, -0.4])
 
 
 def frames(seconds: float) -> int:
-    return max(2, int(round(seconds * FPS)))
+    return max(2, round(seconds * FPS))
 
 
 def neutral_hand(perf: Performer) -> np.ndarray:
@@ -281,6 +279,7 @@ def _locomotion(
     ramp: float = 0.7,
     steps: int | None = None,
     intensity_rise: float | None = None,
+    curve_start: float = 0.0,
 ) -> tuple[Channels, State]:
     """A gait segment: root path from a speed profile (and a turn), swings from the footstep planner.
 
@@ -290,6 +289,8 @@ def _locomotion(
             over time otherwise (turning in place when ``speed`` is 0).
         intensity_rise: when given, the gait posture (crouch, lean, bent arms) follows a time envelope
             with this rise (seconds) instead of the speed.
+        curve_start: for ``curve``, the fraction of the distance walked straight before the bend
+            (which then eases in and out); 0 for a constant curvature.
     """
     n = frames(duration)
     t = _time(n)
@@ -298,7 +299,10 @@ def _locomotion(
     sp = speed_profile(n, speed, ramp, ramp, lead=0.0, tail=tail)
     if curve and speed > 0:
         dist = np.concatenate([[0.0], np.cumsum(0.5 * (sp[1:] + sp[:-1]) / FPS)])
-        heading = state.heading + turn * dist / max(dist[-1], 1e-9)
+        u = dist / max(dist[-1], 1e-9)
+        if curve_start > 0:
+            u = minjerk((u - curve_start) / (1.0 - curve_start))
+        heading = state.heading + turn * u
     elif turn != 0.0:
         heading = state.heading + turn * minjerk((t - 0.05) / (duration - 0.05 - tail - 0.05))
     else:
@@ -327,7 +331,6 @@ def _last_plants(swings: list[Swing], state: State) -> list[Plant]:
 
 def _gait_body(ch: Channels, perf: Performer, gait: Gait, g: np.ndarray, heading: np.ndarray) -> None:
     """Pelvis bob, sway, roll and twist, trunk lean and arm swing that follow the planned feet."""
-    n = ch.num_frames
     count = gaussian_smooth(ch.planted.sum(axis=1).astype(np.float64), 2.5)
     ch.reach = ch.reach - gait.knee_margin * g
     # fewer feet on the ground -> higher pelvis (walking peaks in single support, running in flight)
@@ -335,7 +338,7 @@ def _gait_body(ch: Channels, perf: Performer, gait: Gait, g: np.ndarray, heading
     support = gaussian_smooth((ch.planted[:, 0].astype(float) - ch.planted[:, 1].astype(float)), 4.0)
     ch.shift[:, 0] += gait.sway * support * g
     ch.pelvis[:, 1] += 0.05 * support * g
-    fwd, left = heading_vectors(heading)
+    fwd, _ = heading_vectors(heading)
     toe_xz = ch.toe[:, :, [0, 2]]
     diff = np.sum((toe_xz[:, 1] - toe_xz[:, 0]) * fwd, axis=-1)  # right foot ahead of left, metres
     ch.pelvis[:, 2] += -gait.twist * diff
@@ -426,7 +429,9 @@ def render_walk_backward(state: State, perf: Performer, p: dict) -> tuple[Channe
     gait.heel_off, gait.heel_strike, gait.lean = 0.3, 0.0, -0.03
     gait.arm_swing *= 0.6
     gait.plant_phase = 0.5
-    return _locomotion(state, perf, p["duration"], p["speed"], (0.0, -1.0), gait, SIDES.index(p["first_foot"]))
+    return _locomotion(
+        state, perf, p["duration"], p["speed"], (0.0, -1.0), gait, SIDES.index(p["first_foot"])
+    )
 
 
 def draw_crouch_walk(rng: np.random.Generator, perf: Performer, position: str) -> dict:
@@ -537,7 +542,15 @@ def render_turn(state: State, perf: Performer, p: dict) -> tuple[Channels, State
     steps = int(np.ceil(p["angle_deg"] / 50.0)) + 1
     lead = LEFT if sgn > 0 else RIGHT
     return _locomotion(
-        state, perf, p["duration"], 0.0, (0.0, 1.0), gait, lead, turn=np.radians(p["angle_deg"]) * sgn, steps=steps
+        state,
+        perf,
+        p["duration"],
+        0.0,
+        (0.0, 1.0),
+        gait,
+        lead,
+        turn=np.radians(p["angle_deg"]) * sgn,
+        steps=steps,
     )
 
 
@@ -569,14 +582,16 @@ def draw_walk_curve(rng: np.random.Generator, perf: Performer, position: str) ->
     radius = float(rng.uniform(1.2, 2.2) if shape == "quarter" else rng.uniform(0.75, 1.15))
     speed = float(rng.uniform(0.95, 1.3)) * perf.speed
     length = np.radians(angle) * radius
-    if shape == "quarter":
-        length += float(rng.uniform(0.5, 1.2))  # a straight lead-in before the bend reads as a curve
+    # a quarter turn starts with a straight stretch, so that it reads as "walks forward and curves"
+    lead_in = float(rng.uniform(0.6, 1.2)) if shape == "quarter" else 0.0
+    length += lead_in
     ramp = 0.7
     return {
         "direction": SIDES[int(rng.integers(2))],
         "shape": shape,
         "angle_deg": angle,
         "radius": radius,
+        "lead_in": lead_in,
         "speed": speed,
         "duration": float(length / speed + ramp + 0.14),
         "first_foot": SIDES[int(rng.integers(2))],
@@ -596,6 +611,7 @@ def render_walk_curve(state: State, perf: Performer, p: dict) -> tuple[Channels,
         SIDES.index(p["first_foot"]),
         turn=np.radians(p["angle_deg"]) * sgn,
         curve=True,
+        curve_start=p["lead_in"] / (p["lead_in"] + np.radians(p["angle_deg"]) * p["radius"]),
     )
 
 
@@ -822,7 +838,12 @@ def render_squat(state: State, perf: Performer, p: dict) -> tuple[Channels, Stat
     prof = np.zeros(n)
     for i in range(p["reps"]):
         t0 = 0.15 + i * p["period"]
-        prof = np.maximum(prof, keyframes(t, [t0, t0 + 0.45 * p["period"], t0 + 0.55 * p["period"], t0 + p["period"]], [0, 1, 1, 0]))
+        prof = np.maximum(
+            prof,
+            keyframes(
+                t, [t0, t0 + 0.45 * p["period"], t0 + 0.55 * p["period"], t0 + p["period"]], [0, 1, 1, 0]
+            ),
+        )
     arms = window(t, 0.1, p["duration"] - 0.1, 0.5)
     d = p["depth"]
     ch.height -= d * prof
@@ -948,11 +969,15 @@ def render_kneel(state: State, perf: Performer, p: dict) -> tuple[Channels, Stat
     t_step0, t_step1 = 0.3, 0.85
     t_down = t_step1 + 0.9
     t_rise = t_down + p["hold"]
-    swings = [Swing(side, t_step0, t_step1, back, clearance=0.06, heel_off=0.3, heel_time=0.2, heel_strike=0.0)]
+    swings = [
+        Swing(side, t_step0, t_step1, back, clearance=0.06, heel_off=0.3, heel_time=0.2, heel_strike=0.0)
+    ]
     if p["variant"] == "down_up":
         t_up = t_rise + 0.9
         swings.append(
-            Swing(side, t_up, t_up + 0.6, state.feet[side].copy(), clearance=0.07, heel_off=0.0, heel_time=0.0)
+            Swing(
+                side, t_up, t_up + 0.6, state.feet[side].copy(), clearance=0.07, heel_off=0.0, heel_time=0.0
+            )
         )
     toe, yaw_c, pitch, planted = feet_from_swings(n, state.feet, swings)
     # tuck the toes while going down, roll back onto the flat foot while getting up
@@ -1086,7 +1111,7 @@ def render_jump(state: State, perf: Performer, p: dict) -> tuple[Channels, State
     n = frames(p["duration"])
     t = _time(n)
     ch = still(n, state, perf)
-    fwd, left = heading_vectors(np.asarray(state.heading))
+    fwd, _ = heading_vectors(np.asarray(state.heading))
     h0 = neutral_height(perf)
     v_up = np.sqrt(2 * GRAVITY * p["rise"])
     t_flight = _flight_time(p["rise"])

@@ -376,7 +376,9 @@ def solve(ch: Channels) -> Pose:
 
     for side in (0, 1):
         hip = root + apply(r_pelvis, HIP_OFFSET[side])
-        fwd = apply(rot_y(ch.foot_yaw[:, side] + SIDE_SIGN[side] * ch.knee_out[:, side]), np.array([0, 0, 1.0]))
+        fwd = apply(
+            rot_y(ch.foot_yaw[:, side] + SIDE_SIGN[side] * ch.knee_out[:, side]), np.array([0, 0, 1.0])
+        )
         pel_fwd = apply(r_pelvis, np.array([0.0, 0.0, 1.0]))
         pole = normalize(fwd + 0.5 * pel_fwd)
         up = ch.knee_up[:, side][:, None]

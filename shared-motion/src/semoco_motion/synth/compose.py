@@ -170,9 +170,5 @@ def add_life(ch: Channels, rng: np.random.Generator) -> None:
     ch.shift[:, [0, 2]] += noise(0.006, (2,))
 
 
-def initial_state(perf: Performer) -> State:
-    return State(np.zeros(2), 0.0, neutral_feet(np.zeros(2), 0.0, perf.stance))
-
-
 __all__ = ["GROUP_BLOCK", "Plan", "PlannedAction", "Rendered", "add_life", "draw_performer", "performer_of"]
 __all__ += ["plan_clip", "render_plan", "seed32"]

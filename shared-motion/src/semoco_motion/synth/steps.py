@@ -10,7 +10,7 @@ horizontal motion.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,7 +58,8 @@ class Swing:
     heel_off: float = 0.5
     heel_time: float = 0.15
     heel_strike: float = 0.12
-    #: how much of the root's motion the swinging foot carries mid-swing (0: straight world path)
+    #: 0: a straight world path; 1: planned relative to the moving root, at rest in the world at
+    #: lift-off and touch-down (see :func:`feet_from_swings`)
     follow: float = 0.0
 
 
@@ -72,7 +73,17 @@ class Stance:
 
 @dataclass
 class Gait:
-    """Gait style (metres, radians, seconds)."""
+    """Gait style (metres, radians, seconds).
+
+    ``step_freq`` is steps per second (both feet); ``stance`` the fraction of
+    one foot's cycle spent on the ground (> 0.5 walking, < 0.5 running, with a
+    flight phase); ``clearance`` the swing lift of the toe base; ``heel_off``
+    the foot pitch at toe-off; ``bob`` the pelvis rise per foot in the air;
+    ``crouch`` / ``lean`` / ``spine_lean`` the travelling posture;
+    ``arm_swing`` hand travel per metre of foot separation, ``arm_bend`` 0
+    (hanging arms) to 1 (running arms); ``sway`` and ``twist`` the pelvis
+    shift over the stance foot and its turn with the legs.
+    """
 
     step_freq: float
     stance: float
@@ -96,14 +107,13 @@ class Gait:
     follow: float = 1.0
     #: extra knee bend kept while travelling: hip-to-ankle stays this much shorter than the reach (m)
     knee_margin: float = 0.008
-    extras: dict = field(default_factory=dict)
 
 
 def neutral_feet(root_xz: np.ndarray, heading: float, stance: Stance) -> list[Plant]:
     """Both plants of a relaxed stance around ``root_xz`` facing ``heading``."""
     _, left = heading_vectors(np.asarray(heading))
     plants = []
-    for side, sgn in ((LEFT, 1.0), (RIGHT, -1.0)):
+    for sgn in (1.0, -1.0):  # left, right
         yaw = heading + sgn * stance.toe_out
         ground = root_xz + sgn * stance.half_width * left
         plants.append(Plant(flat_toe(ground, yaw), float(yaw)))
@@ -119,14 +129,15 @@ def plant_at(root_xz: np.ndarray, heading: float, side: int, stance: Stance, for
     return Plant(flat_toe(ground, yaw), float(yaw))
 
 
-def feet_from_swings(n: int, start: list[Plant], swings: list[Swing], root_xz: np.ndarray | None = None):
-    """Foot channels from start plants and a list of swings.
+def feet_from_swings(
+    n: int, start: list[Plant], swings: list[Swing], root_xz: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Foot channels from start plants and a list of swings (times in seconds from frame 0).
 
-    A swing with ``follow`` > 0 travels relative to the root path ``root_xz``
-    ``[n, 2]`` in its middle part: a fast gait's foot keeps up with the hips
-    instead of trailing behind them (and out of the leg's reach) early in the
-    swing, and its peak speed stays near twice the body's instead of the
-    1.9 x average of a plain minimum-jerk path.
+    A swing with ``follow`` > 0 is planned relative to the root path
+    ``root_xz`` ``[n, 2]`` (see :func:`_follow_path`): a fast gait's foot keeps
+    up with the hips instead of trailing behind them, out of the leg's reach,
+    early in the swing, and still lifts off and lands at rest.
 
     Returns:
         ``(toe [n, 2, 3], yaw [n, 2], pitch [n, 2], planted [n, 2] bool)``.
@@ -165,7 +176,6 @@ def feet_from_swings(n: int, start: list[Plant], swings: list[Swing], root_xz: n
             # lift, plus whatever keeps the heel above the floor while the toes point up
             base_y = cur.toe[1] + (tgt.toe[1] - cur.toe[1]) * travel + np.maximum(0.0, -0.165 * np.sin(pit))
             idx = np.nonzero(during)[0]
-            clearance = sw.clearance
             for clearance in (sw.clearance, min(sw.clearance, 0.012)):
                 toe[during, side, 1] = base_y + clearance * bump(s, peak=sw.peak)
                 if not _lifted_and_slow(toe[:, side], yaw[:, side], pitch[:, side], idx):
@@ -198,7 +208,13 @@ def _lifted_and_slow(toe: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, idx: n
 
 
 def _follow_path(
-    t: np.ndarray, root_xz: np.ndarray, sw: Swing, a: np.ndarray, b: np.ndarray, s: np.ndarray, during
+    t: np.ndarray,
+    root_xz: np.ndarray,
+    sw: Swing,
+    a: np.ndarray,
+    b: np.ndarray,
+    s: np.ndarray,
+    during: np.ndarray,
 ) -> np.ndarray:
     """Swing (x, z) ``[m, 2]`` planned relative to the moving root.
 

@@ -1,0 +1,63 @@
+# A SeMoCo that trains on two CPU cores in a few minutes (demo corpus, tests).
+# Same topology, objective, optimiser and schedule as semoco.yaml (16 codes per
+# packet, stride 4, dilated residual blocks, EMA codebooks, quantizer dropout
+# 0.2, AdamW (0.9, 0.95) with warm-up + cosine, clip 1.0, seed 3407); smaller
+# width (64), codebooks of 64 entries, batch 32, 600 steps, float32 on the CPU.
+#   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
+#       --model.teacher_dir runs/demo/teacher
+seed_everything: 3407
+# torch intra-op threads: a model this small runs several times faster on one
+# thread than on two threads of a shared machine (measured: 0.34 s vs 2.2 s a step)
+threads: 1
+model:
+  preset: tiny
+  codec:
+    # the tiny retrieval teacher (semoco_motion configs/retrieval/tiny.yaml) has a 64-D latent
+    semantic_dim: 64
+  teacher_dir: runs/demo/teacher
+  lr: 2.0e-3
+  weight_decay: 1.0e-4
+  betas: [0.9, 0.95]
+  warmup_steps: 50
+  min_lr_ratio: 0.05
+  codebook_log_every_n_steps: 10
+data:
+  corpus_dir: runs/demo/corpus
+  batch_size: 32
+  num_workers: 0
+  window: 64
+  stride: 32
+  max_windows: 4
+  shuffle_buffer: 512
+  seed: 3407
+trainer:
+  accelerator: cpu
+  devices: 1
+  strategy: auto
+  precision: 32-true
+  max_steps: 600
+  gradient_clip_val: 1.0
+  val_check_interval: 100
+  check_val_every_n_epoch: null
+  num_sanity_val_steps: 0
+  log_every_n_steps: 10
+  enable_progress_bar: false
+  enable_model_summary: false
+  default_root_dir: runs/demo/tokenizer
+  logger:
+    class_path: lightning.pytorch.loggers.CSVLogger
+    init_args:
+      save_dir: runs/demo/tokenizer
+      name: tiny
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        monitor: val_loss
+        mode: min
+        save_top_k: 1
+        save_last: true
+        filename: best-{step:06d}
+        auto_insert_metric_name: false
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args:
+        logging_interval: step

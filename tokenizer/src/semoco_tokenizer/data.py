@@ -1,0 +1,307 @@
+"""Training data for the codec: 64-record windows of the corpus, with a resumable position.
+
+Paper appendix "SeMoCo Architecture and Training Details": training uses
+64-frame windows (16 packets), sampled with stride 32, at most four windows
+per clip per sample. The windows come from
+:class:`semoco_motion.corpus.reader.CorpusDataset` (``mode="windows"``:
+normalised records ``[64, 499]``, a mask, and, when asked, the joint
+positions ``[65, 77, 3]`` of frames ``start .. start + 64``).
+
+Which frames the teacher sees. Record ``t`` describes the transition into
+frame ``t + 1`` (it carries that frame's rotations and root height), so the
+64 records ``start .. start + 63`` of a window describe frames
+``start + 1 .. start + 64``; the loss materialises exactly those frames.
+The teacher therefore reads ``joints[1:65]`` of the window, the 64 frames
+the records encode, with the root's x and z at the window's start frame at
+0 (the reader's window origin). A window cut short by the end of its clip
+(fewer than 64 records) has no 64-frame teacher input: it keeps its
+reconstruction loss but gets weight 0 in the semantic loss.
+
+Resumable position. :class:`WindowStream` batches the reader's window
+stream itself and tags every batch with the reader (DataLoader worker) it
+came from and that reader's position after it: ``(epoch, windows consumed
+in that epoch)``. Batches carry over epoch boundaries (no window is dropped
+and every batch is full). :class:`CodecDataModule` records the position of
+every batch the training loop actually consumes (in
+``on_after_batch_transfer``, so prefetched batches do not count), saves the
+positions of all ranks and workers in the checkpoint (its ``state_dict``)
+and, on resume, restarts each reader at its epoch and skips the windows it
+had consumed. Every choice of the reader is a hash of ``(seed, epoch,
+rank, worker, ...)``, so the skipped stream is the same stream and the
+resumed run sees exactly the batches the uninterrupted run would have.
+Skipping replays at most one epoch of the reader's shards (decoding, no
+model work). An exact resume needs the same batch size, world size and
+number of workers; with other values the run restarts each reader at the
+next epoch and warns.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import warnings
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+import torch.distributed as dist
+from torch import Tensor
+from torch.utils.data import DataLoader, IterableDataset, get_worker_info
+
+from semoco_motion.corpus.reader import CorpusDataset, collate, load_manifest
+from semoco_motion.stats import NormStats
+
+#: Version of the data-position entry in a checkpoint.
+POSITION_FORMAT = "semoco-codec-data-position/1"
+#: Windows of this many records have a teacher input (the paper's 64 frames).
+TEACHER_FRAMES = 64
+
+
+def manifest_sha256(corpus_dir: str | Path) -> str:
+    """SHA-256 of the corpus's ``manifest.json`` bytes (identifies the corpus a model was trained on)."""
+    return hashlib.sha256((Path(corpus_dir) / "manifest.json").read_bytes()).hexdigest()
+
+
+def teacher_inputs(batch: dict[str, Any], frames: int = TEACHER_FRAMES) -> tuple[Tensor, Tensor]:
+    """The teacher's input and weight for a batch of windows (see the module docstring).
+
+    Args:
+        batch: a window batch with ``joints [B, W + 1, J, 3]`` (frames start .. start + W, metres)
+            and ``lengths [B]`` (real records per window).
+        frames: frames the teacher reads (64).
+
+    Returns:
+        ``joints [B, frames, J, 3]`` (frames start + 1 .. start + frames) and ``weight [B]``
+        float, 1 for windows with ``frames`` real records, else 0.
+    """
+    if "joints" not in batch:
+        raise KeyError("the batch has no joints: build the data module with with_joints=True")
+    joints = batch["joints"]
+    if joints.shape[1] < frames + 1:
+        raise ValueError(f"windows of {joints.shape[1] - 1} records; the teacher reads {frames} frames")
+    weight = (batch["lengths"].to(joints.device) >= frames).to(joints.dtype)
+    return joints[:, 1 : frames + 1], weight
+
+
+class WindowStream(IterableDataset):
+    """Endless, resumable batches of training windows (see the module docstring).
+
+    Args:
+        dataset: a windows-mode :class:`CorpusDataset` with ``batch_size=None`` and
+            ``repeat=False``; this class sets its epoch and batches its samples.
+        batch_size: windows per batch.
+        start: ``{worker: (epoch, windows consumed in that epoch)}`` where each reader
+            resumes; readers not named start at ``(0, 0)``.
+
+    Yields:
+        collated batches (:func:`semoco_motion.corpus.reader.collate`) with an extra
+        ``stream`` entry: long ``[3]`` = (worker, epoch, windows consumed in that epoch
+        after this batch).
+    """
+
+    def __init__(
+        self,
+        dataset: CorpusDataset,
+        batch_size: int,
+        start: dict[int, tuple[int, int]] | None = None,
+    ) -> None:
+        super().__init__()
+        if dataset.batch_size is not None or dataset.repeat:
+            raise ValueError("WindowStream batches and repeats itself: give it batch_size=None, repeat=False")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be positive, got {batch_size}")
+        self.dataset = dataset
+        self.batch_size = batch_size
+        self.start = dict(start or {})
+
+    def __iter__(self):
+        info = get_worker_info()
+        worker = info.id if info is not None else 0
+        epoch, skip = self.start.get(worker, (0, 0))
+        pending: list[dict] = []
+        while True:
+            self.dataset.set_epoch(epoch)
+            seen = 0
+            for item in self.dataset:
+                seen += 1
+                if seen <= skip:
+                    continue
+                pending.append(item)
+                if len(pending) == self.batch_size:
+                    batch = collate(pending)
+                    batch["stream"] = torch.tensor([worker, epoch, seen])
+                    pending = []
+                    yield batch
+            if seen == 0:
+                rank, world = self.dataset.rank_world()
+                raise RuntimeError(
+                    f"training reader (rank {rank}/{world}, worker {worker}) got no window in epoch {epoch}: "
+                    f"the split has fewer shards ({len(self.dataset.shards)}) than readers; use fewer "
+                    "DataLoader workers or rebuild the corpus with smaller shards"
+                )
+            epoch, skip = epoch + 1, 0
+
+
+def _gather(obj: Any) -> list[Any]:
+    """``obj`` of every rank (a one-element list outside distributed runs)."""
+    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
+        out: list[Any] = [None] * dist.get_world_size()
+        dist.all_gather_object(out, obj)
+        return out
+    return [obj]
+
+
+def _rank_world() -> tuple[int, int]:
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+class CodecDataModule(L.LightningDataModule):
+    """Codec training windows (train split) and validation windows (val split) of a corpus.
+
+    Args:
+        corpus_dir: a corpus built by ``semoco-motion corpus build``.
+        batch_size: windows per batch and process (paper: 1,024 on each of 8 processes).
+        num_workers: DataLoader workers per process (each reads its own shards).
+        window, stride, max_windows: windowing in records (paper: 64, 32, 4).
+        shuffle_buffer: windows held by the reader's shuffle buffer.
+        val_batch_size: windows per validation batch (default ``batch_size``).
+        with_joints: also read joint positions for the teacher; ``None`` lets the
+            model decide (it sets :attr:`with_joints` in its ``setup`` when its
+            semantic loss needs a teacher).
+        seed: seed of every choice of the reader (window choice, shard order, shuffle).
+        train_split, val_split: split names.
+
+    Batches: ``records [B, 64, 499]`` normalised with the corpus's training
+    statistics, ``mask [B, 64]``, ``lengths [B]``, ``anchor [B, 465]``,
+    ``joints [B, 65, 77, 3]`` (when read), ``key``, ``start``; training batches
+    also ``stream`` (see :class:`WindowStream`).
+    """
+
+    def __init__(
+        self,
+        corpus_dir: str,
+        batch_size: int = 1024,
+        num_workers: int = 0,
+        window: int = 64,
+        stride: int = 32,
+        max_windows: int = 4,
+        shuffle_buffer: int = 4096,
+        val_batch_size: int | None = None,
+        with_joints: bool | None = None,
+        seed: int = 3407,
+        train_split: str = "train",
+        val_split: str = "val",
+    ) -> None:
+        super().__init__()
+        if window % 4:
+            raise ValueError(f"window {window}: the codec needs a multiple of 4 records")
+        self.corpus_dir = str(corpus_dir)
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.window, self.stride, self.max_windows = window, stride, max_windows
+        self.shuffle_buffer = shuffle_buffer
+        self.val_batch_size = val_batch_size or batch_size
+        self.with_joints = with_joints
+        self.seed = seed
+        self.train_split, self.val_split = train_split, val_split
+        self.stats = NormStats.load(Path(corpus_dir) / "stats.json")
+        self.manifest = load_manifest(corpus_dir)
+        self.corpus_manifest_sha256 = manifest_sha256(corpus_dir)
+        # this process's reader positions {worker: (epoch, windows consumed)}; resume positions
+        self._positions: dict[int, tuple[int, int]] = {}
+        self._resume: dict[int, tuple[int, int]] = {}
+        self._batches = 0
+
+    # --- datasets ------------------------------------------------------------------
+
+    def has_split(self, split: str) -> bool:
+        """Whether the corpus has at least one shard of ``split``."""
+        return bool(self.manifest.get("shards", {}).get(split))
+
+    def _dataset(self, split: str, train: bool) -> CorpusDataset:
+        return CorpusDataset(
+            self.corpus_dir,
+            split,
+            mode="windows",
+            window=self.window,
+            stride=self.stride,
+            max_windows=self.max_windows,
+            stats=self.stats,
+            seed=self.seed,
+            shuffle=train,
+            shuffle_buffer=self.shuffle_buffer,
+            batch_size=None if train else self.val_batch_size,
+            with_joints=bool(self.with_joints),
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        stream = WindowStream(self._dataset(self.train_split, True), self.batch_size, self._resume)
+        # batch_size=None: the stream yields whole batches (and the tags that make it resumable)
+        return DataLoader(stream, batch_size=None, num_workers=self.num_workers)
+
+    def val_dataloader(self) -> DataLoader | list:
+        if not self.has_split(self.val_split):
+            return []
+        return DataLoader(self._dataset(self.val_split, False), batch_size=None, num_workers=0)
+
+    # --- data position ------------------------------------------------------------------
+
+    def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
+        trainer = getattr(self, "trainer", None)
+        if (
+            isinstance(batch, dict)
+            and "stream" in batch
+            and trainer is not None
+            and trainer.training
+            and not trainer.sanity_checking
+        ):
+            worker, epoch, seen = (int(v) for v in batch["stream"].tolist())
+            self._positions[worker] = (epoch, seen)
+            self._batches += 1
+        return batch
+
+    def state_dict(self) -> dict[str, Any]:
+        """The reader positions of every rank and worker (collective under DDP: all ranks call it)."""
+        rank, world = _rank_world()
+        local = {"rank": rank, "positions": {str(w): list(p) for w, p in self._positions.items()}}
+        ranks = _gather(local)
+        return {
+            "format": POSITION_FORMAT,
+            "batch_size": self.batch_size,
+            "num_workers": self.num_workers,
+            "world_size": world,
+            "batches": self._batches,
+            "positions": {str(r["rank"]): r["positions"] for r in ranks},
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if state_dict.get("format") != POSITION_FORMAT:
+            warnings.warn("checkpoint has no codec data position; training restarts the data stream", stacklevel=2)
+            return
+        rank, world = _rank_world()
+        self._batches = int(state_dict.get("batches", 0))
+        mine = {int(w): (int(e), int(s)) for w, (e, s) in state_dict["positions"].get(str(rank), {}).items()}
+        same = (
+            int(state_dict["world_size"]) == world
+            and int(state_dict["num_workers"]) == self.num_workers
+            and int(state_dict["batch_size"]) == self.batch_size
+        )
+        if same:
+            self._resume = dict(mine)
+            self._positions = dict(mine)
+            return
+        # another layout of readers: no exact continuation exists; start every reader at a fresh epoch
+        last = max(
+            (int(e) for ranks in state_dict["positions"].values() for e, _ in ranks.values()), default=-1
+        )
+        warnings.warn(
+            f"resuming with world size {world}, {self.num_workers} workers, batch {self.batch_size} "
+            f"(checkpoint: {state_dict['world_size']}, {state_dict['num_workers']}, "
+            f"{state_dict['batch_size']}): the data stream restarts at epoch {last + 1}, not at the exact "
+            "position",
+            stacklevel=2,
+        )
+        self._resume = {w: (last + 1, 0) for w in range(max(1, self.num_workers))}
+        self._positions = dict(self._resume)

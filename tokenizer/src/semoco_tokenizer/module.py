@@ -1,0 +1,351 @@
+"""Lightning training of the SeMoCo codec (paper Sec. 3.2 and appendix "SeMoCo Architecture and Training Details").
+
+One training step on a batch of 64-record windows:
+
+    codec(records, mask)                 encode, quantize (EMA codebook update), decode
+    teacher(joints of frames 1..64)      frozen 256-D window descriptors, no_grad (when L_sem is on)
+    L = L_pos + 0.5 L_vel + 0.25 L_acc + 0.5 L_skate + 0.02 L_VQ + 0.15 L_sem
+
+Optimiser (appendix): AdamW, weight decay 1e-4, betas (0.9, 0.95), 500
+linear warm-up steps then cosine decay, gradient clipping 1.0 (a Trainer
+setting), bf16, seed 3407. The paper gives neither a learning rate nor a
+step count; the configs use 2e-4 and 100k steps (a deviation, see
+``configs/semoco.yaml``).
+
+The teacher is held outside the module's ``nn.Module`` tree: it is not in
+the state dict, not in the optimiser and never trained; it is loaded from
+``teacher_dir`` at ``setup`` only when the semantic loss is on.
+
+DDP: Lightning calls :meth:`training_step` from inside the
+DistributedDataParallel wrapper's forward, so the codec call below runs in
+the wrapped forward and its gradients are all-reduced (reference.md,
+"Pitfalls": never reach past the wrapper to an inner module in the step).
+The codebooks all-reduce their EMA statistics themselves.
+
+Exact resume: parameters, codebook buffers (EMA counts, sums, initialised
+flags), optimiser and schedule are in the Lightning checkpoint; this module
+adds the random-number state of every rank (dropout, quantizer dropout and
+dead-code replacement draw from it), restored at the first training batch
+after the restore, and the data module adds the data position.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from typing import Any
+
+import lightning as L
+import torch
+import torch.distributed as dist
+from torch import Tensor
+
+from semoco_motion.retrieval.roles import load_teacher
+from semoco_motion.skeleton import SMPL22_IN_SOMA77
+from semoco_motion.stats import NormStats
+from semoco_tokenizer.data import teacher_inputs
+from semoco_tokenizer.export import packet_codebooks
+from semoco_tokenizer.losses import CodecLoss
+from semoco_tokenizer.models import CodecConfig, SeMoCo, semantic_loss
+
+#: Version of the ``checkpoint["semoco"]`` entry.
+CHECKPOINT_FORMAT = "semoco-codec-checkpoint/1"
+PRESETS = ("paper", "tiny")
+
+
+def build_codec_config(preset: str = "paper", codec: dict[str, Any] | None = None) -> CodecConfig:
+    """A preset (``paper`` or ``tiny``) with field overrides.
+
+    Args:
+        preset: :meth:`CodecConfig.paper` or :meth:`CodecConfig.tiny`.
+        codec: :class:`CodecConfig` fields to override (JSON form: lists for tuples);
+            ``loss`` may name only some weights, the others keep the preset's.
+
+    Raises:
+        ValueError: unknown preset or field, or an invalid combination.
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"preset {preset!r}: expected one of {PRESETS}")
+    base = (CodecConfig.paper() if preset == "paper" else CodecConfig.tiny()).to_dict()
+    overrides = dict(codec or {})
+    if isinstance(overrides.get("loss"), dict):
+        overrides["loss"] = {**base["loss"], **overrides["loss"]}
+    return CodecConfig.from_dict({**base, **overrides})
+
+
+def warmup_cosine(step: int, warmup_steps: int, total_steps: int, min_ratio: float = 0.0) -> float:
+    """Learning-rate factor: linear warm-up over ``warmup_steps``, then cosine decay to ``min_ratio``."""
+    if warmup_steps > 0 and step < warmup_steps:
+        return (step + 1) / warmup_steps
+    span = max(1, total_steps - warmup_steps)
+    progress = min(1.0, (step - warmup_steps) / span)
+    return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+def _gather(obj: Any) -> list[Any]:
+    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
+        out: list[Any] = [None] * dist.get_world_size()
+        dist.all_gather_object(out, obj)
+        return out
+    return [obj]
+
+
+def _rng_state() -> dict[str, Any]:
+    state: dict[str, Any] = {"torch": torch.get_rng_state(), "python": random.getstate()}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state()
+    return state
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    random.setstate(state["python"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state(state["cuda"])
+
+
+class SeMoCoModule(L.LightningModule):
+    """The codec, its loss and its optimiser.
+
+    Args:
+        preset: ``paper`` or ``tiny`` (:func:`build_codec_config`).
+        codec: :class:`CodecConfig` overrides, e.g. ``{quantizer: single_chain,
+            semantic_loss: false}`` for an ablation variant.
+        teacher_dir: exported retrieval model whose ``window_descriptor`` gives the
+            semantic targets; required when the config's ``semantic_loss`` is on.
+        lr: peak learning rate (not given by the paper; 2e-4 by default).
+        weight_decay, betas: AdamW settings (paper: 1e-4, (0.9, 0.95)).
+        warmup_steps: linear warm-up steps (paper: 500).
+        min_lr_ratio: final learning rate of the cosine, as a fraction of ``lr``.
+        codebook_log_every_n_steps: how often the per-level usage is logged.
+    """
+
+    def __init__(
+        self,
+        preset: str = "paper",
+        codec: dict[str, Any] | None = None,
+        teacher_dir: str | None = None,
+        lr: float = 2e-4,
+        weight_decay: float = 1e-4,
+        betas: tuple[float, float] = (0.9, 0.95),
+        warmup_steps: int = 500,
+        min_lr_ratio: float = 0.0,
+        codebook_log_every_n_steps: int = 10,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.config = build_codec_config(preset, codec)
+        self.codec = SeMoCo(self.config)
+        self.teacher_dir = teacher_dir
+        self.lr, self.weight_decay, self.betas = lr, weight_decay, tuple(betas)
+        self.warmup_steps, self.min_lr_ratio = warmup_steps, min_lr_ratio
+        self.codebook_log_every_n_steps = max(1, codebook_log_every_n_steps)
+        self.stats: NormStats | None = None
+        self.loss_fn: CodecLoss | None = None
+        self.corpus: dict[str, Any] = {}
+        # a list keeps the frozen teacher out of the module tree (state dict, optimiser, .train())
+        self._teacher: list[Any] = []
+        self._pending_rng: dict[str, Any] | None = None
+        self._val: dict[str, Tensor] = {}
+
+    # --- set-up --------------------------------------------------------------------
+
+    @property
+    def needs_teacher(self) -> bool:
+        """Whether the config's semantic loss needs teacher descriptors."""
+        return self.config.semantic_loss
+
+    @property
+    def teacher(self) -> Any | None:
+        """The frozen teacher (a ``RetrievalModel``), or None."""
+        return self._teacher[0] if self._teacher else None
+
+    def set_stats(self, stats: NormStats) -> None:
+        """Install the normalisation statistics of the training corpus (builds the loss)."""
+        self.stats = stats
+        self.loss_fn = CodecLoss.from_config(self.config, stats).to(self.device)
+
+    def load_teacher(self) -> None:
+        """Load and check the teacher (idempotent)."""
+        if self.teacher is not None:
+            return
+        if self.teacher_dir is None:
+            raise ValueError(
+                "the codec config has semantic_loss on, which needs the frozen teacher: pass "
+                "--model.teacher_dir DIR (an exported retrieval model), or set codec.semantic_loss: false"
+            )
+        teacher = load_teacher(self.teacher_dir, self.device)
+        width = int(teacher.config.latent_dim)
+        if width != self.config.semantic_dim:
+            raise ValueError(
+                f"teacher {self.teacher_dir} gives {width}-D descriptors but the codec's semantic head "
+                f"outputs {self.config.semantic_dim}: set --model.codec.semantic_dim {width}"
+            )
+        self._teacher = [teacher]
+
+    def setup(self, stage: str) -> None:
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if dm is not None and hasattr(dm, "stats"):
+            self.set_stats(dm.stats)
+            self.corpus = {"dir": str(dm.corpus_dir), "manifest_sha256": dm.corpus_manifest_sha256}
+            if self.needs_teacher and dm.with_joints is None:
+                dm.with_joints = True
+        if self.needs_teacher and stage in ("fit", "validate"):
+            self.load_teacher()
+
+    # --- steps -----------------------------------------------------------------------
+
+    def forward(self, records: Tensor, mask: Tensor | None = None):
+        """The codec's forward: ``records [B, T, 499]``, ``mask [B, T]`` -> ``CodecOutput``."""
+        return self.codec(records, mask)
+
+    def _teacher_descriptors(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor]:
+        teacher = self.teacher
+        assert teacher is not None
+        if teacher.device != self.device:
+            teacher.to(self.device)
+        joints, weight = teacher_inputs(batch)
+        with torch.no_grad(), torch.autocast(device_type=self.device.type, enabled=False):
+            # the stop-gradient target of eq. (semantic-alignment), in float32 even under bf16
+            target = teacher.window_descriptor(joints.float())
+        return target, weight
+
+    def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any]:
+        if self.loss_fn is None:
+            raise RuntimeError("no normalisation statistics: train through CodecDataModule or call set_stats")
+        records, mask = batch["records"], batch["mask"]
+        out = self(records, mask)  # through forward, i.e. inside the strategy's wrapped call
+        sem = None
+        if self.needs_teacher:
+            target, weight = self._teacher_descriptors(batch)
+            sem = semantic_loss(out.semantic_descriptor, target, weight)
+        terms = self.loss_fn(out.reconstruction, records, mask, out.commitment, sem)
+        return terms, out
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
+        terms, out = self._losses(batch)
+        b = batch["records"].shape[0]
+        self.log("train/loss", terms["total"], prog_bar=True, batch_size=b)
+        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "total"}, batch_size=b)
+        if self.global_step % self.codebook_log_every_n_steps == 0:
+            self.log_dict(self._codebook_metrics(out), batch_size=b)
+        return terms["total"]
+
+    @torch.no_grad()
+    def _codebook_metrics(self, out: Any) -> dict[str, Tensor]:
+        """Per packet column: batch usage, perplexity, dead-code ratio, residual error."""
+        metrics: dict[str, Tensor] = {}
+        pmask = out.packet_mask
+        codes = out.codes if pmask is None else out.codes[pmask]
+        codes = codes.reshape(-1, codes.shape[-1])
+        for column, book in enumerate(packet_codebooks(self.codec)):
+            name = f"c{column:02d}"
+            used = torch.bincount(codes[:, column], minlength=book.size) > 0
+            metrics[f"train/usage/{name}"] = used.float().mean()
+            replaced = out.metrics.get(f"dead_codes/{name}")
+            if replaced is not None:
+                metrics[f"train/dead_ratio/{name}"] = replaced.float() / book.size
+            for key in ("perplexity", "residual_mse"):
+                value = out.metrics.get(f"{key}/{name}")
+                if value is not None:
+                    metrics[f"train/{key}/{name}"] = value.float()
+        if "active_levels" in out.metrics:
+            metrics["train/active_levels"] = out.metrics["active_levels"].float()
+        return metrics
+
+    def on_validation_epoch_start(self) -> None:
+        self._val = {}
+
+    def _accumulate(self, name: str, total: Tensor, count: float | Tensor) -> None:
+        value = torch.stack([total.detach().double(), torch.as_tensor(count, dtype=torch.float64)])
+        value = value.to(self.device)
+        self._val[name] = self._val[name] + value if name in self._val else value
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        terms, out = self._losses(batch)
+        b = float(batch["records"].shape[0])
+        for k, v in terms.items():
+            self._accumulate(k, v * b, b)
+        assert self.loss_fn is not None
+        with torch.no_grad():
+            pred = self.loss_fn.joints(out.reconstruction)
+            tgt = self.loss_fn.joints(batch["records"])
+            # pelvis-aligned per-joint error (mm) on real frames, as in the evaluation protocol
+            err = ((pred - pred[..., :1, :]) - (tgt - tgt[..., :1, :])).norm(dim=-1) * 1000.0
+            frames = batch["mask"].to(err.dtype)[..., None]
+            self._accumulate("mpjpe77_mm", (err * frames).sum(), frames.sum() * err.shape[-1])
+            sub = err[..., list(SMPL22_IN_SOMA77)]
+            self._accumulate("mpjpe22_mm", (sub * frames).sum(), frames.sum() * sub.shape[-1])
+
+    def on_validation_epoch_end(self) -> None:
+        if not self._val:
+            return
+        names = sorted(self._val)
+        # one collective for every term: ranks may have run different numbers of batches
+        stacked = self.trainer.strategy.reduce(torch.stack([self._val[n] for n in names]), reduce_op="sum")
+        values = {n: stacked[i, 0] / stacked[i, 1].clamp_min(1.0) for i, n in enumerate(names)}
+        logged = {"val_loss": values.pop("total")}
+        logged["val_mpjpe77_mm"] = values.pop("mpjpe77_mm")
+        logged["val_mpjpe22_mm"] = values.pop("mpjpe22_mm")
+        logged.update({f"val/{k}": v for k, v in values.items()})
+        self.log_dict({k: v.float() for k, v in logged.items()}, prog_bar=False, sync_dist=False)
+        self._val = {}
+
+    # --- optimiser -----------------------------------------------------------------------
+
+    def configure_optimizers(self):
+        optimizer = torch.optim.AdamW(
+            self.codec.parameters(), lr=self.lr, betas=self.betas, weight_decay=self.weight_decay
+        )
+        total = int(self.trainer.max_steps)
+        if total <= 0:
+            raise ValueError("set trainer.max_steps: the cosine schedule needs the step budget")
+        warmup, min_ratio = self.warmup_steps, self.min_lr_ratio
+
+        def factor(step: int) -> float:
+            return warmup_cosine(step, warmup, total, min_ratio)
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    # --- checkpoints ------------------------------------------------------------------------
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        rng = _gather(_rng_state())  # collective under DDP: every rank saves
+        teacher = self.teacher
+        checkpoint["semoco"] = {
+            "format": CHECKPOINT_FORMAT,
+            "codec_config": self.config.to_dict(),
+            "stats": None
+            if self.stats is None
+            else {
+                "mean": torch.as_tensor(self.stats.mean),
+                "std": torch.as_tensor(self.stats.std),
+                "count": int(self.stats.count),
+            },
+            "teacher": None
+            if not self.needs_teacher
+            else {"dir": self.teacher_dir, "id": getattr(teacher, "model_id", None)},
+            "corpus": dict(self.corpus),
+            "rng": rng,
+        }
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        entry = checkpoint.get("semoco") or {}
+        stats = entry.get("stats")
+        if stats is not None and self.stats is None:
+            self.set_stats(NormStats(stats["mean"].numpy(), stats["std"].numpy(), int(stats["count"])))
+        if entry.get("corpus") and not self.corpus:
+            self.corpus = dict(entry["corpus"])
+        rng = entry.get("rng")
+        if rng:
+            rank = dist.get_rank() if dist.is_available() and dist.is_initialized() else 0
+            # restored at the first training batch: Lightning draws from the generator in between
+            # (DataLoader worker seeds), which the uninterrupted run did before step 0
+            self._pending_rng = rng[rank] if rank < len(rng) else None
+
+    def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
+        if self._pending_rng is not None:
+            _set_rng_state(self._pending_rng)
+            self._pending_rng = None
+
