@@ -21,4 +21,29 @@ else
     echo "NOTE: $BVH_DIR/01_01.bvh is absent (install the Debian package assimp-testmodels);"
     echo "      the real-data part of the demo is skipped."
 fi
+echo "== 2. corpus: synthetic text-paired clips (+ the Debian BVH recordings as a real source)"
+SOURCES=(--source "synthetic:${DEMO_SYNTHETIC:-800}")
+if [ -d "$BVH_DIR" ]; then
+    # 8 s windows; 01_01 trains, 01_03 and Boxing_Toes are held out as real test clips
+    SOURCES+=(--source "bvh:$BVH_DIR:window=8:name=mocap:split=scripts/demo_bvh_split.csv")
+fi
+if [ ! -f "$DEMO_DIR/corpus/manifest.json" ]; then
+    semoco-motion corpus build "${SOURCES[@]}" --out "$DEMO_DIR/corpus" --workers 2
+fi
+semoco-motion corpus info "$DEMO_DIR/corpus"
+
+echo "== 3. text features and the retrieval models (semantic teacher, evaluator)"
+semoco-motion text cache --corpus "$DEMO_DIR/corpus" --encoder minilm --out "$DEMO_DIR/textfeats"
+for role in teacher evaluator; do
+    if [ ! -f "$DEMO_DIR/$role/model.safetensors" ]; then
+        seed=$([ "$role" = teacher ] && echo 3407 || echo 1234)
+        semoco-motion retrieval fit --config tiny --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" \
+            --out "$DEMO_DIR/runs/$role" --seed "$seed"
+        semoco-motion retrieval export "$DEMO_DIR/runs/$role/checkpoints/best.ckpt" --out "$DEMO_DIR/$role"
+    fi
+done
+mkdir -p "$DEMO_DIR/reports"
+semoco-motion retrieval evaluate --model "$DEMO_DIR/evaluator" --corpus "$DEMO_DIR/corpus" --split test \
+    --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/retrieval.json"
+
 echo "demo outputs are in $DEMO_DIR"

@@ -28,6 +28,18 @@ def random_motion(n: int = 120, fps: float = 50.0, seed: int = 0, amplitude: flo
     return Motion(sk, fps, root, axis_angle_to_matrix(aa), ["a person moves"], f"random-{seed}")
 
 
+@pytest.fixture(autouse=True)
+def _seed_everything():
+    """Every test starts from the same global RNG state, so no test depends on the ones before it."""
+    import random
+
+    import numpy as np
+
+    random.seed(0)
+    np.random.seed(0)
+    torch.manual_seed(0)
+
+
 @pytest.fixture
 def motion() -> Motion:
     return random_motion()

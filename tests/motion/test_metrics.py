@@ -462,3 +462,21 @@ def test_repeat_metrics_and_mean_std():
     assert ms == MeanStd(2.0, 1.0, 2)
     assert ms.ci95 == pytest.approx(1.96 / math.sqrt(2))
     assert ms.format(2) == "2.00 ± 1.00"
+
+
+def test_ranks_count_distinct_items_when_captions_share_a_motion():
+    import torch
+
+    from semoco_motion.metrics.retrieval import gallery_ranks, retrieval_ranks
+
+    # clip A has three captions (rows 0-2, its motion repeated per caption), B and C one each
+    motion = torch.tensor([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    # B's caption embeds nearer to A's motion than to B's own
+    text = torch.tensor([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.9, 0.1], [-1.0, 0.0]])
+    clip = torch.tensor([0, 0, 0, 1, 2])
+    # without groups clip A's three rows count three times against B's caption
+    assert retrieval_ranks(text, motion, "t2m").tolist() == [1, 1, 1, 4, 1]
+    assert retrieval_ranks(text, motion, "t2m", groups=clip).tolist() == [1, 1, 1, 2, 1]
+    assert gallery_ranks(text, motion, 5, "t2m", groups=clip).tolist() == [1, 1, 1, 2, 1]
+    # motion -> text: A's other captions tie with its own and never outrank it
+    assert retrieval_ranks(text, motion, "m2t", groups=clip).tolist() == [1, 1, 1, 1, 1]

@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from semoco_motion.errors import MotionInputError
 from semoco_motion.retrieval import RetrievalConfig, RetrievalModel, load_evaluator, load_teacher
 from semoco_motion.retrieval.evaluate import pair_retrieval
+from semoco_motion.retrieval.fit import load_config
 from semoco_motion.retrieval.losses import (
     LossConfig,
     gaussian_kl,
@@ -22,8 +23,15 @@ from semoco_motion.retrieval.losses import (
 )
 from tests.motion.test_retrieval_data import synth_joints
 
-TINY = {"latent_dim": 32, "num_layers": 1, "decoder_layers": 1, "num_heads": 2, "ff_dim": 64, "text_width": 16,
-        "text_encoder_id": "hash:16@tokens-v1"}  # fmt: skip
+TINY = {
+    "latent_dim": 32,
+    "num_layers": 1,
+    "decoder_layers": 1,
+    "num_heads": 2,
+    "ff_dim": 64,
+    "text_width": 16,
+    "text_encoder_id": "hash:16@tokens-v1",
+}
 
 
 def _model(seed: int = 0) -> RetrievalModel:
@@ -43,17 +51,36 @@ def windows() -> torch.Tensor:
 def test_paper_defaults() -> None:
     cfg = RetrievalConfig()
     assert (cfg.latent_dim, cfg.num_layers, cfg.decoder_layers, cfg.num_heads, cfg.ff_dim, cfg.dropout) == (
-        256, 6, 6, 4, 1024, 0.1,
-    )  # fmt: skip
+        256,
+        6,
+        6,
+        4,
+        1024,
+        0.1,
+    )
     model = RetrievalModel(cfg)
     assert math.isclose(1 / model.logit_scale.exp().item(), 0.1, rel_tol=1e-6)
     layer = model.motion_encoder.layers.layers[0]
     assert layer.activation is F.gelu and layer.self_attn.num_heads == 4
     loss = LossConfig()
     assert (loss.recon, loss.contrastive, loss.latent, loss.kl, loss.cross_kl) == (1.0, 0.1, 1e-5, 1e-5, 1e-5)
+    paper = load_config("paper")
+    assert paper["data"]["batch_size"] == 256 and paper["optim"]["lr"] == 1e-4 and paper["seed"] == 3407
+    assert {k: paper["model"][k] for k in ("latent_dim", "num_layers", "num_heads", "ff_dim")} == {
+        "latent_dim": 256,
+        "num_layers": 6,
+        "num_heads": 4,
+        "ff_dim": 1024,
+    }
+
+
+def test_paper_scale_teacher_descriptor(windows: torch.Tensor) -> None:
+    model = RetrievalModel(RetrievalConfig()).freeze()
+    assert model.window_descriptor(windows).shape == (3, 256)
 
 
 def test_loss_terms() -> None:
+    torch.manual_seed(0)  # random negatives could otherwise land close enough to matter at scale 100
     mu = torch.randn(4, 8)
     lv = torch.randn(4, 8) * 0.1
     assert gaussian_kl(mu, lv, mu, lv).abs() < 1e-6
@@ -80,10 +107,24 @@ def test_tmr_loss_combines_weighted_terms() -> None:
     text = torch.randn(3, 5, 16)
     tmask = torch.ones(3, 5, dtype=torch.bool)
     model.eval()
-    out = tmr_loss(LossConfig(), model.decode, motion, mask, model.encode_text(text, tmask),
-                   model.encode_motion(motion, mask), model.logit_scale, sample=False)  # fmt: skip
+    out = tmr_loss(
+        LossConfig(),
+        model.decode,
+        motion,
+        mask,
+        model.encode_text(text, tmask),
+        model.encode_motion(motion, mask),
+        model.logit_scale,
+        sample=False,
+    )
     expected = sum(getattr(LossConfig(), k) * v for k, v in out.terms.items())
-    assert torch.allclose(out.total, expected) and set(out.terms) == {"recon", "contrastive", "latent", "kl", "cross_kl"}
+    assert torch.allclose(out.total, expected) and set(out.terms) == {
+        "recon",
+        "contrastive",
+        "latent",
+        "kl",
+        "cross_kl",
+    }
     out.total.backward()
     assert model.logit_scale.grad is not None and model.text_encoder.proj.weight.grad is not None
 
@@ -112,7 +153,9 @@ def test_embed_motion_list_equals_padded(windows: torch.Tensor) -> None:
     from_batch = model.embed_motion(padded, lengths=[50, 64, 30], fps=50.0)
     assert from_list.shape == (3, 32)
     assert torch.allclose(from_list, from_batch, atol=1e-5)
-    text = model.embed_text(torch.randn(2, 4, 16), torch.tensor([[1, 1, 0, 0], [1, 1, 1, 1]], dtype=torch.bool))
+    text = model.embed_text(
+        torch.randn(2, 4, 16), torch.tensor([[1, 1, 0, 0], [1, 1, 1, 1]], dtype=torch.bool)
+    )
     assert torch.allclose(text.norm(dim=-1), torch.ones(2), atol=1e-5)
 
 
@@ -147,5 +190,7 @@ def test_pair_retrieval_planted_case() -> None:
     assert gal["size"] == 32 and gal["chance"]["R@1"] == 1 / 32
     assert 0.5 <= gal["t2m"]["R@1"]["mean"] <= 1.0 and gal["t2m"]["R@2"]["mean"] == 1.0
     # Two captions of one clip share its motion row and never cost each other rank.
-    res = pair_retrieval(torch.eye(4)[[0, 0, 1, 2, 3]], torch.eye(4), torch.tensor([0, 0, 1, 2, 3]), gallery_size=32)
+    res = pair_retrieval(
+        torch.eye(4)[[0, 0, 1, 2, 3]], torch.eye(4), torch.tensor([0, 0, 1, 2, 3]), gallery_size=32
+    )
     assert res["gallery"] is None and res["full"]["t2m"]["R@1"] == 1.0 and res["full"]["m2t"]["R@1"] == 1.0

@@ -24,10 +24,18 @@ from tests.motion.test_retrieval_data import ACTIONS, write_fake_corpus
 ACTIONS6 = ["walk_forward", "jump", "squat", "wave_right", "turn_left", "kick_left"]
 MODEL = {"latent_dim": 32, "num_layers": 1, "decoder_layers": 1, "num_heads": 2, "ff_dim": 64, "dropout": 0.0}
 FAST = [
-    "threads=1", "model.latent_dim=32", "model.num_layers=1", "model.decoder_layers=1", "model.num_heads=2",
-    "model.ff_dim=64", "data.batch_size=6", "data.max_seconds=1.0", "optim.warmup_steps=1",
-    "trainer.val_check_interval=3", "trainer.log_every_n_steps=1",
-]  # fmt: skip
+    "threads=1",
+    "model.latent_dim=32",
+    "model.num_layers=1",
+    "model.decoder_layers=1",
+    "model.num_heads=2",
+    "model.ff_dim=64",
+    "data.batch_size=6",
+    "data.max_seconds=1.0",
+    "optim.warmup_steps=1",
+    "trainer.val_check_interval=3",
+    "trainer.log_every_n_steps=1",
+]
 
 
 @pytest.fixture(autouse=True)
@@ -42,7 +50,9 @@ def one_thread():
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("retrieval")
-    corpus = write_fake_corpus(root / "corpus", {"train": 3, "val": 1, "test": 1}, ACTIONS6, seconds=(1.0, 1.6))
+    corpus = write_fake_corpus(
+        root / "corpus", {"train": 3, "val": 1, "test": 1}, ACTIONS6, seconds=(1.0, 1.6)
+    )
     build_text_store([c for a in ACTIONS6 for c in ACTIONS[a]], HashTextEncoder(16), root / "text")
     return corpus, root / "text"
 
@@ -73,10 +83,14 @@ def test_datamodule_refuses_a_foreign_store(corpus: tuple[Path, Path]) -> None:
         RetrievalDataModule(*corpus, expected_encoder_id="minilm:all-MiniLM-L6-v2@abc")
 
 
-def test_fit_export_evaluate(corpus: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_fit_export_evaluate(
+    corpus: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     cfg = load_config("tiny", [*FAST, "trainer.max_steps=6"])
     result = fit(cfg, *corpus, tmp_path / "run")
-    assert result["steps"] == 6 and Path(result["best"]).name == "best.ckpt" and Path(result["last"]).is_file()
+    assert (
+        result["steps"] == 6 and Path(result["best"]).name == "best.ckpt" and Path(result["last"]).is_file()
+    )
     assert json.loads((tmp_path / "run" / "fit.json").read_text())["steps"] == 6
 
     assert retrieval_main(["export", result["last"], "--out", str(tmp_path / "model")]) == 0
@@ -97,8 +111,23 @@ def test_fit_export_evaluate(corpus: tuple[Path, Path], tmp_path: Path, capsys: 
     assert torch.equal(model.embed_text(feats, mask), module.model.embed_text(feats, mask))
 
     report_path = tmp_path / "report.json"
-    args = ["evaluate", "--model", str(tmp_path / "model"), "--corpus", str(corpus[0]), "--split", "test",
-            "--text-store", str(corpus[1]), "--out", str(report_path), "--gallery-size", "8", "--repeats", "3"]  # fmt: skip
+    args = [
+        "evaluate",
+        "--model",
+        str(tmp_path / "model"),
+        "--corpus",
+        str(corpus[0]),
+        "--split",
+        "test",
+        "--text-store",
+        str(corpus[1]),
+        "--out",
+        str(report_path),
+        "--gallery-size",
+        "8",
+        "--repeats",
+        "3",
+    ]
     assert retrieval_main(args) == 0
     report = json.loads(report_path.read_text())
     assert report["model_id"] == model.model_id and report["num_clips"] == 6 and report["num_captions"] == 12
@@ -116,10 +145,28 @@ def test_fit_export_evaluate(corpus: tuple[Path, Path], tmp_path: Path, capsys: 
 
 @pytest.mark.slow
 def test_ddp_two_cpu_processes(corpus: tuple[Path, Path], tmp_path: Path) -> None:
-    overrides = [*FAST, "trainer.strategy=ddp", "trainer.devices=2", "trainer.max_steps=2",
-                 "trainer.val_check_interval=2", "data.batch_size=4"]  # fmt: skip
-    cmd = [sys.executable, "-m", "semoco_motion.retrieval.cli", "fit", "--config", "tiny", "--corpus",
-           str(corpus[0]), "--text-store", str(corpus[1]), "--out", str(tmp_path / "ddp")]  # fmt: skip
+    overrides = [
+        *FAST,
+        "trainer.strategy=ddp",
+        "trainer.devices=2",
+        "trainer.max_steps=2",
+        "trainer.val_check_interval=2",
+        "data.batch_size=4",
+    ]
+    cmd = [
+        sys.executable,
+        "-m",
+        "semoco_motion.retrieval.cli",
+        "fit",
+        "--config",
+        "tiny",
+        "--corpus",
+        str(corpus[0]),
+        "--text-store",
+        str(corpus[1]),
+        "--out",
+        str(tmp_path / "ddp"),
+    ]
     for item in overrides:
         cmd += ["--set", item]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(Path(__file__).resolve().parents[2])}

@@ -47,8 +47,11 @@ def minilm() -> TextEncoder:
 
 def test_minilm_real_model(minilm: TextEncoder) -> None:
     assert minilm.width == 384
-    assert minilm.encoder_id.startswith("minilm:all-MiniLM-L6-v2@") and len(minilm.encoder_id.split("@")[1]) == 16
-    feats, mask = _check(minilm)
+    assert (
+        minilm.encoder_id.startswith("minilm:all-MiniLM-L6-v2@")
+        and len(minilm.encoder_id.split("@")[1]) == 16
+    )
+    _, mask = _check(minilm)
     assert mask.sum(1).tolist()[:2] == [6, 3]  # [CLS] a person walks forward [SEP]; [CLS] hi [SEP]
     assert int(mask[2].sum()) == MAX_TOKENS  # truncated
     # The model means something: paraphrases are closer than unrelated captions.
@@ -86,13 +89,28 @@ def test_siglip_and_qwen3_tiny_local_models(tmp_path: Path) -> None:
     from transformers import Qwen3Config, Qwen3Model, SiglipTextConfig, SiglipTextModel
 
     torch.manual_seed(0)
-    siglip = SiglipTextConfig(vocab_size=30522, hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-                              num_attention_heads=4, max_position_embeddings=64, pad_token_id=0)  # fmt: skip
+    siglip = SiglipTextConfig(
+        vocab_size=30522,
+        hidden_size=32,
+        intermediate_size=64,
+        num_hidden_layers=2,
+        num_attention_heads=4,
+        max_position_embeddings=64,
+        pad_token_id=0,
+    )
     enc = get_text_encoder(f"siglip:{_tiny_model_dir(tmp_path, 'tiny-siglip', SiglipTextModel(siglip))}")
     assert enc.width == 32
     _check(enc)
-    qwen = Qwen3Config(vocab_size=30522, hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-                       num_attention_heads=4, num_key_value_heads=2, head_dim=8, pad_token_id=0)  # fmt: skip
+    qwen = Qwen3Config(
+        vocab_size=30522,
+        hidden_size=32,
+        intermediate_size=64,
+        num_hidden_layers=2,
+        num_attention_heads=4,
+        num_key_value_heads=2,
+        head_dim=8,
+        pad_token_id=0,
+    )
     enc = get_text_encoder(f"qwen3:{_tiny_model_dir(tmp_path, 'tiny-qwen3', Qwen3Model(qwen))}")
     assert enc.width == 32 and enc.encoder_id.startswith("qwen3:tiny-qwen3@")
     _check(enc)
@@ -101,7 +119,7 @@ def test_siglip_and_qwen3_tiny_local_models(tmp_path: Path) -> None:
 def test_hash_encoder_is_deterministic() -> None:
     enc = get_text_encoder("hash:16")
     assert isinstance(enc, HashTextEncoder) and enc.width == 16 and enc.encoder_id == "hash:16@tokens-v1"
-    feats, mask = _check(enc)
+    feats, _ = _check(enc)
     again, _ = HashTextEncoder(16).encode(CAPTIONS)
     assert torch.equal(feats, again)
     f, _ = enc.encode(["Walk walk"])

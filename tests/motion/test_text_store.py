@@ -28,7 +28,7 @@ def test_store_round_trip_and_dedup(tmp_path: Path) -> None:
     assert "wave" in store and "swim" not in store
     index = json.loads((tmp_path / "s" / "store.json").read_text())
     assert len(index["chunks"]) == 2 and index["chunks"][0]["keys"][0] == caption_key("a person walks")
-    ref, ref_mask = enc.encode(["a person jumps high"])
+    ref, _ = enc.encode(["a person jumps high"])
     row = store.get("a person jumps high")
     assert row.dtype == torch.float16 and row.shape == (4, 16)
     assert torch.allclose(row.float(), ref[0], atol=1e-3)
@@ -61,7 +61,10 @@ def test_store_refuses_a_foreign_encoder(tmp_path: Path) -> None:
 
 def test_text_cache_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     corpus = write_fake_corpus(tmp_path / "corpus", {"train": 1, "val": 1}, actions=["jump", "bow"])
-    assert text_main(["cache", "--corpus", str(corpus), "--encoder", "hash:8", "--out", str(tmp_path / "t")]) == 0
+    assert (
+        text_main(["cache", "--corpus", str(corpus), "--encoder", "hash:8", "--out", str(tmp_path / "t")])
+        == 0
+    )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["encoder_id"] == "hash:8@tokens-v1" and out["width"] == 8
     store = TextFeatureStore(tmp_path / "t")

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -137,6 +138,10 @@ def export_checkpoint(checkpoint: str | Path, out_dir: str | Path) -> dict[str, 
     out_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(out_dir / WEIGHTS_NAME, suffix=".safetensors") as tmp:
         save_file(weights, str(tmp), metadata={"format": EXPORT_FORMAT})
+        # safetensors writes a fresh private file; give it the permissions a plain open() would
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
     sha = file_sha256(out_dir / WEIGHTS_NAME)
     meta = {
         "format": EXPORT_FORMAT,

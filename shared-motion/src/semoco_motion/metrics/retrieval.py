@@ -127,6 +127,34 @@ def _prepared(x: Tensor, similarity: Similarity) -> Tensor:
     raise MotionInputError(f"similarity must be 'cosine' or 'euclidean', got {similarity!r}")
 
 
+def _item_ids(groups: ArrayLike | None, n: int) -> Tensor | None:
+    """Dense ids ``[N]`` (0 .. U-1) of the item each row belongs to, or None (every row its own item)."""
+    if groups is None:
+        return None
+    g = torch.as_tensor(groups).reshape(-1)
+    if g.numel() != n:
+        raise MotionInputError(f"groups has {g.numel()} entries for {n} pairs")
+    return torch.unique(g, return_inverse=True)[1]
+
+
+def _count_better(scores: Tensor, true: Tensor, query_ids: Tensor | None, cand_ids: Tensor | None) -> Tensor:
+    """How many distinct other items outscore the true one: ``[..., Q, C] -> [..., Q]``.
+
+    Without ids every candidate row is an item. With ids (several captions of
+    one motion are rows of one item), a candidate of the query's own item never
+    counts, and an item counts once however many of its rows score higher.
+    """
+    better = scores > true[..., None]
+    if query_ids is None:
+        return better.sum(dim=-1)
+    better &= cand_ids[..., None, :] != query_ids[..., :, None]
+    num_items = int(cand_ids.max()) + 1
+    per_item = torch.zeros(*better.shape[:-1], num_items, dtype=torch.bool, device=better.device)
+    index = cand_ids[..., None, :].expand_as(better)
+    per_item = per_item.scatter_reduce(-1, index, better, reduce="amax")
+    return per_item.sum(dim=-1)
+
+
 def _scores(query: Tensor, gallery: Tensor, similarity: Similarity) -> Tensor:
     """Higher-is-better scores ``[..., Q, G]`` of prepared queries ``[..., Q, D]`` against ``[..., G, D]``."""
     if similarity == "cosine":
@@ -141,6 +169,7 @@ def retrieval_ranks(
     direction: Direction = "t2m",
     similarity: Similarity = "cosine",
     chunk_size: int = 1024,
+    groups: ArrayLike | None = None,
 ) -> Tensor:
     """1-based rank of the paired item for every query, over the whole set as the gallery.
 
@@ -150,6 +179,10 @@ def retrieval_ranks(
             ``"m2t"`` the N texts for each motion.
         similarity: ``"cosine"`` (TMR) or ``"euclidean"`` (HumanML3D evaluator).
         chunk_size: queries scored at a time (bounds memory at ``chunk_size x N``).
+        groups: ``[N]`` item id of each row (e.g. the clip of each caption when
+            a motion with several captions is repeated once per caption): rows
+            of the query's own item never outrank it, and another item counts
+            once, so the rank is among distinct items.
 
     Returns:
         ``[N]`` long tensor; rank 1 means the paired item scored highest.
@@ -159,13 +192,16 @@ def retrieval_ranks(
     text, motion = paired_embeddings(text_emb, motion_emb, ("text_emb", "motion_emb"))
     query, gallery = _query_gallery(text, motion, direction)
     query, gallery = _prepared(query, similarity), _prepared(gallery, similarity)
+    ids = _item_ids(groups, query.shape[0])
+    ids = ids.to(query.device) if ids is not None else None
     ranks = []
     for start in range(0, query.shape[0], chunk_size):
         q = query[start : start + chunk_size]
         scores = _scores(q, gallery, similarity)
         rows = torch.arange(q.shape[0], device=q.device)
         true = scores[rows, rows + start]
-        ranks.append(1 + (scores > true[:, None]).sum(dim=-1))
+        q_ids = ids[start : start + chunk_size] if ids is not None else None
+        ranks.append(1 + _count_better(scores, true, q_ids, ids))
     return torch.cat(ranks)
 
 
@@ -175,6 +211,7 @@ def gallery_ranks(
     gallery_size: int = 32,
     direction: Direction = "t2m",
     similarity: Similarity = "cosine",
+    groups: ArrayLike | None = None,
 ) -> Tensor:
     """Ranks within consecutive galleries of ``gallery_size`` rows (HumanML3D batch style).
 
@@ -182,7 +219,8 @@ def gallery_ranks(
     against the G items of its own gallery (its pair plus G - 1 others).
     Trailing rows that do not fill a gallery are dropped, like the last
     incomplete batch of the HumanML3D evaluation. Shuffle the rows first for
-    random galleries (:func:`gallery_retrieval` does).
+    random galleries (:func:`gallery_retrieval` does). ``groups`` as in
+    :func:`retrieval_ranks`.
 
     Returns:
         ``[(N // G) * G]`` long ranks in ``1 .. G``.
@@ -199,7 +237,10 @@ def gallery_ranks(
     g = _prepared(gallery[:n], similarity).reshape(-1, gallery_size, d)
     scores = _scores(q, g, similarity)  # [B, G, G]
     true = scores.diagonal(dim1=-2, dim2=-1)
-    return (1 + (scores > true[..., None]).sum(dim=-1)).reshape(-1)
+    ids = _item_ids(groups, text.shape[0])
+    if ids is not None:
+        ids = ids[:n].to(q.device).reshape(-1, gallery_size)
+    return (1 + _count_better(scores, true, ids, ids)).reshape(-1)
 
 
 def recall_at_k(ranks: ArrayLike, ks: Sequence[int] = DEFAULT_KS) -> dict[int, float]:
@@ -254,6 +295,7 @@ def gallery_retrieval(
     similarity: Similarity = "cosine",
     sample_size: int | None = None,
     full: bool = True,
+    groups: ArrayLike | None = None,
 ) -> dict[str, MeanStd]:
     """R@k and MedR in random galleries and over the full set, text->motion and motion->text.
 
@@ -269,6 +311,7 @@ def gallery_retrieval(
         text_emb, motion_emb: row-paired embeddings ``[N, D]``, N >= gallery_size.
         ks: the k of R@k.
         similarity: ``"cosine"`` (TMR-SOMA) or ``"euclidean"`` (HumanML3D evaluator).
+        groups: ``[N]`` item id per row, as in :func:`retrieval_ranks`.
 
     Returns:
         Keys ``"{d}_g{G}_R@{k}"``, ``"{d}_g{G}_MedR"`` and, with ``full``,
@@ -276,6 +319,7 @@ def gallery_retrieval(
     """
     text, motion = paired_embeddings(text_emb, motion_emb, ("text_emb", "motion_emb"))
     n = text.shape[0]
+    ids = _item_ids(groups, n)
     if gallery_size < 1 or n < gallery_size:
         raise MotionInputError(f"gallery_size {gallery_size} needs at least that many pairs, got {n}")
     size = (n // gallery_size) * gallery_size if sample_size is None else sample_size
@@ -286,14 +330,15 @@ def gallery_retrieval(
         idx = idx.to(text.device)
         out: dict[str, float] = {}
         for direction in ("t2m", "m2t"):
-            ranks = gallery_ranks(text[idx], motion[idx], gallery_size, direction, similarity)
+            sub_ids = ids[idx.cpu()] if ids is not None else None
+            ranks = gallery_ranks(text[idx], motion[idx], gallery_size, direction, similarity, sub_ids)
             out.update(_rank_metrics(ranks, ks, f"{direction}_g{gallery_size}"))
         return out
 
     result = repeat_metrics(one_repeat, n, repeats=repeats, sample_size=size, seed=seed)
     if full:
         for direction in ("t2m", "m2t"):
-            ranks = retrieval_ranks(text, motion, direction, similarity)
+            ranks = retrieval_ranks(text, motion, direction, similarity, groups=ids)
             for key, value in _rank_metrics(ranks, ks, f"{direction}_full").items():
                 result[key] = MeanStd(value, 0.0, 1)
     return result

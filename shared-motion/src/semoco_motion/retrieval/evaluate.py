@@ -59,7 +59,13 @@ def pair_retrieval(
     n = len(text_emb)
     size = gallery_size if n >= gallery_size else None
     res = gallery_retrieval(
-        text_emb, motion_rows, gallery_size=size or n, repeats=repeats if size else 1, seed=seed, full=True
+        text_emb,
+        motion_rows,
+        gallery_size=size or n,
+        repeats=repeats if size else 1,
+        seed=seed,
+        full=True,
+        groups=text_clip,  # several captions of one clip: rank among distinct clips
     )
     out: dict = {"num_pairs": n, "gallery": None, "full": {"size": n, "chance": _chance(n)}}
     names = [f"R@{k}" for k in DEFAULT_KS] + ["MedR"]

@@ -95,6 +95,8 @@ class RetrievalModule(L.LightningModule):
     def _init_from(self, directory: Path) -> None:
         source = RetrievalModel.from_pretrained(directory).state_dict()
         own = self.model.state_dict()
+        # The feature statistics come along: the paper normalises with the pretrained
+        # model's statistics (sup:tmr-soma), and setup() leaves installed statistics alone.
         copied = {k: v for k, v in source.items() if k in own and own[k].shape == v.shape}
         own.update(copied)
         self.model.load_state_dict(own)

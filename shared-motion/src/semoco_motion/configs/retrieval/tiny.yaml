@@ -1,4 +1,4 @@
-# A retrieval model that trains in about a minute on two CPU cores (demo corpus, tests).
+# A retrieval model that trains in about 1.5 minutes on two CPU cores (300 steps on the demo corpus).
 # Same objective and data pipeline as paper.yaml; smaller and shorter.
 seed: 3407
 threads: 1   # a tiny model gains nothing from intra-op threads; on a busy CPU they cost a lot
@@ -29,7 +29,7 @@ optim:
 
 data:
   batch_size: 32
-  max_seconds: 3.0
+  max_seconds: 2.0      # covers a 64-frame (1.28 s) teacher window
   num_workers: 0
 
 module:
@@ -39,7 +39,7 @@ checkpoint:
   every_n_steps: 1000
 
 trainer:
-  max_steps: 400
+  max_steps: 300
   precision: 32-true
   gradient_clip_val: 1.0
   val_check_interval: 100
