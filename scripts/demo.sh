@@ -45,5 +45,7 @@ done
 mkdir -p "$DEMO_DIR/reports"
 semoco-motion retrieval evaluate --model "$DEMO_DIR/evaluator" --corpus "$DEMO_DIR/corpus" --split test \
     --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/retrieval.json"
+semoco-motion retrieval evaluate --model "$DEMO_DIR/teacher" --corpus "$DEMO_DIR/corpus" --split test \
+    --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/retrieval_teacher.json"
 
 echo "demo outputs are in $DEMO_DIR"

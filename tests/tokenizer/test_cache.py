@@ -34,7 +34,9 @@ def test_cached_packets_equal_a_direct_encode(packets, tiny_codec, tiny_corpus):
         for s in corpus:
             p = cached[s["key"]]
             assert p["codes"].dtype == np.int16 and p["codes"].shape == (-(-len(s["records"]) // 4), 16)
-            assert torch.equal(torch.from_numpy(p["codes"].astype(np.int64)), encode_records(codec, stats, s["records"]))
+            assert torch.equal(
+                torch.from_numpy(p["codes"].astype(np.int64)), encode_records(codec, stats, s["records"])
+            )
             assert np.array_equal(p["anchor"], s["anchor"])
             j = p["meta"]
             assert j["key"] == s["key"] and j["captions"] == s["captions"] and j["split"] == split
@@ -54,6 +56,7 @@ def test_two_ranks_write_disjoint_shards_covering_every_clip(tiny_codec, tiny_co
     second = cache_packets(tiny_codec, tiny_corpus, out, rank=0, world_size=2)
     assert second["merged"]
     m = json.loads((out / "meta.json").read_text())
+    assert m["world_size"] == 2 and m["unlisted_files"] == []
     for split in SPLITS:
         keys = {}
         for shard in sorted((out / split).glob("*.tar")):
@@ -72,7 +75,9 @@ def test_two_ranks_write_disjoint_shards_covering_every_clip(tiny_codec, tiny_co
 
 
 def test_short_clips_are_skipped_and_counted(tiny_codec, tiny_corpus, tmp_path, monkeypatch):
-    lengths = {s["key"]: len(s["records"]) for s in iter_corpus_samples(tiny_corpus, "test", with_joints=False)}
+    lengths = {
+        s["key"]: len(s["records"]) for s in iter_corpus_samples(tiny_corpus, "test", with_joints=False)
+    }
     cut = sorted(lengths.values())[3]
     monkeypatch.setattr(cache_mod, "MIN_RECORDS", cut)
     result = cache_packets(tiny_codec, tiny_corpus, tmp_path / "p", splits=["test"])
@@ -80,7 +85,9 @@ def test_short_clips_are_skipped_and_counted(tiny_codec, tiny_corpus, tmp_path, 
     assert short and result["counts"]["test"]["skipped"] == len(short)
     m = json.loads((tmp_path / "p" / "meta.json").read_text())
     assert sorted(s["key"] for s in m["skipped"]) == short and m["counts"]["test"]["clips"] == 8 - len(short)
-    assert sorted(s["key"] for s in iter_packet_samples(tmp_path / "p", "test")) == sorted(set(lengths) - set(short))
+    assert sorted(s["key"] for s in iter_packet_samples(tmp_path / "p", "test")) == sorted(
+        set(lengths) - set(short)
+    )
 
 
 def test_rank_from_environment(monkeypatch):

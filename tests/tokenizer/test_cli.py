@@ -92,7 +92,12 @@ def test_encode_decode_round_trip(tiny_codec, tiny_corpus, tmp_path):
     assert main(["decode", str(packets), "--codec", str(tiny_codec), "--out", str(tmp_path / "l0.npz"),
                  "--levels", "0"]) == 0  # fmt: skip
     assert load_motion(tmp_path / "l0.npz").num_frames == motion.num_frames
-    assert main(["decode", str(packets), "--codec", str(tiny_codec), "--out", str(tmp_path / "w.npz"), "--world"]) == 0
+    assert (
+        main(
+            ["decode", str(packets), "--codec", str(tiny_codec), "--out", str(tmp_path / "w.npz"), "--world"]
+        )
+        == 0
+    )
     world = load_motion(tmp_path / "w.npz")
     assert torch.allclose(world.root_translation[0], motion.root_translation[0], atol=0.05)
 
@@ -117,13 +122,15 @@ def test_decode_a_packet_shard_sample(tiny_codec, tiny_corpus, tmp_path):
 def test_ablation_writes_one_table(tiny_corpus, tiny_teacher, tmp_path):
     from semoco_tokenizer.ablation import run_ablation
 
-    result = run_ablation(tiny_corpus, tmp_path / "abl", teacher=tiny_teacher, max_steps=2,
+    run_ablation(tiny_corpus, tmp_path / "abl", teacher=tiny_teacher, max_steps=2,
                           variants=["single_chain", "semoco"], max_clips=2, extra_args=FAST)  # fmt: skip
     md = (tmp_path / "abl" / "ablation.md").read_text()
     assert "| single_chain | Single-chain | no |" in md and "| semoco | Split-branch | yes |" in md
     assert "Paper, full test split" in md
     data = json.loads((tmp_path / "abl" / "ablation.json").read_text())
     rows = {r["variant"]: r for r in data["rows"]}
-    assert rows["single_chain"]["codec"]["quantizer"] == "single_chain" and rows["single_chain"]["cos"] is None
+    assert (
+        rows["single_chain"]["codec"]["quantizer"] == "single_chain" and rows["single_chain"]["cos"] is None
+    )
     assert rows["semoco"]["cos"] is not None and rows["semoco"]["steps"] == 2
     assert rows["semoco"]["codec"]["semantic_dim"] == 32  # taken from the teacher

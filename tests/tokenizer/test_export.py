@@ -51,7 +51,7 @@ def test_export_writes_weights_and_metadata(tiny_codec, tiny_run, tiny_corpus, t
 
 
 def test_load_reproduces_codes_and_reconstructions_exactly(tiny_codec, tiny_run, tiny_corpus):
-    codec, stats, meta = load_codec(tiny_codec)
+    codec, stats, _ = load_codec(tiny_codec)
     assert codec.semantic_head is None and not codec.training
     reference = _checkpoint_codec(tiny_run["best"])
     for sample in list(iter_corpus_samples(tiny_corpus, "test", with_joints=False))[:3]:
@@ -62,7 +62,9 @@ def test_load_reproduces_codes_and_reconstructions_exactly(tiny_codec, tiny_run,
         for levels in (None, 0, 7):
             rec = decode_codes(codec, stats, codes, levels=levels, num_records=records.shape[0])
             assert rec.shape == records.shape
-            assert torch.equal(rec, decode_codes(reference, stats, codes, levels=levels, num_records=len(records)))
+            assert torch.equal(
+                rec, decode_codes(reference, stats, codes, levels=levels, num_records=len(records))
+            )
 
 
 def test_load_refuses_changed_weights(tiny_codec, tmp_path):

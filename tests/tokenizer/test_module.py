@@ -20,7 +20,9 @@ from .conftest import TEACHER_WIDTH
 
 def test_build_codec_config_presets_and_overrides():
     assert build_codec_config("paper") == CodecConfig.paper()
-    c = build_codec_config("tiny", {"quantizer": "single_chain", "semantic_levels": [0, 1], "loss": {"semantic": 0.3}})
+    c = build_codec_config(
+        "tiny", {"quantizer": "single_chain", "semantic_levels": [0, 1], "loss": {"semantic": 0.3}}
+    )
     assert c.quantizer == "single_chain" and c.semantic_levels == (0, 1) and c.width == 64
     assert c.loss.semantic == 0.3 and c.loss.velocity == 0.5  # partial loss overrides keep the others
     with pytest.raises(ValueError, match="unknown codec config keys"):
@@ -43,7 +45,11 @@ def _yaml(name: str) -> dict:
 def test_paper_config_builds_on_meta_with_the_reported_size():
     cfg = _yaml("semoco")
     assert cfg["seed_everything"] == 3407
-    assert (cfg["data"]["batch_size"], cfg["trainer"]["devices"], cfg["trainer"]["strategy"]) == (1024, 8, "ddp")
+    assert (cfg["data"]["batch_size"], cfg["trainer"]["devices"], cfg["trainer"]["strategy"]) == (
+        1024,
+        8,
+        "ddp",
+    )
     assert cfg["trainer"]["precision"] == "bf16-mixed" and cfg["trainer"]["gradient_clip_val"] == 1.0
     m = cfg["model"]
     assert (m["weight_decay"], m["betas"], m["warmup_steps"]) == (1e-4, [0.9, 0.95], 500)
@@ -64,11 +70,19 @@ def test_ablation_configs_match_the_paper_config_except_the_codec():
         return c
 
     ref = strip(_yaml("semoco"))
-    variants = {n: build_codec_config("paper", _yaml(n)["model"]["codec"]) for n in BUILTIN_CONFIGS if n != "tiny"}
+    variants = {
+        n: build_codec_config("paper", _yaml(n)["model"]["codec"]) for n in BUILTIN_CONFIGS if n != "tiny"
+    }
     for name in variants:
         assert strip(_yaml(name)) == ref, name
-    assert (variants["single_chain"].quantizer, variants["single_chain"].semantic_loss) == ("single_chain", False)
-    assert variants["single_chain_sem_l0"].semantic_levels == (0,) and variants["single_chain_sem_l0"].semantic_loss
+    assert (variants["single_chain"].quantizer, variants["single_chain"].semantic_loss) == (
+        "single_chain",
+        False,
+    )
+    assert (
+        variants["single_chain_sem_l0"].semantic_levels == (0,)
+        and variants["single_chain_sem_l0"].semantic_loss
+    )
     assert variants["single_chain_sem_l01"].semantic_levels == (0, 1)
     assert (variants["split_nosem"].quantizer, variants["split_nosem"].semantic_loss) == ("split", False)
     assert variants["semoco"] == CodecConfig.paper()
@@ -110,7 +124,9 @@ def test_training_loss_falls_and_the_step_calls_the_module(tiny_corpus, monkeypa
     assert losses[-1] < 0.6 * losses[0]
 
 
-def _fit(corpus: Path, teacher: Path, root: Path, max_steps: int, ckpt_path: Path | None = None, every: int = 0):
+def _fit(
+    corpus: Path, teacher: Path, root: Path, max_steps: int, ckpt_path: Path | None = None, every: int = 0
+):
     L.seed_everything(3407, verbose=False)
     module = SeMoCoModule(preset="tiny", codec={"semantic_dim": TEACHER_WIDTH}, teacher_dir=str(teacher),
                           lr=3e-3, warmup_steps=2)  # fmt: skip

@@ -13,7 +13,8 @@ frozen and every corpus clip is encoded once into a cached packet sequence"), an
       val/ test/                      the same
       .meta-r0.json ...               what each rank wrote
       meta.json                       codebook sizes, packet rate, codec id and hash, counts,
-                                      skipped clips, shard list (written when all ranks are done)
+                                      skipped clips, shard list (written when all ranks are done;
+                                      readers take the shards from it, see packet_shards)
 
 Length rule. A clip of N frames has N - 1 records. The records are padded
 to a multiple of 4 by repeating the last record and encoded, giving
@@ -70,7 +71,11 @@ def resolve_rank(rank: int | None = None, world_size: int | None = None) -> tupl
         rank = int(os.environ["RANK"])
     if world_size is None and "WORLD_SIZE" in os.environ:
         world_size = int(os.environ["WORLD_SIZE"])
-    if (rank is None or world_size is None) and torch.distributed.is_available() and torch.distributed.is_initialized():
+    if (
+        (rank is None or world_size is None)
+        and torch.distributed.is_available()
+        and torch.distributed.is_initialized()
+    ):
         rank = torch.distributed.get_rank() if rank is None else rank
         world_size = torch.distributed.get_world_size() if world_size is None else world_size
     rank, world_size = (0 if rank is None else rank), (1 if world_size is None else world_size)
@@ -153,7 +158,9 @@ def cache_packets(
     for split in splits:
         mine = sorted((out / split).glob(f"shard-r{rank}-*.tar"))
         if mine and not overwrite:
-            raise FileExistsError(f"{out / split}: rank {rank} shards exist ({mine[0].name}, ...); use --overwrite")
+            raise FileExistsError(
+                f"{out / split}: rank {rank} shards exist ({mine[0].name}, ...); use --overwrite"
+            )
         for p in mine:
             p.unlink()
     (out / _partial_name(rank)).unlink(missing_ok=True)
@@ -234,16 +241,29 @@ def merge_partials(out_dir: str | Path, world_size: int, base: dict[str, Any]) -
         if not p.is_file():
             return False
         parts.append(json.loads(p.read_text()))
-    if {p["codec_id"] for p in parts} != {base["codec"]["id"]} or {p["world_size"] for p in parts} != {world_size}:
+    if {p["codec_id"] for p in parts} != {base["codec"]["id"]} or {p["world_size"] for p in parts} != {
+        world_size
+    }:
         raise ValueError(f"{out}: rank partials disagree on codec id or world size; rerun with --overwrite")
-    splits = sorted({s for p in parts for s in p["splits"]}, key=lambda s: (SPLITS + (s,)).index(s))
+    splits = sorted({s for p in parts for s in p["splits"]}, key=lambda s: (*SPLITS, s).index(s))
     counts, shards = {}, {}
     for s in splits:
-        counts[s] = {k: sum(p["counts"].get(s, {}).get(k, 0) for p in parts) for k in ("clips", "packets", "skipped")}
+        counts[s] = {
+            k: sum(p["counts"].get(s, {}).get(k, 0) for p in parts) for k in ("clips", "packets", "skipped")
+        }
         shards[s] = sorted((x for p in parts for x in p["shards"].get(s, [])), key=lambda x: x["path"])
+    listed = {x["path"] for v in shards.values() for x in v}
+    # shards of an earlier run with another world size are not part of this cache
+    unlisted = sorted(
+        p.relative_to(out).as_posix()
+        for s in splits
+        for p in (out / s).glob("shard-*.tar")
+        if p.relative_to(out).as_posix() not in listed
+    )
     meta = {
         **base,
         "world_size": world_size,
+        "unlisted_files": unlisted,
         "counts": counts,
         "total": {k: sum(c[k] for c in counts.values()) for k in ("clips", "packets", "skipped")},
         "skipped": sorted((x for p in parts for x in p["skipped"]), key=lambda x: (x["split"], x["key"])),
@@ -265,9 +285,18 @@ def read_packet_sample(shard: str | Path, key: str) -> dict[str, Any]:
     raise MotionInputError(f"{shard}: no sample with key {key!r}")
 
 
+def packet_shards(packet_dir: str | Path, split: str) -> list[Path]:
+    """The shards of a packet split: those ``meta.json`` lists, else every ``shard-*.tar`` (sorted)."""
+    packet_dir = Path(packet_dir)
+    meta = packet_dir / "meta.json"
+    if meta.is_file():
+        return [packet_dir / s["path"] for s in json.loads(meta.read_text())["shards"].get(split, [])]
+    return sorted((packet_dir / split).glob("shard-*.tar"))
+
+
 def iter_packet_samples(packet_dir: str | Path, split: str) -> Iterator[dict[str, Any]]:
-    """Every sample of a packet split, in shard-name order (``key``, ``codes``, ``anchor``, ``meta``)."""
-    for shard in sorted((Path(packet_dir) / split).glob("shard-*.tar")):
+    """Every sample of a packet split (``key``, ``shard``, ``codes``, ``anchor``, ``meta``), shard by shard."""
+    for shard in packet_shards(packet_dir, split):
         for k, members in iter_shard(shard):
             yield {
                 "key": k.rsplit("/", 1)[-1],
@@ -317,7 +346,9 @@ def encode_motion_file(
     umr = encode_umr(std)
     records = umr.records.float()
     if records.shape[0] < MIN_RECORDS:
-        raise MotionInputError(f"{motion_path}: {records.shape[0]} records; the codec needs at least {MIN_RECORDS}")
+        raise MotionInputError(
+            f"{motion_path}: {records.shape[0]} records; the codec needs at least {MIN_RECORDS}"
+        )
     codes = encode_records(codec, stats, records).numpy().astype(np.int16)
     arrays = {
         "format": np.array(NPZ_FORMAT),
@@ -415,7 +446,9 @@ def decode_packets_file(
     motion.source = f"semoco-tokenizer decode ({meta['codec_id']}, levels={levels}) of {data['source']}"
     if world:
         if not data["canonical"]:
-            raise MotionInputError("these packets carry no canonical placement (--world needs `encode` output)")
+            raise MotionInputError(
+                "these packets carry no canonical placement (--world needs `encode` output)"
+            )
         motion = _to_world(motion, data["canonical"])
     save_motion(motion, out_path)
     used = codec.config.num_codes if levels is None else levels + 1

@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,14 @@ from typing import Any
 from semoco_tokenizer import __version__
 
 LIGHTNING_COMMANDS = ("fit", "validate")
-BUILTIN_CONFIGS = ("semoco", "tiny", "single_chain", "single_chain_sem_l0", "single_chain_sem_l01", "split_nosem")
+BUILTIN_CONFIGS = (
+    "semoco",
+    "tiny",
+    "single_chain",
+    "single_chain_sem_l0",
+    "single_chain_sem_l01",
+    "split_nosem",
+)
 
 
 def config_path(name_or_path: str | Path) -> Path:
@@ -74,6 +82,10 @@ def run_lightning(command: str, args: list[str]) -> Any:
             if threads:
                 torch.set_num_threads(int(threads))
 
+    # the console script passes its own argv on as `args`; LightningCLI warns about exactly that
+    warnings.filterwarnings(
+        "ignore", message=".*LightningCLI's args parameter is intended to run from within Python"
+    )
     return CodecCLI(
         SeMoCoModule,
         CodecDataModule,
@@ -186,7 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--corpus", required=True, help="corpus directory (reads)")
     c.add_argument("--out", required=True, help="packet directory (writes)")
     c.add_argument("--rank", type=int, default=None, help="this process's rank (default: RANK or 0)")
-    c.add_argument("--world-size", type=int, default=None, help="number of processes (default: WORLD_SIZE or 1)")
+    c.add_argument(
+        "--world-size", type=int, default=None, help="number of processes (default: WORLD_SIZE or 1)"
+    )
     c.add_argument("--splits", nargs="+", default=None, help="splits to encode (default: all)")
     c.add_argument("--shard-mb", type=float, default=64.0, help="packet shard size cap in MiB")
     c.add_argument("--overwrite", action="store_true", help="replace this rank's earlier shards")

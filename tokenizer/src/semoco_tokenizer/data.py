@@ -278,7 +278,9 @@ class CodecDataModule(L.LightningDataModule):
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         if state_dict.get("format") != POSITION_FORMAT:
-            warnings.warn("checkpoint has no codec data position; training restarts the data stream", stacklevel=2)
+            warnings.warn(
+                "checkpoint has no codec data position; training restarts the data stream", stacklevel=2
+            )
             return
         rank, world = _rank_world()
         self._batches = int(state_dict.get("batches", 0))

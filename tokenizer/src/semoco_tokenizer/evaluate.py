@@ -89,7 +89,14 @@ from semoco_tokenizer.export import (
 from semoco_tokenizer.models import SemanticHead
 
 REPORT_FORMAT = "semoco-codec-eval/1"
-RECON_KEYS = ("mpjpe22_mm", "mpjpe77_mm", "median_mpjpe22_mm", "median_mpjpe77_mm", "pa_mpjpe22_mm", "pa_mpjpe77_mm")
+RECON_KEYS = (
+    "mpjpe22_mm",
+    "mpjpe77_mm",
+    "median_mpjpe22_mm",
+    "median_mpjpe77_mm",
+    "pa_mpjpe22_mm",
+    "pa_mpjpe77_mm",
+)
 RECALL_KS = (1, 5, 10)
 
 
@@ -389,7 +396,9 @@ def plot_cdf(path: str | Path, per_sequence: dict[str, Sequence[float]], title: 
 # --- the evaluation -----------------------------------------------------------------------------------
 
 
-def _reconstruct(codec: Any, stats: Any, skeleton: Any, sample: dict, codes: Tensor, levels: int | None) -> Tensor:
+def _reconstruct(
+    codec: Any, stats: Any, skeleton: Any, sample: dict, codes: Tensor, levels: int | None
+) -> Tensor:
     n = int(sample["records"].shape[0])
     rec = decode_codes(codec, stats, codes, levels=levels, num_records=n)
     anchor = torch.as_tensor(sample["anchor"], dtype=torch.float32)
@@ -434,7 +443,11 @@ def evaluate_codec(
         from semoco_motion.retrieval.roles import load_teacher
 
         teacher_model = load_teacher(teacher, device)
-    head = _load_head(checkpoint, codec).to(device) if checkpoint is not None and teacher_model is not None else None
+    head = (
+        _load_head(checkpoint, codec).to(device)
+        if checkpoint is not None and teacher_model is not None
+        else None
+    )
 
     overall, per_source = ReconPool(), defaultdict(ReconPool)
     phys_rec, phys_gt = PhysicsPool(fps), PhysicsPool(fps)
@@ -446,7 +459,9 @@ def evaluate_codec(
     for sample in iter_split(corpus_dir, split, with_joints=True):
         n = int(sample["records"].shape[0])
         if n < MIN_RECORDS:
-            skipped.append({"key": sample["key"], "records": n, "reason": f"fewer than {MIN_RECORDS} records"})
+            skipped.append(
+                {"key": sample["key"], "records": n, "reason": f"fewer than {MIN_RECORDS} records"}
+            )
             continue
         if max_clips is not None and len(clips) >= max_clips:
             break
@@ -472,7 +487,9 @@ def evaluate_codec(
                 desc_gt.append(teacher_model.window_descriptor(w_gt.to(device), fps).cpu())
                 desc_rec.append(teacher_model.window_descriptor(w_rec.to(device), fps).cpu())
                 if head is not None:
-                    x = torch.stack([normalise(sample["records"][s : s + TEACHER_FRAMES], stats) for s in starts])
+                    x = torch.stack(
+                        [normalise(sample["records"][s : s + TEACHER_FRAMES], stats) for s in starts]
+                    )
                     with torch.no_grad():
                         z = semantic_embeddings(codec, codec.encode(x.to(device)))
                         desc_head.append(head(z).cpu())
@@ -525,7 +542,9 @@ def evaluate_codec(
         worst, median = clips[order[-1]], clips[order[(len(order) - 1) // 2]]
         report["worst"] = {k: worst[k] for k in ("key", "source", "mpjpe22_mm", "mpjpe77_mm")}
         report["median"] = {k: median[k] for k in ("key", "source", "mpjpe22_mm", "mpjpe77_mm")}
-        report["per_sequence"] = [{k: c[k] for k in ("key", "source", "mpjpe22_mm", "mpjpe77_mm")} for c in clips]
+        report["per_sequence"] = [
+            {k: c[k] for k in ("key", "source", "mpjpe22_mm", "mpjpe77_mm")} for c in clips
+        ]
         files["cdf_png"] = str(plot_cdf(
             f"{stem}.cdf.png",
             {"MPJPE-22": [c["mpjpe22_mm"] for c in clips], "MPJPE-77": [c["mpjpe77_mm"] for c in clips]},

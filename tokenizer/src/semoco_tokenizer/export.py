@@ -126,9 +126,13 @@ def export_checkpoint(checkpoint: str | Path, out_dir: str | Path) -> dict[str, 
     config = CodecConfig.from_dict(semoco["codec_config"])
     stats = semoco.get("stats")
     if stats is None:
-        raise ValueError(f"{checkpoint}: no normalisation statistics (was it trained through CodecDataModule?)")
+        raise ValueError(
+            f"{checkpoint}: no normalisation statistics (was it trained through CodecDataModule?)"
+        )
     weights = {
-        k: v.detach().cpu().contiguous() for k, v in entry["state_dict"].items() if not k.startswith(HEAD_PREFIX)
+        k: v.detach().cpu().contiguous()
+        for k, v in entry["state_dict"].items()
+        if not k.startswith(HEAD_PREFIX)
     }
     # check that the tensors rebuild the module before anything is written
     probe = SeMoCo(config)
@@ -185,7 +189,9 @@ def load_codec(directory: str | Path, device: str | torch.device = "cpu") -> tup
     directory = Path(directory)
     config_file, weights_file = directory / CONFIG_NAME, directory / WEIGHTS_NAME
     if not config_file.is_file() or not weights_file.is_file():
-        raise FileNotFoundError(f"{directory}: not an exported codec (needs {CONFIG_NAME} and {WEIGHTS_NAME})")
+        raise FileNotFoundError(
+            f"{directory}: not an exported codec (needs {CONFIG_NAME} and {WEIGHTS_NAME})"
+        )
     meta = json.loads(config_file.read_text())
     if meta.get("format") != EXPORT_FORMAT:
         raise ValueError(f"{config_file}: format {meta.get('format')!r}, expected {EXPORT_FORMAT!r}")
@@ -198,7 +204,9 @@ def load_codec(directory: str | Path, device: str | torch.device = "cpu") -> tup
     codec.load_state_dict(load_file(str(weights_file)), strict=True)
     norm = meta["normalization"]
     stats = NormStats(
-        np.asarray(norm["mean"], dtype=np.float32), np.asarray(norm["std"], dtype=np.float32), int(norm["count"])
+        np.asarray(norm["mean"], dtype=np.float32),
+        np.asarray(norm["std"], dtype=np.float32),
+        int(norm["count"]),
     )
     return codec.to(device).eval(), stats, meta
 

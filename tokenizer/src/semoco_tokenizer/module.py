@@ -45,8 +45,8 @@ from semoco_motion.skeleton import SMPL22_IN_SOMA77
 from semoco_motion.stats import NormStats
 from semoco_tokenizer.data import teacher_inputs
 from semoco_tokenizer.export import packet_codebooks
-from semoco_tokenizer.losses import CodecLoss
-from semoco_tokenizer.models import CodecConfig, SeMoCo, semantic_loss
+from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss
+from semoco_tokenizer.models import CodecConfig, CodecOutput, SeMoCo, semantic_loss
 
 #: Version of the ``checkpoint["semoco"]`` entry.
 CHECKPOINT_FORMAT = "semoco-codec-checkpoint/1"
@@ -193,9 +193,16 @@ class SeMoCoModule(L.LightningModule):
         if self.needs_teacher and stage in ("fit", "validate"):
             self.load_teacher()
 
+    def on_fit_start(self) -> None:
+        if self.trainer.world_size > 1:
+            # seed_everything gives every rank the same seed, hence the same dropout and quantizer-
+            # dropout draws on every rank; offset by the rank (codebook draws are broadcast from
+            # rank 0 anyway). A resumed run replaces this state with the checkpoint's.
+            torch.manual_seed(torch.initial_seed() + self.global_rank)
+
     # --- steps -----------------------------------------------------------------------
 
-    def forward(self, records: Tensor, mask: Tensor | None = None):
+    def forward(self, records: Tensor, mask: Tensor | None = None) -> CodecOutput:
         """The codec's forward: ``records [B, T, 499]``, ``mask [B, T]`` -> ``CodecOutput``."""
         return self.codec(records, mask)
 
@@ -210,7 +217,7 @@ class SeMoCoModule(L.LightningModule):
             target = teacher.window_descriptor(joints.float())
         return target, weight
 
-    def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any]:
+    def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], CodecOutput]:
         if self.loss_fn is None:
             raise RuntimeError("no normalisation statistics: train through CodecDataModule or call set_stats")
         records, mask = batch["records"], batch["mask"]
@@ -277,18 +284,28 @@ class SeMoCoModule(L.LightningModule):
             sub = err[..., list(SMPL22_IN_SOMA77)]
             self._accumulate("mpjpe22_mm", (sub * frames).sum(), frames.sum() * sub.shape[-1])
 
+    def _val_names(self) -> list[str]:
+        """Accumulated validation quantities: the same list on every rank, whatever its batches were."""
+        terms = [t for t in LOSS_TERMS if t != "semantic" or self.needs_teacher]
+        return ["total", *terms, "mpjpe77_mm", "mpjpe22_mm"]
+
     def on_validation_epoch_end(self) -> None:
-        if not self._val:
+        names = self._val_names()
+        zero = torch.zeros(2, dtype=torch.float64, device=self.device)
+        # one collective for every term, on every rank: ranks may have run different numbers of
+        # batches (shards differ in size), some none at all
+        local = torch.stack([self._val.get(n, zero) for n in names])
+        stacked = self.trainer.strategy.reduce(local, reduce_op="sum")
+        if float(stacked[0, 1]) == 0:
+            self._val = {}
             return
-        names = sorted(self._val)
-        # one collective for every term: ranks may have run different numbers of batches
-        stacked = self.trainer.strategy.reduce(torch.stack([self._val[n] for n in names]), reduce_op="sum")
         values = {n: stacked[i, 0] / stacked[i, 1].clamp_min(1.0) for i, n in enumerate(names)}
         logged = {"val_loss": values.pop("total")}
         logged["val_mpjpe77_mm"] = values.pop("mpjpe77_mm")
         logged["val_mpjpe22_mm"] = values.pop("mpjpe22_mm")
         logged.update({f"val/{k}": v for k, v in values.items()})
-        self.log_dict({k: v.float() for k, v in logged.items()}, prog_bar=False, sync_dist=False)
+        # already global; sync_dist only tells Lightning so (a mean of equal values)
+        self.log_dict({k: v.float() for k, v in logged.items()}, sync_dist=True)
         self._val = {}
 
     # --- optimiser -----------------------------------------------------------------------
@@ -348,4 +365,3 @@ class SeMoCoModule(L.LightningModule):
         if self._pending_rng is not None:
             _set_rng_state(self._pending_rng)
             self._pending_rng = None
-

@@ -67,7 +67,9 @@ def pair_retrieval(
         full=True,
         groups=text_clip,  # several captions of one clip: rank among distinct clips
     )
-    out: dict = {"num_pairs": n, "gallery": None, "full": {"size": n, "chance": _chance(n)}}
+    # ranks on the full split are among distinct clips (groups=text_clip), so chance is per clip
+    n_clips = len(motion_emb)
+    out: dict = {"num_pairs": n, "gallery": None, "full": {"size": n_clips, "chance": _chance(n_clips)}}
     names = [f"R@{k}" for k in DEFAULT_KS] + ["MedR"]
     for d in ("t2m", "m2t"):
         out["full"][d] = {m: res[f"{d}_full_{m}"].mean for m in names}
