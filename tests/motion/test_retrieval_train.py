@@ -133,7 +133,7 @@ def test_fit_export_evaluate(
     assert report["model_id"] == model.model_id and report["num_clips"] == 6 and report["num_captions"] == 12
     assert set(report["gallery"]["t2m"]) == {"R@1", "R@2", "R@3", "R@5", "R@10", "MedR"}
     assert report["gallery"]["t2m"]["R@1"]["n"] == 3 and report["gallery"]["chance"]["R@1"] == 1 / 8
-    assert report["full"]["size"] == 12
+    assert report["full"]["size"] == 6  # ranks among distinct clips
 
     foreign = tmp_path / "foreign"
     build_text_store(["a person jumps up and down"], HashTextEncoder(8), foreign)
