@@ -3,9 +3,12 @@
 Each (config, operation) runs in a fresh spawned process, so that one
 measurement's freed-but-cached allocator memory does not hide the next
 one's peak. Peak memory: on CUDA ``torch.cuda.max_memory_allocated``; on the
-CPU the peak resident set size while the operation runs (sampled every
+CPU the peak resident set size while the first call runs (sampled every
 millisecond from ``/proc/self/statm``) minus the resident size just before
-it, and the ``getrusage`` high-water-mark increase beside it. The codec
+it, and the ``getrusage`` high-water-mark increase beside it. The first call
+is the one measured because the allocator keeps what it freed: a second call
+reuses it and shows almost nothing. Throughput is the mean of the calls after
+that first one. The codec
 runs in eval mode with codebooks initialised from one training batch of
 random records (throughput does not depend on what the codes mean).
 
@@ -68,8 +71,8 @@ def _measure(
         model.train()(torch.randn(batch, 64, config.input_dim, device=device))  # initialise the codebooks
     model.eval()
     x = torch.randn(batch, frames, config.input_dim, device=device)
-    with torch.no_grad():
-        codes = model.encode(x)
+    # random codes: encoding here would warm the allocator up before decode's first call
+    codes = torch.randint(0, config.codebook_size, (batch, frames // 4, config.num_codes), device=device)
 
     def run() -> None:
         with torch.no_grad():
@@ -80,11 +83,12 @@ def _measure(
         if device.startswith("cuda"):
             torch.cuda.synchronize()
 
-    run()  # warm-up
+    # memory of the first call (a later call reuses what the allocator kept from it and shows nothing)
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
+        base = torch.cuda.memory_allocated()
         run()
-        peak = torch.cuda.max_memory_allocated() - torch.cuda.memory_allocated()
+        peak = torch.cuda.max_memory_allocated() - base
         maxrss_delta = 0
     else:
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -112,7 +116,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     args = p.parse_args(argv if argv is not None else [])
     ctx = mp.get_context("spawn")
     rows = []
-    print(f"device {args.device}, {args.threads} thread(s), mean of {args.repeats} runs after one warm-up")
+    print(f"device {args.device}, {args.threads} thread(s); frames/s: mean of {args.repeats} calls after the "
+          "first; peak: memory increase during the first call")  # fmt: skip
     print(f"{'config':<7}{'op':<8}{'batch x frames':>15}{'params':>12}{'frames/s':>12}{'ms/call':>10}"
           f"{'peak MB':>10}{'maxrss+ MB':>12}")  # fmt: skip
     for name, batch, frames in CASES:

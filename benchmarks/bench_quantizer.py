@@ -10,6 +10,10 @@ draws a fresh batch from one fixed distribution (a mixture of Gaussians in
 a 64-D subspace of the code space, plus isotropic noise), identical for both.
 After the training steps, both quantize one held-out batch in eval mode.
 
+Early on the comparison measures the initialisations (theirs starts from
+one k-means iteration); run enough steps for both to converge when
+comparing the EMA training itself (e.g. ``--size 256 --dim 128 --steps 300``).
+
 Reported: relative quantization error ``||x - q||^2 / ||x||^2`` of the
 held-out batch, mean time of a training step (assignment + EMA update +
 dead-code replacement) after the first, and ours / theirs ratios.

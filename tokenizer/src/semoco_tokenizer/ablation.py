@@ -158,6 +158,10 @@ def run_ablation(
             args += ["--model.teacher_dir", str(teacher)]
         if max_steps is not None:
             args += ["--trainer.max_steps", str(max_steps)]
+            interval = (base.get("trainer") or {}).get("val_check_interval")
+            if isinstance(interval, int) and max_steps < interval:
+                # validate at least once, so that every variant's checkpoint is chosen on val
+                args += ["--trainer.val_check_interval", str(max_steps)]
         args += list(extra_args or [])
         start = time.time()
         cli = run_lightning("fit", args)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import hashlib
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -114,7 +115,7 @@ class WindowStream(IterableDataset):
         self.batch_size = batch_size
         self.start = dict(start or {})
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[dict[str, Any]]:
         info = get_worker_info()
         worker = info.id if info is not None else 0
         epoch, skip = self.start.get(worker, (0, 0))

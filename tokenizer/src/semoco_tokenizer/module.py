@@ -310,7 +310,7 @@ class SeMoCoModule(L.LightningModule):
 
     # --- optimiser -----------------------------------------------------------------------
 
-    def configure_optimizers(self):
+    def configure_optimizers(self) -> dict[str, Any]:
         optimizer = torch.optim.AdamW(
             self.codec.parameters(), lr=self.lr, betas=self.betas, weight_decay=self.weight_decay
         )
