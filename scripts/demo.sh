@@ -48,4 +48,26 @@ semoco-motion retrieval evaluate --model "$DEMO_DIR/evaluator" --corpus "$DEMO_D
 semoco-motion retrieval evaluate --model "$DEMO_DIR/teacher" --corpus "$DEMO_DIR/corpus" --split test \
     --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/retrieval_teacher.json"
 
+echo "== 4. SeMoCo tokenizer: train (tiny.yaml), export, cache packets, evaluate reconstruction"
+if [ ! -f "$DEMO_DIR/codec/model.safetensors" ]; then
+    semoco-tokenizer fit --config tiny --data.corpus_dir "$DEMO_DIR/corpus" --model.teacher_dir "$DEMO_DIR/teacher" \
+        --trainer.default_root_dir "$DEMO_DIR/tokenizer" --trainer.logger.init_args.save_dir "$DEMO_DIR/tokenizer" \
+        ${DEMO_TOKENIZER_STEPS:+--trainer.max_steps "$DEMO_TOKENIZER_STEPS"}
+    best=$(ls -t "$DEMO_DIR"/tokenizer/tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
+    semoco-tokenizer export "$best" --out "$DEMO_DIR/codec"
+fi
+semoco-tokenizer cache --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/packets" --overwrite
+semoco-tokenizer evaluate --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --split test \
+    --teacher "$DEMO_DIR/teacher" --out "$DEMO_DIR/reports/tokenizer.json"
+# tokenize one motion file and look at what the codes give back, level by level
+if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
+    semoco-tokenizer encode "$DEMO_DIR/cmu_01_01.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.packets.npz"
+    semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.codec.npz"
+    semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --levels 0 \
+        --out "$DEMO_DIR/cmu_01_01.semantic_only.npz"
+    semoco-motion render "$DEMO_DIR/cmu_01_01.npz" "$DEMO_DIR/cmu_01_01.codec.npz" "$DEMO_DIR/cmu_01_01.semantic_only.npz" \
+        --labels "CMU 01_01" "SeMoCo, 16 codes" "semantic code only" --title "SeMoCo reconstruction" \
+        --max-frames 500 --out "$DEMO_DIR/cmu_01_01_codec.gif"
+fi
+
 echo "demo outputs are in $DEMO_DIR"

@@ -236,6 +236,13 @@ class SeMoCo(nn.Module):
         return CodecOutput(reconstruction, q.codes, q.quantized, latents, q.semantic, descriptor,
                            q.commitment, packet_mask, q.active_levels, q.metrics)  # fmt: skip
 
+    @classmethod
+    def from_pretrained(cls, directory: str, device: str = "cpu") -> SeMoCo:
+        """A codec exported by ``semoco-tokenizer export`` (safetensors + config.json; no pickle)."""
+        from semoco_tokenizer.export import load_codec
+
+        return load_codec(directory, device)[0]
+
     def count_parameters(self, include_codebooks: bool = True, include_head: bool = True) -> int:
         """Trainable parameters, plus the ``[K, D]`` code vectors of every codebook when asked.
 
