@@ -30,7 +30,9 @@ def test_import_info_umr_render_export(tmp_path, capsys):
     assert (back.joints() - m.joints()).abs().max() < 1e-4
 
     gif = tmp_path / "side.gif"
-    assert main(["render", str(out), str(tmp_path / "back.npz"), "--out", str(gif), "--max-frames", "20"]) == 0
+    assert (
+        main(["render", str(out), str(tmp_path / "back.npz"), "--out", str(gif), "--max-frames", "20"]) == 0
+    )
     with Image.open(gif) as im:
         assert im.n_frames > 1 and im.size[0] > im.size[1]  # two panels side by side
 

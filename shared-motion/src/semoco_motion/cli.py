@@ -24,7 +24,9 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
     path = Path(args.file)
     if path.suffix.lower() != ".bvh":
-        raise MotionInputError(f"{path}: import reads .bvh files (AMASS and corpora: `semoco-motion corpus build`)")
+        raise MotionInputError(
+            f"{path}: import reads .bvh files (AMASS and corpora: `semoco-motion corpus build`)"
+        )
     motion = read_bvh(path, scale=args.scale)
     if args.map != "none":
         motion, report = retarget_to_soma77(motion, get_joint_map(args.map))
@@ -37,7 +39,9 @@ def _cmd_import(args: argparse.Namespace) -> int:
     else:
         motion, _ = standardize(motion, args.fps)
     save_motion(motion, args.out)
-    print(f"wrote {args.out}: {motion.num_frames} frames at {motion.fps:g} fps, skeleton {motion.skeleton.name}")
+    print(
+        f"wrote {args.out}: {motion.num_frames} frames at {motion.fps:g} fps, skeleton {motion.skeleton.name}"
+    )
     return 0
 
 
@@ -47,7 +51,9 @@ def _cmd_export_bvh(args: argparse.Namespace) -> int:
 
     motion = load_motion(args.file)
     write_bvh(motion, args.out, order=args.order)
-    print(f"wrote {args.out}: {motion.num_frames} frames, {motion.skeleton.num_joints} joints, order {args.order}")
+    print(
+        f"wrote {args.out}: {motion.num_frames} frames, {motion.skeleton.num_joints} joints, order {args.order}"
+    )
     return 0
 
 
@@ -151,7 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("import", help="BVH -> SOMA77 motion .npz (retargeted, 50 fps, canonical)")
     s.add_argument("file", help="input .bvh")
     s.add_argument("--out", required=True, help="output motion .npz")
-    s.add_argument("--map", default="cmu", help="joint map: cmu, lafan1, mixamo, boxing, a JSON file, or none")
+    s.add_argument(
+        "--map", default="cmu", help="joint map: cmu, lafan1, mixamo, boxing, a JSON file, or none"
+    )
     s.add_argument("--scale", type=float, default=1.0, help="file units -> metres before retargeting")
     s.add_argument("--fps", type=float, default=50.0, help="output frame rate")
     s.add_argument("--raw", action="store_true", help="resample only; keep the world placement")

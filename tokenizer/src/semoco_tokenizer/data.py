@@ -143,7 +143,7 @@ class WindowStream(IterableDataset):
             epoch, skip = epoch + 1, 0
 
 
-def _gather(obj: Any) -> list[Any]:
+def gather_objects(obj: Any) -> list[Any]:
     """``obj`` of every rank (a one-element list outside distributed runs)."""
     if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
         out: list[Any] = [None] * dist.get_world_size()
@@ -267,7 +267,7 @@ class CodecDataModule(L.LightningDataModule):
         """The reader positions of every rank and worker (collective under DDP: all ranks call it)."""
         rank, world = _rank_world()
         local = {"rank": rank, "positions": {str(w): list(p) for w, p in self._positions.items()}}
-        ranks = _gather(local)
+        ranks = gather_objects(local)
         return {
             "format": POSITION_FORMAT,
             "batch_size": self.batch_size,

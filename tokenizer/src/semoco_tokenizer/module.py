@@ -31,7 +31,6 @@ after the restore, and the data module adds the data position.
 
 from __future__ import annotations
 
-import math
 import random
 from typing import Any
 
@@ -41,9 +40,10 @@ import torch.distributed as dist
 from torch import Tensor
 
 from semoco_motion.retrieval.roles import load_teacher
+from semoco_motion.schedules import warmup_cosine
 from semoco_motion.skeleton import SMPL22_IN_SOMA77
 from semoco_motion.stats import NormStats
-from semoco_tokenizer.data import teacher_inputs
+from semoco_tokenizer.data import gather_objects, teacher_inputs
 from semoco_tokenizer.export import packet_codebooks
 from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss
 from semoco_tokenizer.models import CodecConfig, CodecOutput, SeMoCo, semantic_loss
@@ -71,23 +71,6 @@ def build_codec_config(preset: str = "paper", codec: dict[str, Any] | None = Non
     if isinstance(overrides.get("loss"), dict):
         overrides["loss"] = {**base["loss"], **overrides["loss"]}
     return CodecConfig.from_dict({**base, **overrides})
-
-
-def warmup_cosine(step: int, warmup_steps: int, total_steps: int, min_ratio: float = 0.0) -> float:
-    """Learning-rate factor: linear warm-up over ``warmup_steps``, then cosine decay to ``min_ratio``."""
-    if warmup_steps > 0 and step < warmup_steps:
-        return (step + 1) / warmup_steps
-    span = max(1, total_steps - warmup_steps)
-    progress = min(1.0, (step - warmup_steps) / span)
-    return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-
-def _gather(obj: Any) -> list[Any]:
-    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
-        out: list[Any] = [None] * dist.get_world_size()
-        dist.all_gather_object(out, obj)
-        return out
-    return [obj]
 
 
 def _rng_state() -> dict[str, Any]:
@@ -328,7 +311,7 @@ class SeMoCoModule(L.LightningModule):
     # --- checkpoints ------------------------------------------------------------------------
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        rng = _gather(_rng_state())  # collective under DDP: every rank saves
+        rng = gather_objects(_rng_state())  # collective under DDP: every rank saves
         teacher = self.teacher
         checkpoint["semoco"] = {
             "format": CHECKPOINT_FORMAT,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics.retrieval import DEFAULT_KS, gallery_retrieval
 from semoco_motion.retrieval.losses import LossConfig, near_duplicates, tmr_loss
 from semoco_motion.retrieval.model import RetrievalConfig, RetrievalModel
+from semoco_motion.schedules import warmup_cosine
 
 
 @dataclass
@@ -42,14 +42,6 @@ class OptimConfig:
         if "betas" in data:
             data["betas"] = tuple(float(b) for b in data["betas"])
         return cls(**data)
-
-
-def warmup_cosine(step: int, warmup: int, total: int, min_ratio: float) -> float:
-    """Learning-rate factor: linear 0 -> 1 over ``warmup`` steps, then cosine to ``min_ratio``."""
-    if step < warmup:
-        return (step + 1) / warmup
-    progress = min(1.0, (step - warmup) / max(1, total - warmup))
-    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
 
 
 class RetrievalModule(L.LightningModule):
