@@ -1,0 +1,66 @@
+"""End-to-end smoke run: every stage of the README's pipeline, through its command line, on a tiny corpus.
+
+Each stage reads only the files the previous stages wrote (architecture.md: no
+gradient or object crosses a stage boundary).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from semoco_motion.cli import main as motion_main
+from semoco_tokenizer.cli import main as tokenizer_main
+
+pytestmark = pytest.mark.slow
+
+
+def test_corpus_to_packets_and_reports(tmp_path):
+    corpus, feats, reports = tmp_path / "corpus", tmp_path / "textfeats", tmp_path / "reports"
+    assert motion_main(["corpus", "build", "--source", "synthetic:40", "--out", str(corpus), "--split", "60:20:20",
+                        "--shard-mb", "1", "--quiet"]) == 0  # fmt: skip
+    manifest = json.loads((corpus / "manifest.json").read_text())
+    assert manifest["totals"]["motions"] == 40
+
+    assert (
+        motion_main(["text", "cache", "--corpus", str(corpus), "--encoder", "hash:32", "--out", str(feats)])
+        == 0
+    )
+    assert motion_main(["retrieval", "fit", "--config", "tiny", "--corpus", str(corpus), "--text-store", str(feats),
+                        "--out", str(tmp_path / "tmr"), "--max-steps", "4", "--set", "data.batch_size=8",
+                        "--set", "trainer.val_check_interval=2"]) == 0  # fmt: skip
+    teacher = tmp_path / "teacher"
+    assert (
+        motion_main(
+            ["retrieval", "export", str(tmp_path / "tmr/checkpoints/best.ckpt"), "--out", str(teacher)]
+        )
+        == 0
+    )
+    assert motion_main(["retrieval", "evaluate", "--model", str(teacher), "--corpus", str(corpus), "--split", "test",
+                        "--text-store", str(feats), "--out", str(reports / "retrieval.json"),
+                        "--gallery-size", "8", "--repeats", "2"]) == 0  # fmt: skip
+    assert json.loads((reports / "retrieval.json").read_text())["model_id"].startswith("tmr-")
+
+    run = tmp_path / "tok"
+    logger = json.dumps({"class_path": "lightning.pytorch.loggers.CSVLogger",
+                         "init_args": {"save_dir": str(run), "name": "tiny"}})  # fmt: skip
+    assert tokenizer_main(["fit", "--config", "tiny", "--data.corpus_dir", str(corpus), "--model.teacher_dir",
+                           str(teacher), "--trainer.max_steps", "4", "--trainer.val_check_interval", "2",
+                           "--data.batch_size", "8", "--trainer.default_root_dir", str(run),
+                           "--trainer.logger", logger]) in (0, None)  # fmt: skip
+    best = sorted(run.glob("tiny/version_*/checkpoints/best-*.ckpt"))[-1]
+    codec = tmp_path / "codec"
+    assert tokenizer_main(["export", str(best), "--out", str(codec)]) == 0
+    assert (
+        tokenizer_main(
+            ["cache", "--codec", str(codec), "--corpus", str(corpus), "--out", str(tmp_path / "packets")]
+        )
+        == 0
+    )
+    meta = json.loads((tmp_path / "packets/meta.json").read_text())
+    assert meta["packet_rate"] == 12.5
+    assert tokenizer_main(["evaluate", "--codec", str(codec), "--corpus", str(corpus), "--split", "test",
+                           "--teacher", str(teacher), "--out", str(reports / "tokenizer.json")]) == 0  # fmt: skip
+    report = json.loads((reports / "tokenizer.json").read_text())
+    assert report["overall"]["mpjpe22_mm"] > 0
