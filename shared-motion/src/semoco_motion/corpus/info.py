@@ -71,15 +71,15 @@ def format_manifest(manifest: dict, where: str = "") -> str:
         rows,
         {1, 2, 3, 4, 5, 6},
     )
-    lines += ["", "Text-motion pairs per source and partition"]
-    rows = []
-    for label in sources:
-        per = manifest["per_source_split"][label]
-        rows.append(
-            [label, *[_n(per[sp]["pairs"]) for sp in SPLITS], _n(manifest["per_source"][label]["pairs"])]
-        )
-    rows.append(["Total", *[_n(manifest["per_split"][sp]["pairs"]) for sp in SPLITS], _n(totals["pairs"])])
-    lines += _table(["Source", "Train", "Val", "Test", "Total"], rows, {1, 2, 3, 4})
+    # pairs, then motions: uncaptioned sources (raw mocap) only show up in the second
+    for key, title in (("pairs", "Text-motion pairs"), ("motions", "Motions")):
+        lines += ["", f"{title} per source and partition"]
+        rows = []
+        for label in sources:
+            per = manifest["per_source_split"][label]
+            rows.append([label, *[_n(per[sp][key]) for sp in SPLITS], _n(manifest["per_source"][label][key])])
+        rows.append(["Total", *[_n(manifest["per_split"][sp][key]) for sp in SPLITS], _n(totals[key])])
+        lines += _table(["Source", "Train", "Val", "Test", "Total"], rows, {1, 2, 3, 4})
     lines += ["", "Partitions"]
     rows = []
     for sp in SPLITS:
