@@ -14,7 +14,7 @@ def main() -> int:
         if only and name not in only:
             continue
         print(f"== {name}", flush=True)
-        importlib.import_module(f"benchmarks.{name}").main()
+        importlib.import_module(f"benchmarks.{name}").main([])
     return 0
 
 

@@ -2,10 +2,10 @@
 # Same topology, objective, optimiser and schedule as semoco.yaml (16 codes per
 # packet, stride 4, dilated residual blocks, EMA codebooks, quantizer dropout
 # 0.2, AdamW (0.9, 0.95) with warm-up + cosine, clip 1.0, seed 3407); smaller
-# width (64), codebooks of 64 entries, batch 32, 1,000 steps, float32 on the CPU.
-# Measured on two shared CPU cores (one thread), a 160-clip synthetic corpus
-# (synthetic:160, 131 train clips) and the tiny retrieval teacher: 4.5 min;
-# val MPJPE-22 34 mm (windows); test split MPJPE-22 49 mm, median 39 mm.
+# width (64), codebooks of 64 entries, batch 32, 2,000 steps, float32 on the CPU.
+# On the demo corpus (two CPU cores, one thread) 1,000 steps took about 4 min and
+# reached 43 mm MPJPE-22 on the synthetic test clips, still falling; the demo
+# trains 2,000 (README, "What make demo does", has the measured figures).
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
@@ -38,7 +38,7 @@ trainer:
   devices: 1
   strategy: auto
   precision: 32-true
-  max_steps: 1000
+  max_steps: 2000
   gradient_clip_val: 1.0
   val_check_interval: 100
   check_val_every_n_epoch: null
