@@ -1,4 +1,4 @@
-"""Atomic file writes: write to a temporary name in the same folder, then rename.
+"""File I/O with guarantees: atomic writes (temporary name, then rename), JSON reads that name the file.
 
 A crash or an exception mid-write leaves the previous file (or nothing) in
 place, never a half-written one.
@@ -7,10 +7,12 @@ place, never a half-written one.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 
 @contextlib.contextmanager
@@ -46,3 +48,20 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def read_json(path: str | Path, missing: str | None = None) -> Any:
+    """Parse a JSON file; a missing file or bad JSON raises MotionInputError naming the file.
+
+    ``missing`` replaces the default "file not found" message (e.g. to say how
+    to make the file).
+    """
+    from semoco_motion.errors import MotionInputError
+
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise MotionInputError(missing or f"{path}: file not found") from None
+    except json.JSONDecodeError as e:
+        raise MotionInputError(f"{path}: invalid JSON at line {e.lineno}: {e.msg}") from None

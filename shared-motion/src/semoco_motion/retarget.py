@@ -66,7 +66,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from semoco_motion.atomic import atomic_write_text
+from semoco_motion.atomic import atomic_write_text, read_json
 from semoco_motion.errors import MotionInputError
 from semoco_motion.kinematics import forward_kinematics, global_to_local
 from semoco_motion.motion import Motion
@@ -175,12 +175,7 @@ def _validated(joint_map: JointMap) -> JointMap:
 def load_joint_map(path: str | Path) -> JointMap:
     """A map from a JSON file ``{"SOMA77 name": "source name", ...}``, named after the file."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise MotionInputError(f"{path}: joint map file not found") from None
-    except json.JSONDecodeError as e:
-        raise MotionInputError(f"{path}: invalid JSON at line {e.lineno}: {e.msg}") from None
+    data = read_json(path, missing=f"{path}: joint map file not found")
     if not isinstance(data, dict):
         raise MotionInputError(f'{path}: a joint map must be a JSON object {{"SOMA77 name": "source name"}}')
     return _validated(JointMap(str(path), dict(data)))

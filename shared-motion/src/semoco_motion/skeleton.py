@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from semoco_motion.atomic import atomic_write_text, read_json
 from semoco_motion.errors import MotionInputError
 
 
@@ -135,19 +136,12 @@ class Skeleton:
             raise MotionInputError(f"{source}: {e}") from None
 
     def save_json(self, path: str | Path) -> None:
-        from semoco_motion.atomic import atomic_write_text
-
         atomic_write_text(path, json.dumps(self.to_dict(), indent=1))
 
     @classmethod
     def load_json(cls, path: str | Path) -> Skeleton:
         path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise MotionInputError(f"{path}: skeleton file not found") from None
-        except json.JSONDecodeError as e:
-            raise MotionInputError(f"{path}: invalid JSON at line {e.lineno}: {e.msg}") from None
+        data = read_json(path, missing=f"{path}: skeleton file not found")
         return cls.from_dict(data, source=str(path))
 
 

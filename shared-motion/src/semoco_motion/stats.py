@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from semoco_motion.atomic import atomic_write_text
+from semoco_motion.atomic import atomic_write_text, read_json
 from semoco_motion.errors import MotionInputError
 
 #: Channels whose spread is below this are treated as constant (std 1), so
@@ -113,10 +113,5 @@ class NormStats:
     @classmethod
     def load(cls, path: str | Path) -> NormStats:
         path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise MotionInputError(f"{path}: statistics file not found") from None
-        except json.JSONDecodeError as e:
-            raise MotionInputError(f"{path}: invalid JSON at line {e.lineno}: {e.msg}") from None
+        data = read_json(path, missing=f"{path}: statistics file not found")
         return cls.from_dict(data, source=str(path))

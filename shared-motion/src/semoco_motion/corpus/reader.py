@@ -46,6 +46,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
+from semoco_motion.atomic import read_json
 from semoco_motion.corpus.shards import iter_shard
 from semoco_motion.errors import MotionInputError
 from semoco_motion.stats import NormStats
@@ -69,14 +70,9 @@ def load_manifest(corpus_dir: str | Path) -> dict:
         MotionInputError: no manifest, or invalid JSON.
     """
     path = Path(corpus_dir) / "manifest.json"
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise MotionInputError(
-            f"{corpus_dir}: no manifest.json (is it a corpus built by `corpus build`?)"
-        ) from None
-    except json.JSONDecodeError as e:
-        raise MotionInputError(f"{path}: invalid JSON at line {e.lineno}: {e.msg}") from None
+    return read_json(
+        path, missing=f"{corpus_dir}: no manifest.json (is it a corpus built by `corpus build`?)"
+    )
 
 
 def corpus_shards(corpus_dir: str | Path, split: str) -> list[str]:

@@ -29,7 +29,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 from torch import Tensor
 
-from semoco_motion.atomic import atomic_path, atomic_write_text
+from semoco_motion.atomic import atomic_path, atomic_write_text, read_json
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text.encoders import TextEncoder
 
@@ -61,15 +61,11 @@ class TextFeatureStore:
     ) -> None:
         self.path = Path(path)
         index_path = self.path / INDEX_NAME
-        try:
-            index = json.loads(index_path.read_text())
-        except FileNotFoundError:
-            raise MotionInputError(
-                f"{self.path}: not a text feature store (no {INDEX_NAME}); make one with "
-                "`semoco-motion text cache --corpus DIR --encoder minilm --out DIR`"
-            ) from None
-        except json.JSONDecodeError as e:
-            raise MotionInputError(f"{index_path}: invalid JSON at line {e.lineno}: {e.msg}") from None
+        index = read_json(
+            index_path,
+            missing=f"{self.path}: not a text feature store (no {INDEX_NAME}); make one with "
+            "`semoco-motion text cache --corpus DIR --encoder minilm --out DIR`",
+        )
         if index.get("format") != STORE_FORMAT:
             raise MotionInputError(f"{index_path}: format {index.get('format')!r}, expected {STORE_FORMAT!r}")
         self.encoder_id: str = index["encoder_id"]
