@@ -480,3 +480,20 @@ def test_ranks_count_distinct_items_when_captions_share_a_motion():
     assert gallery_ranks(text, motion, 5, "t2m", groups=clip).tolist() == [1, 1, 1, 2, 1]
     # motion -> text: A's other captions tie with its own and never outrank it
     assert retrieval_ranks(text, motion, "m2t", groups=clip).tolist() == [1, 1, 1, 1, 1]
+
+
+def test_galleries_hold_distinct_items_when_rows_share_one():
+    import torch
+
+    from semoco_motion.metrics.retrieval import gallery_retrieval
+
+    # 40 clips with 3 captions each; captions embed exactly on their clip: perfect retrieval.
+    clips = torch.nn.functional.normalize(torch.randn(40, 16), dim=-1)
+    ids = torch.arange(40).repeat_interleave(3)
+    res = gallery_retrieval(clips[ids], clips[ids], gallery_size=32, repeats=5, groups=ids)
+    assert res["t2m_g32_R@1"].mean == 1.0 and res["m2t_g32_R@1"].mean == 1.0
+    assert res["t2m_full_R@1"].mean == 1.0
+    # without groups duplicates tie (never count), so this case cannot tell; a gallery of
+    # 32 distinct items needs 32 items, not 32 rows
+    with pytest.raises(MotionInputError, match="items"):
+        gallery_retrieval(clips[ids[:60]], clips[ids[:60]], gallery_size=32, groups=ids[:60])

@@ -124,7 +124,7 @@ def test_fit_export_evaluate(
         "--out",
         str(report_path),
         "--gallery-size",
-        "8",
+        "4",  # galleries hold distinct clips: the 6 test clips fill one of 4
         "--repeats",
         "3",
     ]
@@ -132,7 +132,7 @@ def test_fit_export_evaluate(
     report = json.loads(report_path.read_text())
     assert report["model_id"] == model.model_id and report["num_clips"] == 6 and report["num_captions"] == 12
     assert set(report["gallery"]["t2m"]) == {"R@1", "R@2", "R@3", "R@5", "R@10", "MedR"}
-    assert report["gallery"]["t2m"]["R@1"]["n"] == 3 and report["gallery"]["chance"]["R@1"] == 1 / 8
+    assert report["gallery"]["t2m"]["R@1"]["n"] == 3 and report["gallery"]["chance"]["R@1"] == 1 / 4
     assert report["full"]["size"] == 6  # ranks among distinct clips
 
     foreign = tmp_path / "foreign"

@@ -311,7 +311,9 @@ def gallery_retrieval(
         text_emb, motion_emb: row-paired embeddings ``[N, D]``, N >= gallery_size.
         ks: the k of R@k.
         similarity: ``"cosine"`` (TMR-SOMA) or ``"euclidean"`` (HumanML3D evaluator).
-        groups: ``[N]`` item id per row, as in :func:`retrieval_ranks`.
+        groups: ``[N]`` item id per row, as in :func:`retrieval_ranks`. Galleries
+            then hold distinct items (one random row of each), and the full-set
+            ranks are among distinct items.
 
     Returns:
         Keys ``"{d}_g{G}_R@{k}"``, ``"{d}_g{G}_MedR"`` and, with ``full``,
@@ -320,22 +322,30 @@ def gallery_retrieval(
     text, motion = paired_embeddings(text_emb, motion_emb, ("text_emb", "motion_emb"))
     n = text.shape[0]
     ids = _item_ids(groups, n)
-    if gallery_size < 1 or n < gallery_size:
-        raise MotionInputError(f"gallery_size {gallery_size} needs at least that many pairs, got {n}")
-    size = (n // gallery_size) * gallery_size if sample_size is None else sample_size
+    # With groups a gallery holds distinct items: each repeat draws items, then one
+    # random row (caption) of each, so a gallery is 1 true + G - 1 other items.
+    n_items = n if ids is None else int(ids.max()) + 1
+    if gallery_size < 1 or n_items < gallery_size:
+        raise MotionInputError(f"gallery_size {gallery_size} needs at least that many items, got {n_items}")
+    size = (n_items // gallery_size) * gallery_size if sample_size is None else sample_size
     if size % gallery_size:
         raise MotionInputError(f"sample_size {size} is not a multiple of gallery_size {gallery_size}")
+    pick = torch.Generator().manual_seed(seed + 1)
+    rows_of = [torch.nonzero(ids == i).flatten() for i in range(n_items)] if ids is not None else None
 
     def one_repeat(idx: Tensor) -> dict[str, float]:
+        if rows_of is not None:
+            idx = torch.stack(
+                [rows_of[i][torch.randint(len(rows_of[i]), (1,), generator=pick)][0] for i in idx.tolist()]
+            )
         idx = idx.to(text.device)
         out: dict[str, float] = {}
         for direction in ("t2m", "m2t"):
-            sub_ids = ids[idx.cpu()] if ids is not None else None
-            ranks = gallery_ranks(text[idx], motion[idx], gallery_size, direction, similarity, sub_ids)
+            ranks = gallery_ranks(text[idx], motion[idx], gallery_size, direction, similarity)
             out.update(_rank_metrics(ranks, ks, f"{direction}_g{gallery_size}"))
         return out
 
-    result = repeat_metrics(one_repeat, n, repeats=repeats, sample_size=size, seed=seed)
+    result = repeat_metrics(one_repeat, n_items, repeats=repeats, sample_size=size, seed=seed)
     if full:
         for direction in ("t2m", "m2t"):
             ranks = retrieval_ranks(text, motion, direction, similarity, groups=ids)

@@ -53,22 +53,23 @@ def pair_retrieval(
     ``text_clip [Nt]`` is the clip index of each caption. Returns
     ``{"gallery": {"t2m" | "m2t": {"R@k" | "MedR": {"mean", "std", "n"}}, "chance": ...} | None,
     "full": {"t2m" | "m2t": {...: float}, "chance": ...}}``; the gallery part is
-    None when there are fewer pairs than ``gallery_size``.
+    None when there are fewer clips than ``gallery_size``. A gallery holds
+    distinct clips, each with one of its captions drawn at random per repeat.
     """
     motion_rows = motion_emb[text_clip]
     n = len(text_emb)
-    size = gallery_size if n >= gallery_size else None
+    # galleries and full-split ranks are over distinct captioned clips (groups=text_clip)
+    n_clips = len(torch.unique(text_clip))
+    size = gallery_size if n_clips >= gallery_size else None
     res = gallery_retrieval(
         text_emb,
         motion_rows,
-        gallery_size=size or n,
+        gallery_size=size or n_clips,
         repeats=repeats if size else 1,
         seed=seed,
         full=True,
-        groups=text_clip,  # several captions of one clip: rank among distinct clips
+        groups=text_clip,
     )
-    # ranks on the full split are among distinct clips (groups=text_clip), so chance is per clip
-    n_clips = len(motion_emb)
     out: dict = {"num_pairs": n, "gallery": None, "full": {"size": n_clips, "chance": _chance(n_clips)}}
     names = [f"R@{k}" for k in DEFAULT_KS] + ["MedR"]
     for d in ("t2m", "m2t"):
