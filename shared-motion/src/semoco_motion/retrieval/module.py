@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import lightning as L
 import torch
@@ -118,7 +119,8 @@ class RetrievalModule(L.LightningModule):
         same_clip = torch.tensor([[a == b for b in keys] for a in keys], device=same.device)
         return same | same_clip
 
-    def training_step(self, batch: dict, batch_idx: int) -> Tensor:
+    def _loss(self, batch: dict, sample: bool) -> tuple[Tensor, Any, Any, Any]:
+        """``(motion features, motion posterior, text posterior, loss output)`` of a batch."""
         motion, motion_dist, text_dist = self._encode(batch)
         out = tmr_loss(
             self.loss_cfg,
@@ -129,7 +131,12 @@ class RetrievalModule(L.LightningModule):
             motion_dist,
             self.model.logit_scale,
             self._same_text(batch),
+            sample=sample,
         )
+        return motion, motion_dist, text_dist, out
+
+    def training_step(self, batch: dict, batch_idx: int) -> Tensor:
+        motion, _, _, out = self._loss(batch, sample=True)
         bs = motion.shape[0]
         self.log("train/loss", out.total, prog_bar=True, batch_size=bs)
         for name, value in out.terms.items():
@@ -138,18 +145,7 @@ class RetrievalModule(L.LightningModule):
         return out.total
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
-        motion, motion_dist, text_dist = self._encode(batch)
-        out = tmr_loss(
-            self.loss_cfg,
-            self.model.decode,
-            motion,
-            batch["motion_mask"],
-            text_dist,
-            motion_dist,
-            self.model.logit_scale,
-            self._same_text(batch),
-            sample=False,
-        )
+        motion, motion_dist, text_dist, out = self._loss(batch, sample=False)
         bs = motion.shape[0]
         self.log("val/loss", out.total, prog_bar=True, batch_size=bs, sync_dist=True)
         self.log("val/recon", out.terms["recon"], batch_size=bs, sync_dist=True)
