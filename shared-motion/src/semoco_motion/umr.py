@@ -133,10 +133,6 @@ def _to_yaw_frame(vec_xz: Tensor, yaw: Tensor) -> Tensor:
     return torch.stack([c * x - s * z, s * x + c * z], dim=-1)
 
 
-def _from_yaw_frame(vec_xz: Tensor, yaw: Tensor) -> Tensor:
-    return _to_yaw_frame(vec_xz, -yaw)
-
-
 def _window_velocity(root_xz: Tensor, frames: int, fps: float) -> Tensor:
     """Mean velocity over the last ``frames`` frames at each of frames 1..N-1 ``[N-1, 2]``.
 
@@ -212,24 +208,59 @@ def materialize_motion(
         raise MotionInputError(f"anchor of shape {tuple(anchor.shape)}; expected [{layout.anchor_dim}]")
     if not (torch.isfinite(records).all() and torch.isfinite(anchor).all()):
         raise MotionInputError("records or anchor contain NaN or infinite values")
-    dtype = records.dtype
-    n1 = records.shape[0]
-    J = skeleton.num_joints
-    anchor = anchor.to(dtype)
-    rot0 = rotation_6d_to_matrix(anchor[3:].reshape(J, 6))
-    root_rot = rotation_6d_to_matrix(records[:, layout.root_rotation])
-    joint_rot = rotation_6d_to_matrix(records[:, layout.joint_rotations].reshape(n1, J - 1, 6))
-    local = torch.cat([root_rot[:, None], joint_rot], dim=1)
-    rotations = torch.cat([rot0[None], local], dim=0)
-    yaw_next = yaw_from_matrix(root_rot)
-    delta = (
-        0.5 * _from_yaw_frame(records[:, layout.root_delta_local], yaw_next)
-        + 0.5 * records[:, layout.root_delta_world]
-    )
-    root_xz = anchor[[0, 2]][None] + torch.cat([torch.zeros(1, 2, dtype=dtype), delta.cumsum(0)], dim=0)
-    height = torch.cat([anchor[1:2], records[:, layout.root_height][:, 0]])
-    root = torch.stack([root_xz[:, 0], height, root_xz[:, 1]], dim=-1)
-    return Motion(skeleton, fps, root, rotations)
+    root, rotations = materialize_root_and_rotations(records[None], layout, anchor[None])
+    return Motion(skeleton, fps, root[0], rotations[0])
+
+
+def _from_yaw_of_forward(vec_xz: Tensor, forward: Tensor) -> Tensor:
+    """Rotate root-yaw-frame ``[..., 2]`` (x, z) vectors back to the world by the yaw of ``forward [..., 3]``.
+
+    Cosine and sine come from the normalised horizontal part of the root's
+    forward axis (third column): the same rotation as ``yaw_from_matrix``
+    without an atan2, whose gradient is singular at a vertical forward axis.
+    """
+    fx, fz = forward[..., 0], forward[..., 2]
+    norm = torch.sqrt(fx * fx + fz * fz).clamp_min(1e-12)
+    c, s = fz / norm, fx / norm
+    x, z = vec_xz[..., 0], vec_xz[..., 1]
+    return torch.stack([c * x + s * z, -s * x + c * z], dim=-1)
+
+
+def materialize_root_and_rotations(
+    records: Tensor, layout: UMRLayout, anchor: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
+    """The recovery M of eq. umr-materialization, batched and differentiable.
+
+    Args:
+        records: ``[B, T, D]`` records (record t = the transition into frame t + 1).
+        anchor: optional ``[B, 3 + 6J]`` frame-0 anchors.
+
+    Returns:
+        ``(root [B, F, 3], local rotations [B, F, J, 3, 3])``: frames 1..T
+        (F = T) with the planar root integrated from the origin, or with an
+        anchor frames 0..T (F = T + 1) integrated from the anchor's root.
+    """
+    b, t, _ = records.shape
+    J = layout.num_joints
+    root_rot = rotation_6d_to_matrix(records[..., layout.root_rotation])  # [B, T, 3, 3]
+    joint_rot = rotation_6d_to_matrix(records[..., layout.joint_rotations].reshape(b, t, J - 1, 6))
+    local = torch.cat([root_rot[:, :, None], joint_rot], dim=2)
+    # Sec. 3.1: average the two redundant planar displacements, then integrate
+    delta = 0.5 * _from_yaw_of_forward(records[..., layout.root_delta_local], root_rot[..., :, 2])
+    delta = delta + 0.5 * records[..., layout.root_delta_world]
+    root_xz = delta.cumsum(dim=1)
+    height = records[..., layout.root_height.start]
+    if anchor is not None:
+        if anchor.shape != (b, layout.anchor_dim):
+            raise MotionInputError(
+                f"anchor of shape {tuple(anchor.shape)}; expected [{b}, {layout.anchor_dim}]"
+            )
+        anchor = anchor.to(records.dtype)
+        root_xz = torch.cat([torch.zeros_like(root_xz[:, :1]), root_xz], dim=1) + anchor[:, None, [0, 2]]
+        height = torch.cat([anchor[:, 1:2], height], dim=1)
+        local = torch.cat([rotation_6d_to_matrix(anchor[:, 3:].reshape(b, 1, J, 6)), local], dim=1)
+    root = torch.stack([root_xz[..., 0], height, root_xz[..., 1]], dim=-1)
+    return root, local
 
 
 def canonical_anchor(skeleton: Skeleton, dtype: torch.dtype = torch.float32) -> Tensor:
@@ -241,4 +272,4 @@ def canonical_anchor(skeleton: Skeleton, dtype: torch.dtype = torch.float32) -> 
 
 
 __all__ = ["MIN_FRAMES", "SOMA77_LAYOUT", "UMRClip", "UMRLayout", "canonical_anchor", "encode_umr",
-           "materialize_motion"]  # fmt: skip
+           "materialize_motion", "materialize_root_and_rotations"]  # fmt: skip

@@ -28,30 +28,14 @@ import torch
 from torch import Tensor, nn
 
 from semoco_motion.kinematics import forward_kinematics
-from semoco_motion.rotations import rotation_6d_to_matrix
 from semoco_motion.skeleton import Skeleton, get_skeleton, joint_role
 from semoco_motion.stats import NormStats
-from semoco_motion.umr import UMRLayout
+from semoco_motion.umr import UMRLayout, materialize_root_and_rotations
 from semoco_tokenizer.models.config import CodecConfig, LossWeights
 
 #: Keys of the loss dictionary, in the order of eq. reconstruction-objective.
 LOSS_TERMS: tuple[str, ...] = ("joints_m", "velocity_m_per_frame", "acceleration_m_per_frame2",
                                "foot_skate_m_per_frame", "commitment", "semantic")  # fmt: skip
-
-
-def _from_yaw_frame(vec_xz: Tensor, forward: Tensor) -> Tensor:
-    """Rotate root-yaw-frame ``[..., 2]`` (x, z) vectors back to the world by the yaw of ``forward [..., 3]``.
-
-    The yaw's cosine and sine are read from the normalised horizontal part
-    of the root's forward axis (third column), which equals
-    ``atan2(fwd_x, fwd_z)`` of ``yaw_from_matrix`` without an atan2 whose
-    gradient is singular at a vertical forward axis.
-    """
-    fx, fz = forward[..., 0], forward[..., 2]
-    norm = torch.sqrt(fx * fx + fz * fz).clamp_min(1e-12)
-    c, s = fz / norm, fx / norm
-    x, z = vec_xz[..., 0], vec_xz[..., 1]
-    return torch.stack([c * x + s * z, -s * x + c * z], dim=-1)
 
 
 def records_to_joints(
@@ -78,24 +62,7 @@ def records_to_joints(
     layout = layout or UMRLayout.for_skeleton(skeleton)
     if records.ndim != 3 or records.shape[-1] != layout.dim:
         raise ValueError(f"records of shape {tuple(records.shape)}; expected [B, T, {layout.dim}]")
-    b, t, _ = records.shape
-    J = skeleton.num_joints
-    root_rot = rotation_6d_to_matrix(records[..., layout.root_rotation])  # [B, T, 3, 3]
-    joint_rot = rotation_6d_to_matrix(records[..., layout.joint_rotations].reshape(b, t, J - 1, 6))
-    local = torch.cat([root_rot[:, :, None], joint_rot], dim=2)
-    # the recovery of Sec. 3.1: average the two redundant displacements, then integrate
-    delta = 0.5 * _from_yaw_frame(records[..., layout.root_delta_local], root_rot[..., :, 2])
-    delta = delta + 0.5 * records[..., layout.root_delta_world]
-    root_xz = delta.cumsum(dim=1)
-    height = records[..., layout.root_height.start]
-    if anchor is not None:
-        if anchor.shape != (b, layout.anchor_dim):
-            raise ValueError(f"anchor of shape {tuple(anchor.shape)}; expected [{b}, {layout.anchor_dim}]")
-        anchor = anchor.to(records.dtype)
-        root_xz = torch.cat([torch.zeros_like(root_xz[:, :1]), root_xz], dim=1) + anchor[:, None, [0, 2]]
-        height = torch.cat([anchor[:, 1:2], height], dim=1)
-        local = torch.cat([rotation_6d_to_matrix(anchor[:, 3:].reshape(b, 1, J, 6)), local], dim=1)
-    root = torch.stack([root_xz[..., 0], height, root_xz[..., 1]], dim=-1)
+    root, local = materialize_root_and_rotations(records, layout, anchor)
     return forward_kinematics(skeleton, root, local)[1]
 
 
