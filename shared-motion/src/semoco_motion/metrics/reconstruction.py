@@ -115,8 +115,10 @@ def _root_aligned(clip: Tensor, root_index: int | None) -> Tensor:
     return clip - clip[..., root_index : root_index + 1, :]
 
 
-def _joint_errors_m(pred: Tensor, target: Tensor, root_index: int | None, joints: Joints) -> Tensor:
-    """Per-(frame, joint) Euclidean errors ``[..., N, J']`` in metres after pelvis alignment."""
+def _aligned_subset(
+    pred: Tensor, target: Tensor, root_index: int | None, joints: Joints
+) -> tuple[Tensor, Tensor]:
+    """Pelvis-aligned prediction and target, cut to the evaluated joints (after alignment)."""
     p = _root_aligned(pred, root_index)
     t = _root_aligned(target, root_index)
     idx = joint_index(joints, p.shape[-2])
@@ -124,18 +126,18 @@ def _joint_errors_m(pred: Tensor, target: Tensor, root_index: int | None, joints
         idx = idx.to(p.device)
         p = p[..., idx, :]
         t = t[..., idx, :]
+    return p, t
+
+
+def _joint_errors_m(pred: Tensor, target: Tensor, root_index: int | None, joints: Joints) -> Tensor:
+    """Per-(frame, joint) Euclidean errors ``[..., N, J']`` in metres after pelvis alignment."""
+    p, t = _aligned_subset(pred, target, root_index, joints)
     return (p - t).norm(dim=-1)
 
 
 def _pa_joint_errors_m(pred: Tensor, target: Tensor, root_index: int | None, joints: Joints) -> Tensor:
     """Per-(frame, joint) errors ``[N, J']`` of one clip after one similarity fit over the whole clip."""
-    p = _root_aligned(pred, root_index)
-    t = _root_aligned(target, root_index)
-    idx = joint_index(joints, p.shape[-2])
-    if idx is not None:
-        idx = idx.to(p.device)
-        p = p[..., idx, :]
-        t = t[..., idx, :]
+    p, t = _aligned_subset(pred, target, root_index, joints)
     n, j, _ = p.shape
     # One transform for the clip: fit on all frames and evaluated joints as one point cloud.
     aligned = similarity_procrustes(p.reshape(n * j, 3), t.reshape(n * j, 3)).aligned.reshape(n, j, 3)
