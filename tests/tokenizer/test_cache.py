@@ -11,7 +11,7 @@ import torch
 from semoco_motion.corpus import iter_corpus_samples
 from semoco_tokenizer import cache as cache_mod
 from semoco_tokenizer.cache import cache_packets, iter_packet_samples
-from semoco_tokenizer.export import encode_records, load_codec
+from semoco_tokenizer.inference import encode_records, load_codec
 
 SPLITS = ("train", "val", "test")
 

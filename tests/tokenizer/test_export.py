@@ -10,14 +10,8 @@ from safetensors.torch import load_file
 
 from semoco_motion.corpus import iter_corpus_samples
 from semoco_tokenizer.data import manifest_sha256
-from semoco_tokenizer.export import (
-    checkpoint_entry,
-    decode_codes,
-    encode_records,
-    file_sha256,
-    load_codec,
-    num_packets,
-)
+from semoco_tokenizer.export import checkpoint_entry
+from semoco_tokenizer.inference import decode_codes, encode_records, file_sha256, load_codec, num_packets
 from semoco_tokenizer.models import CodecConfig, SeMoCo
 
 

@@ -53,7 +53,7 @@ from semoco_motion.corpus.reader import MIN_RECORDS, corpus_shards, decode_sampl
 from semoco_motion.corpus.shards import ShardWriter, iter_shard, json_bytes, npy_bytes
 from semoco_motion.errors import MotionInputError
 from semoco_tokenizer.data import manifest_sha256
-from semoco_tokenizer.export import decode_codes, encode_records, load_codec, num_packets
+from semoco_tokenizer.inference import decode_codes, encode_records, load_codec, num_packets
 
 META_FORMAT = "semoco-packets/1"
 SAMPLE_FORMAT = "semoco-packet-sample/1"

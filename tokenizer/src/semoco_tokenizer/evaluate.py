@@ -76,16 +76,8 @@ from semoco_motion.metrics import (
 from semoco_motion.skeleton import get_skeleton
 from semoco_motion.umr import materialize_motion
 from semoco_tokenizer.data import TEACHER_FRAMES, manifest_sha256
-from semoco_tokenizer.export import (
-    checkpoint_entry,
-    column_names,
-    decode_codes,
-    encode_records,
-    load_codec,
-    normalise,
-    packet_codebooks,
-    semantic_embeddings,
-)
+from semoco_tokenizer.export import checkpoint_entry, column_names, packet_codebooks, semantic_embeddings
+from semoco_tokenizer.inference import decode_codes, encode_records, load_codec, normalise
 from semoco_tokenizer.models import SemanticHead
 
 REPORT_FORMAT = "semoco-codec-eval/1"

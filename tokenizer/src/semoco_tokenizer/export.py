@@ -13,38 +13,26 @@
 
 The codec id is ``semoco-`` + the first 16 hex digits of the SHA-256 of
 ``model.safetensors``, so two exports of the same weights share an id and
-any change of a weight changes it. :func:`load_codec` rebuilds the module
-from these two files with torch and safetensors only (neither Lightning nor
-pickle) and checks the id.
-
-Inference helpers (used by ``cache``, ``encode``, ``decode``, ``evaluate``):
-:func:`encode_records` normalises raw UMR records with the exported
-statistics, pads them to a multiple of four by repeating the last record
-(:func:`semoco_tokenizer.models.pad_to_packets`) and encodes them, giving
-``ceil(records / 4)`` packets; :func:`decode_codes` inverts that and trims
-the padding.
+any change of a weight changes it. Loading and running an exported codec is
+:mod:`semoco_tokenizer.inference` (``load_codec``, ``encode_records``,
+``decode_codes``), which needs neither Lightning nor pickle and checks the id.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import Tensor
 
 from semoco_motion.atomic import atomic_path, atomic_write_text
-from semoco_motion.stats import NormStats
-from semoco_tokenizer.models import CodecConfig, EMACodebook, SeMoCo, SplitQuantizer, pad_to_packets
+from semoco_tokenizer.inference import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, file_sha256
+from semoco_tokenizer.models import CodecConfig, EMACodebook, SeMoCo, SplitQuantizer
 
-EXPORT_FORMAT = "semoco-codec/1"
-WEIGHTS_NAME = "model.safetensors"
-CONFIG_NAME = "config.json"
 HEAD_PREFIX = "semantic_head."
 
 
@@ -82,15 +70,6 @@ def semantic_embeddings(codec: SeMoCo, codes: Tensor) -> Tensor:
 
 
 # --- ids ------------------------------------------------------------------------------
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def codec_id_from_sha(sha256: str) -> str:
@@ -173,92 +152,3 @@ def export_checkpoint(checkpoint: str | Path, out_dir: str | Path) -> dict[str, 
     }
     atomic_write_text(out_dir / CONFIG_NAME, json.dumps(meta, indent=1) + "\n")
     return meta
-
-
-def load_codec(directory: str | Path, device: str | torch.device = "cpu") -> tuple[SeMoCo, NormStats, dict]:
-    """Load an exported codec: ``(SeMoCo in eval mode, NormStats, config.json dict)``.
-
-    Needs neither Lightning nor pickle. The module has no semantic head
-    (``semantic_head is None``): encode, decode and forward work, the
-    semantic descriptor is None.
-
-    Raises:
-        FileNotFoundError: no ``config.json`` or ``model.safetensors``.
-        ValueError: wrong format, or weights whose hash is not the recorded codec id.
-    """
-    directory = Path(directory)
-    config_file, weights_file = directory / CONFIG_NAME, directory / WEIGHTS_NAME
-    if not config_file.is_file() or not weights_file.is_file():
-        raise FileNotFoundError(
-            f"{directory}: not an exported codec (needs {CONFIG_NAME} and {WEIGHTS_NAME})"
-        )
-    meta = json.loads(config_file.read_text())
-    if meta.get("format") != EXPORT_FORMAT:
-        raise ValueError(f"{config_file}: format {meta.get('format')!r}, expected {EXPORT_FORMAT!r}")
-    sha = file_sha256(weights_file)
-    if sha != meta.get("weights_sha256"):
-        raise ValueError(f"{weights_file}: SHA-256 {sha[:16]} does not match codec id {meta.get('codec_id')}")
-    config = CodecConfig.from_dict(meta["architecture"])
-    codec = SeMoCo(config)
-    codec.semantic_head = None
-    codec.load_state_dict(load_file(str(weights_file)), strict=True)
-    norm = meta["normalization"]
-    stats = NormStats(
-        np.asarray(norm["mean"], dtype=np.float32),
-        np.asarray(norm["std"], dtype=np.float32),
-        int(norm["count"]),
-    )
-    return codec.to(device).eval(), stats, meta
-
-
-# --- inference --------------------------------------------------------------------------
-
-
-def normalise(records: np.ndarray | Tensor, stats: NormStats) -> Tensor:
-    """Raw records ``[..., D]`` -> z-scored float32 tensor (contact channels have mean 0, std 1)."""
-    x = torch.as_tensor(np.asarray(records, dtype=np.float32))
-    return (x - torch.as_tensor(stats.mean)) / torch.as_tensor(stats.std)
-
-
-def denormalise(records: Tensor, stats: NormStats) -> Tensor:
-    """Normalised records ``[..., D]`` -> physical units (float32)."""
-    return records.float() * torch.as_tensor(stats.std, device=records.device) + torch.as_tensor(
-        stats.mean, device=records.device
-    )
-
-
-def num_packets(num_records: int, downsample: int = 4) -> int:
-    """Packets of a clip of ``num_records`` records: ``ceil(num_records / downsample)``."""
-    return -(-int(num_records) // downsample)
-
-
-@torch.no_grad()
-def encode_records(codec: SeMoCo, stats: NormStats, records: np.ndarray | Tensor) -> Tensor:
-    """Packets of one clip: raw records ``[N-1, 499]`` -> codes ``[ceil((N-1)/4), 16]`` long (CPU).
-
-    The records are padded to a multiple of four by repeating the last one.
-    """
-    device = next(codec.parameters()).device
-    x = normalise(records, stats)[None].to(device)
-    padded, _ = pad_to_packets(x, codec.config.downsample)
-    return codec.encode(padded)[0].cpu()
-
-
-@torch.no_grad()
-def decode_codes(
-    codec: SeMoCo,
-    stats: NormStats,
-    codes: np.ndarray | Tensor,
-    levels: int | None = None,
-    num_records: int | None = None,
-) -> Tensor:
-    """Raw records from one clip's packets: ``codes [T, n]`` -> ``[num_records or 4T, 499]`` float32 (CPU).
-
-    Args:
-        levels: kinematic levels used after the semantic code (0..15); None = all columns given.
-        num_records: trim the decoded ``4T`` records to the clip's length (drops the padding).
-    """
-    device = next(codec.parameters()).device
-    c = torch.as_tensor(np.asarray(codes)).long()[None].to(device)
-    rec = denormalise(codec.decode(c, levels=levels)[0], stats).cpu()
-    return rec if num_records is None else rec[: int(num_records)]

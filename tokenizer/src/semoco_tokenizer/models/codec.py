@@ -239,7 +239,7 @@ class SeMoCo(nn.Module):
     @classmethod
     def from_pretrained(cls, directory: str, device: str = "cpu") -> SeMoCo:
         """A codec exported by ``semoco-tokenizer export`` (safetensors + config.json; no pickle)."""
-        from semoco_tokenizer.export import load_codec
+        from semoco_tokenizer.inference import load_codec
 
         return load_codec(directory, device)[0]
 

@@ -1,0 +1,133 @@
+"""The codec's public inference API: load an exported codec, encode records to packets, decode packets.
+
+This is what the generator half and every tokenizer command use; it needs
+torch, numpy and safetensors only (no Lightning, no pickle, no training code)::
+
+    from semoco_tokenizer.inference import load_codec, encode_records, decode_codes
+
+    codec, stats, meta = load_codec("codec/")           # SeMoCo in eval mode, NormStats, config.json
+    codes = encode_records(codec, stats, records)        # raw records [N-1, 499] -> codes [ceil((N-1)/4), 16]
+    records = decode_codes(codec, stats, codes, num_records=n)   # -> raw records [n, 499]
+
+:func:`encode_records` normalises raw UMR records with the exported
+statistics, pads them to a multiple of four by repeating the last record
+(:func:`semoco_tokenizer.models.pad_to_packets`) and encodes them, giving
+``ceil(records / 4)`` packets; :func:`decode_codes` inverts that and trims
+the padding. ``SeMoCo.from_pretrained(dir)`` is ``load_codec(dir)[0]``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file
+from torch import Tensor
+
+from semoco_motion.stats import NormStats
+from semoco_tokenizer.models import CodecConfig, SeMoCo, pad_to_packets
+
+EXPORT_FORMAT = "semoco-codec/1"
+WEIGHTS_NAME = "model.safetensors"
+CONFIG_NAME = "config.json"
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load_codec(directory: str | Path, device: str | torch.device = "cpu") -> tuple[SeMoCo, NormStats, dict]:
+    """Load an exported codec: ``(SeMoCo in eval mode, NormStats, config.json dict)``.
+
+    Needs neither Lightning nor pickle. The module has no semantic head
+    (``semantic_head is None``): encode, decode and forward work, the
+    semantic descriptor is None.
+
+    Raises:
+        FileNotFoundError: no ``config.json`` or ``model.safetensors``.
+        ValueError: wrong format, or weights whose hash is not the recorded codec id.
+    """
+    directory = Path(directory)
+    config_file, weights_file = directory / CONFIG_NAME, directory / WEIGHTS_NAME
+    if not config_file.is_file() or not weights_file.is_file():
+        raise FileNotFoundError(
+            f"{directory}: not an exported codec (needs {CONFIG_NAME} and {WEIGHTS_NAME})"
+        )
+    meta = json.loads(config_file.read_text())
+    if meta.get("format") != EXPORT_FORMAT:
+        raise ValueError(f"{config_file}: format {meta.get('format')!r}, expected {EXPORT_FORMAT!r}")
+    sha = file_sha256(weights_file)
+    if sha != meta.get("weights_sha256"):
+        raise ValueError(f"{weights_file}: SHA-256 {sha[:16]} does not match codec id {meta.get('codec_id')}")
+    config = CodecConfig.from_dict(meta["architecture"])
+    codec = SeMoCo(config)
+    codec.semantic_head = None
+    codec.load_state_dict(load_file(str(weights_file)), strict=True)
+    norm = meta["normalization"]
+    stats = NormStats(
+        np.asarray(norm["mean"], dtype=np.float32),
+        np.asarray(norm["std"], dtype=np.float32),
+        int(norm["count"]),
+    )
+    return codec.to(device).eval(), stats, meta
+
+
+# --- inference --------------------------------------------------------------------------
+
+
+def normalise(records: np.ndarray | Tensor, stats: NormStats) -> Tensor:
+    """Raw records ``[..., D]`` -> z-scored float32 tensor (contact channels have mean 0, std 1)."""
+    x = torch.as_tensor(np.asarray(records, dtype=np.float32))
+    return (x - torch.as_tensor(stats.mean)) / torch.as_tensor(stats.std)
+
+
+def denormalise(records: Tensor, stats: NormStats) -> Tensor:
+    """Normalised records ``[..., D]`` -> physical units (float32)."""
+    return records.float() * torch.as_tensor(stats.std, device=records.device) + torch.as_tensor(
+        stats.mean, device=records.device
+    )
+
+
+def num_packets(num_records: int, downsample: int = 4) -> int:
+    """Packets of a clip of ``num_records`` records: ``ceil(num_records / downsample)``."""
+    return -(-int(num_records) // downsample)
+
+
+@torch.no_grad()
+def encode_records(codec: SeMoCo, stats: NormStats, records: np.ndarray | Tensor) -> Tensor:
+    """Packets of one clip: raw records ``[N-1, 499]`` -> codes ``[ceil((N-1)/4), 16]`` long (CPU).
+
+    The records are padded to a multiple of four by repeating the last one.
+    """
+    device = next(codec.parameters()).device
+    x = normalise(records, stats)[None].to(device)
+    padded, _ = pad_to_packets(x, codec.config.downsample)
+    return codec.encode(padded)[0].cpu()
+
+
+@torch.no_grad()
+def decode_codes(
+    codec: SeMoCo,
+    stats: NormStats,
+    codes: np.ndarray | Tensor,
+    levels: int | None = None,
+    num_records: int | None = None,
+) -> Tensor:
+    """Raw records from one clip's packets: ``codes [T, n]`` -> ``[num_records or 4T, 499]`` float32 (CPU).
+
+    Args:
+        levels: kinematic levels used after the semantic code (0..15); None = all columns given.
+        num_records: trim the decoded ``4T`` records to the clip's length (drops the padding).
+    """
+    device = next(codec.parameters()).device
+    c = torch.as_tensor(np.asarray(codes)).long()[None].to(device)
+    rec = denormalise(codec.decode(c, levels=levels)[0], stats).cpu()
+    return rec if num_records is None else rec[: int(num_records)]
