@@ -13,8 +13,9 @@ from semoco_motion.corpus import iter_corpus_samples
 from semoco_motion.io.npz import load_motion, save_motion
 from semoco_motion.skeleton import soma77
 from semoco_motion.umr import materialize_motion
-from semoco_tokenizer.cli import build_parser, config_path, main
+from semoco_tokenizer.cli import build_parser, main
 from semoco_tokenizer.inference import decode_codes, encode_records, load_codec
+from semoco_tokenizer.lightning_cli import config_path
 
 from .conftest import FAST, tiny_logger
 

@@ -9,9 +9,11 @@ import torch
 from safetensors.torch import load_file
 
 from semoco_motion.corpus import iter_corpus_samples
+from semoco_motion.errors import MotionInputError
 from semoco_tokenizer.data import manifest_sha256
 from semoco_tokenizer.export import checkpoint_entry
-from semoco_tokenizer.inference import decode_codes, encode_records, file_sha256, load_codec, num_packets
+from semoco_tokenizer.exported import file_sha256
+from semoco_tokenizer.inference import decode_codes, encode_records, load_codec, num_packets
 from semoco_tokenizer.models import CodecConfig, SeMoCo
 
 
@@ -70,5 +72,5 @@ def test_load_refuses_changed_weights(tiny_codec, tmp_path):
     (bad / "model.safetensors").write_bytes(bytes(data))
     with pytest.raises(ValueError, match="does not match codec id"):
         load_codec(bad)
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(MotionInputError, match="no such codec directory"):
         load_codec(tmp_path / "nothing")

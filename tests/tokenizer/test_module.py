@@ -11,8 +11,8 @@ import torch
 import yaml
 
 from semoco_motion.schedules import warmup_cosine
-from semoco_tokenizer.cli import BUILTIN_CONFIGS, config_path
 from semoco_tokenizer.data import CodecDataModule, teacher_inputs
+from semoco_tokenizer.lightning_cli import BUILTIN_CONFIGS, config_path
 from semoco_tokenizer.models import CodecConfig, SeMoCo
 from semoco_tokenizer.module import SeMoCoModule, build_codec_config
 

@@ -56,7 +56,7 @@ PAPER_TABLE = {
 
 def variant_codec(variant: str) -> dict[str, Any]:
     """The ``model.codec`` overrides of a variant's config file."""
-    from semoco_tokenizer.cli import config_path
+    from semoco_tokenizer.lightning_cli import config_path
 
     if variant not in ALL_VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; known: {ALL_VARIANTS}")
@@ -129,9 +129,9 @@ def run_ablation(
     Returns:
         ``{"rows": [...], "files": {...}, ...}`` as written to ``ablation.json``.
     """
-    from semoco_tokenizer.cli import config_path, run_lightning
     from semoco_tokenizer.evaluate import evaluate_codec
     from semoco_tokenizer.export import export_checkpoint
+    from semoco_tokenizer.lightning_cli import config_path, run_lightning
     from semoco_tokenizer.module import build_codec_config
 
     variants = list(variants or DEFAULT_VARIANTS)

@@ -30,7 +30,7 @@ from safetensors.torch import save_file
 from torch import Tensor
 
 from semoco_motion.atomic import atomic_path, atomic_write_text
-from semoco_tokenizer.inference import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, file_sha256
+from semoco_tokenizer.exported import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, file_sha256
 from semoco_tokenizer.models import CodecConfig, EMACodebook, SeMoCo, SplitQuantizer
 
 HEAD_PREFIX = "semantic_head."

@@ -13,35 +13,24 @@ torch, numpy and safetensors only (no Lightning, no pickle, no training code)::
 statistics, pads them to a multiple of four by repeating the last record
 (:func:`semoco_tokenizer.models.pad_to_packets`) and encodes them, giving
 ``ceil(records / 4)`` packets; :func:`decode_codes` inverts that and trims
-the padding. ``SeMoCo.from_pretrained(dir)`` is ``load_codec(dir)[0]``.
+the padding. ``SeMoCo.from_pretrained(dir)`` is ``load_codec(dir)[0]``;
+both read the export through :mod:`semoco_tokenizer.exported`, which imports
+neither, so the imports run one way (cli -> inference -> models -> exported).
+:func:`check_packets` validates packets (dtype, shape, codebook range) before
+:func:`decode_codes` runs, naming the source, the column and the packet.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
 from torch import Tensor
 
 from semoco_motion.stats import NormStats
-from semoco_tokenizer.models import CodecConfig, SeMoCo, pad_to_packets
-
-EXPORT_FORMAT = "semoco-codec/1"
-WEIGHTS_NAME = "model.safetensors"
-CONFIG_NAME = "config.json"
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+from semoco_tokenizer.exported import read_export
+from semoco_tokenizer.models import SeMoCo, pad_to_packets
 
 
 def load_codec(directory: str | Path, device: str | torch.device = "cpu") -> tuple[SeMoCo, NormStats, dict]:
@@ -52,25 +41,11 @@ def load_codec(directory: str | Path, device: str | torch.device = "cpu") -> tup
     semantic descriptor is None.
 
     Raises:
-        FileNotFoundError: no ``config.json`` or ``model.safetensors``.
-        ValueError: wrong format, or weights whose hash is not the recorded codec id.
+        MotionInputError: no such directory, a missing file, another format, weights whose
+            hash is not the recorded codec id, or weights that do not fit the architecture.
     """
-    directory = Path(directory)
-    config_file, weights_file = directory / CONFIG_NAME, directory / WEIGHTS_NAME
-    if not config_file.is_file() or not weights_file.is_file():
-        raise FileNotFoundError(
-            f"{directory}: not an exported codec (needs {CONFIG_NAME} and {WEIGHTS_NAME})"
-        )
-    meta = json.loads(config_file.read_text())
-    if meta.get("format") != EXPORT_FORMAT:
-        raise ValueError(f"{config_file}: format {meta.get('format')!r}, expected {EXPORT_FORMAT!r}")
-    sha = file_sha256(weights_file)
-    if sha != meta.get("weights_sha256"):
-        raise ValueError(f"{weights_file}: SHA-256 {sha[:16]} does not match codec id {meta.get('codec_id')}")
-    config = CodecConfig.from_dict(meta["architecture"])
-    codec = SeMoCo(config)
-    codec.semantic_head = None
-    codec.load_state_dict(load_file(str(weights_file)), strict=True)
+    meta, weights = read_export(directory)
+    codec = SeMoCo.from_export(meta, weights, directory)
     norm = meta["normalization"]
     stats = NormStats(
         np.asarray(norm["mean"], dtype=np.float32),

@@ -27,12 +27,14 @@ Between the two sits the packet quantizer (split or single chain, see
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from semoco_motion.errors import MotionInputError
 from semoco_tokenizer.models.config import CodecConfig
 from semoco_tokenizer.models.heads import SemanticHead
 from semoco_tokenizer.models.quantizers import SingleChainQuantizer, SplitQuantizer, build_quantizer
@@ -237,11 +239,34 @@ class SeMoCo(nn.Module):
                            q.commitment, packet_mask, q.active_levels, q.metrics)  # fmt: skip
 
     @classmethod
-    def from_pretrained(cls, directory: str, device: str = "cpu") -> SeMoCo:
-        """A codec exported by ``semoco-tokenizer export`` (safetensors + config.json; no pickle)."""
-        from semoco_tokenizer.inference import load_codec
+    def from_pretrained(cls, directory: str | Path, device: str | torch.device = "cpu") -> SeMoCo:
+        """A codec exported by ``semoco-tokenizer export`` (safetensors + config.json; no pickle), in eval mode.
 
-        return load_codec(directory, device)[0]
+        Without the semantic head (training only). The normalisation statistics
+        and the packet metadata come with :func:`semoco_tokenizer.inference.load_codec`.
+        """
+        from semoco_tokenizer.exported import read_export
+
+        meta, weights = read_export(directory)
+        return cls.from_export(meta, weights, Path(directory)).to(device).eval()
+
+    @classmethod
+    def from_export(cls, meta: dict, weights: dict[str, Tensor], source: str | Path = "codec") -> SeMoCo:
+        """The codec of an export's ``config.json`` dict and state dict (no semantic head).
+
+        Raises:
+            MotionInputError: the weights do not fit the recorded architecture.
+        """
+        try:
+            codec = cls(CodecConfig.from_dict(meta["architecture"]))
+            codec.semantic_head = None
+            codec.load_state_dict(weights, strict=True)
+        except (RuntimeError, TypeError, ValueError, KeyError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise MotionInputError(
+                f"{source}: weights do not fit the recorded architecture ({first})"
+            ) from None
+        return codec
 
     def count_parameters(self, include_codebooks: bool = True, include_head: bool = True) -> int:
         """Trainable parameters, plus the ``[K, D]`` code vectors of every codebook when asked.
