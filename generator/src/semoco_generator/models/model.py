@@ -1,0 +1,83 @@
+"""DualAxisLM: the semantic-first dual-axis motion language model (paper, "Dual-axis motion language model").
+
+Two axes over a sequence of 16-code packets at 12.5 Hz:
+
+* the temporal axis (:class:`TemporalTransformer`) reads text and past
+  packets; its state ``h_t`` feeds a semantic head (q_sem of packet t) and an
+  EOS head ("packet t would be the first after the clip");
+* the depth axis (:class:`CodePredictor`) reads ``bridge(h_t)`` and packet
+  t's codes so far and predicts its kinematic levels q_kin1 .. q_kin15.
+
+Training is teacher-forced on both axes (:meth:`DualAxisLM.forward`);
+sampling (``semoco_generator.sampling``) drives the same modules through
+their KV caches. The model draws no randomness itself: which rows lose their
+text (classifier-free guidance) is the caller's ``drop_text``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from torch import Tensor, nn
+
+from semoco_generator.models.blocks import init_weights
+from semoco_generator.models.code_predictor import CodePredictor
+from semoco_generator.models.config import GeneratorConfig
+from semoco_generator.models.temporal import TemporalTransformer
+
+
+class DualAxisOutput(NamedTuple):
+    """Teacher-forced outputs for ``codes [B, T, 16]``."""
+
+    semantic_logits: Tensor  # [B, T, K_sem]    h_0 .. h_{T-1}: q_sem of packet t
+    kinematic_logits: Tensor  # [B, T, 15, K]   q_kin1 .. q_kin15 of packet t
+    eos_logits: Tensor  # [B, T + 1]            h_0 .. h_T (logits, not probabilities)
+    hidden: Tensor  # [B, T + 1, width]
+
+
+class DualAxisLM(nn.Module):
+    """Text-to-motion (or, with ``text_conditioned=False``, motion prediction) over packets."""
+
+    def __init__(self, config: GeneratorConfig | None = None) -> None:
+        super().__init__()
+        c = self.config = config or GeneratorConfig()
+        self.temporal = TemporalTransformer(c)
+        self.semantic_head = nn.Linear(c.width, c.codebook_sizes[0], bias=False)
+        self.eos_head = nn.Linear(c.width, 1, bias=False)
+        self.code_predictor = CodePredictor(c)
+        init_weights(self, c.init_std, c.layers)
+
+    def forward(
+        self,
+        codes: Tensor,
+        code_mask: Tensor,
+        text: Tensor | None = None,
+        text_mask: Tensor | None = None,
+        drop_text: Tensor | None = None,
+    ) -> DualAxisOutput:
+        """Teacher-forced logits on both axes.
+
+        Args:
+            codes: long ``[B, T, 16]`` (column 0 = q_sem); padded slots any valid code.
+            code_mask: bool ``[B, T]``, a prefix of valid packets per row.
+            text, text_mask: token features ``[B, L, C]`` and their prefix mask ``[B, L]``
+                (None for the predictor).
+            drop_text: bool ``[B]``, rows whose text is the null-text token.
+        """
+        hidden = self.temporal(codes, code_mask, text, text_mask, drop_text)  # [B, T + 1, W]
+        b, t = codes.shape[:2]
+        states = hidden[:, :t]
+        code_mask = code_mask.bool()
+        if bool(code_mask.all()):
+            kin = self.code_predictor(states.reshape(b * t, -1), codes.reshape(b * t, -1)).view(
+                b, t, self.config.num_kinematic, -1
+            )
+        else:  # run the depth axis on valid packets only; padded slots keep zero logits
+            flat = self.code_predictor(states[code_mask], codes[code_mask])
+            kin = flat.new_zeros(b, t, *flat.shape[1:])
+            kin[code_mask] = flat
+        return DualAxisOutput(self.semantic_head(states), kin, self.eos_head(hidden)[..., 0], hidden)
+
+    def count_parameters(self) -> int:
+        """Trainable parameters (the frozen text encoder is not part of the module)."""
+        return sum(p.numel() for p in self.parameters() if p.requires_grad)
