@@ -29,6 +29,7 @@ from lightning.pytorch.loggers import CSVLogger
 
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.errors import MotionInputError
+from semoco_motion.progress import ProgressLog
 from semoco_motion.retrieval.data import DataConfig, RetrievalDataModule
 from semoco_motion.retrieval.module import RetrievalModule
 from semoco_motion.text.store import TextFeatureStore
@@ -114,7 +115,8 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
         save_top_k=-1,
         save_last=True,
     )
-    callbacks = [periodic]
+    # a progress bar on a terminal, a periodic log line elsewhere (semoco_motion.progress)
+    callbacks = [periodic, ProgressLog()]
     trainer_kwargs = dict(config.get("trainer", {}))
     if dm.has_val:
         best = ModelCheckpoint(

@@ -49,7 +49,6 @@ trainer:
   val_check_interval: 2000
   check_val_every_n_epoch: null
   log_every_n_steps: 50
-  enable_progress_bar: false
   default_root_dir: runs/tokenizer/split_nosem
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
@@ -68,3 +67,7 @@ trainer:
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:
         logging_interval: step
+    # Lightning's bar on a terminal, one log line every 30 s elsewhere (semoco_motion.progress)
+    - class_path: semoco_motion.progress.ProgressLog
+      init_args:
+        every_s: 30

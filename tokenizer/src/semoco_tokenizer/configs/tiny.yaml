@@ -44,7 +44,6 @@ trainer:
   check_val_every_n_epoch: null
   num_sanity_val_steps: 0
   log_every_n_steps: 10
-  enable_progress_bar: false
   enable_model_summary: false
   default_root_dir: runs/demo/tokenizer
   logger:
@@ -64,3 +63,7 @@ trainer:
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:
         logging_interval: step
+    # Lightning's bar on a terminal, one log line every 30 s elsewhere (semoco_motion.progress)
+    - class_path: semoco_motion.progress.ProgressLog
+      init_args:
+        every_s: 30

@@ -48,5 +48,4 @@ trainer:
   accelerator: cpu
   devices: 1
   strategy: auto
-  enable_progress_bar: false
   enable_model_summary: false

@@ -1,0 +1,224 @@
+"""What a Lightning training run prints: progress where output is not a terminal, and no advertisements.
+
+Every Lightning command of the project (``semoco-motion retrieval fit``,
+``semoco-tokenizer fit`` / ``validate``, the generator's trainers) adds one
+:class:`ProgressLog` to its trainer's callbacks::
+
+    trainer = L.Trainer(callbacks=[..., ProgressLog()], ...)          # in Python
+    # or in a LightningCLI YAML config (keep enable_progress_bar at its default, true):
+    trainer:
+      callbacks:
+        - class_path: semoco_motion.progress.ProgressLog
+          init_args: {every_s: 30}
+
+On a terminal (stdout and stderr both TTYs) Lightning's own progress bar
+shows the run and the callback stays quiet. Elsewhere (CI, ``make demo >
+log``) it turns the bar off, since tqdm's carriage-return redraws make
+unreadable logs, and prints one line every ``every_s`` seconds (and/or every
+``every_n_steps`` optimizer steps), plus one after every validation and one
+at the end::
+
+    [train] step 240/2000 (12%)  train/loss 0.3121  3.84 steps/s  elapsed 0:01:03  left 0:07:39
+    [val]   step 300/2000  val_loss 0.2874  (4.1 s)
+    [train] done: 2000 steps in 0:08:41
+
+The metrics shown are the ones the LightningModule logs with
+``prog_bar=True`` (what it asks a progress bar to show) plus those the
+checkpoint callbacks monitor; ``steps/s`` is the rate since the previous
+line, ``left`` extrapolates the run's average rate (validation included) to
+``max_steps`` (or to the estimated total when only ``max_epochs`` is set).
+``mode="always"`` prints the lines even on a terminal, ``"never"`` never.
+
+Constructing the callback also calls :func:`quiet_lightning`, so a run
+configured with it prints no Lightning advertisement; commands may call it
+earlier themselves.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time
+import warnings
+from collections.abc import Mapping
+from typing import IO, Any, Literal
+
+import lightning.pytorch as pl
+import torch
+
+__all__ = ["ProgressLog", "format_duration", "quiet_lightning"]
+
+Mode = Literal["auto", "always", "never"]
+
+# Messages that are noise to a user of this project (nothing in them is about the run):
+# Lightning's "Tip: ... litlogger / litmodels" advertisements.
+_NOISE_PREFIXES = ("💡 Tip:",)
+
+
+class _DropNoise(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.getMessage()).startswith(_NOISE_PREFIXES)
+
+
+_NOISE_FILTER = _DropNoise()
+
+
+def quiet_lightning() -> None:
+    """Silence Lightning's advertisements and torch's ``LeafSpec`` deprecation warning; idempotent.
+
+    Real warnings stay: only Lightning's "Tip:" info lines and the ``FutureWarning``
+    that Lightning 2.6's own ``_pytree`` helper triggers by constructing
+    ``torch.utils._pytree.LeafSpec`` (not something a user can act on) are dropped.
+    """
+    for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero",
+                 "lightning_utilities.core.rank_zero"):  # fmt: skip
+        logger = logging.getLogger(name)
+        if _NOISE_FILTER not in logger.filters:
+            logger.addFilter(_NOISE_FILTER)
+    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)", category=FutureWarning)
+
+
+def format_duration(seconds: float) -> str:
+    """``H:MM:SS`` for a number of seconds (``?`` when unknown)."""
+    if not math.isfinite(seconds) or seconds < 0:
+        return "?"
+    s = round(seconds)
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def _interactive() -> bool:
+    return all(getattr(s, "isatty", lambda: False)() for s in (sys.stdout, sys.stderr))
+
+
+def _scalar(value: Any) -> float | None:
+    if isinstance(value, torch.Tensor):
+        return float(value.detach().float().mean()) if value.numel() else None
+    if isinstance(value, (int, float)):
+        return float(value)
+    return None
+
+
+class ProgressLog(pl.Callback):
+    """Periodic one-line progress of ``fit`` where output is not a terminal (see the module docstring).
+
+    Args:
+        every_s: seconds between two lines (``0`` or ``None``: no time-based lines).
+        every_n_steps: optimizer steps between two lines (``None``: no step-based lines).
+        mode: ``"auto"`` (lines when stdout or stderr is not a terminal, or when the
+            trainer has no progress bar), ``"always"`` or ``"never"``.
+        stream: where lines go (default: ``sys.stdout`` at print time), flushed each line.
+    """
+
+    def __init__(
+        self,
+        every_s: float | None = 30.0,
+        every_n_steps: int | None = None,
+        mode: Mode = "auto",
+        stream: IO[str] | None = None,
+    ) -> None:
+        if mode not in ("auto", "always", "never"):
+            raise ValueError(f"ProgressLog: mode must be auto, always or never, not {mode!r}")
+        self.every_s = float(every_s) if every_s else 0.0
+        self.every_n_steps = int(every_n_steps) if every_n_steps else 0
+        self.mode = mode
+        self.stream = stream
+        self.active = False
+        quiet_lightning()
+
+    # --- helpers ---------------------------------------------------------------------------
+
+    def _print(self, line: str) -> None:
+        stream = self.stream if self.stream is not None else sys.stdout
+        print(line, file=stream, flush=True)
+
+    @staticmethod
+    def _total_steps(trainer: pl.Trainer) -> float:
+        if trainer.max_steps is not None and trainer.max_steps > 0:
+            return float(trainer.max_steps)
+        try:
+            return float(trainer.estimated_stepping_batches)
+        except Exception:  # unknown length (an iterable dataset without max_steps)
+            return math.inf
+
+    @staticmethod
+    def _metrics(trainer: pl.Trainer, validation: bool) -> str:
+        names = list(trainer.progress_bar_metrics)
+        for cb in trainer.checkpoint_callbacks:
+            monitor = getattr(cb, "monitor", None)
+            if monitor and monitor not in names:
+                names.append(monitor)
+        metrics: Mapping[str, Any] = {**trainer.callback_metrics, **trainer.progress_bar_metrics}
+        parts = []
+        for name in names:
+            if name.startswith("val") != validation:
+                continue
+            value = _scalar(metrics.get(name))
+            if value is not None:
+                parts.append(f"{name} {value:.4g}")
+        return "  ".join(parts)
+
+    # --- hooks -----------------------------------------------------------------------------
+
+    def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
+        bar = trainer.progress_bar_callback
+        self.active = self.mode == "always" or (self.mode == "auto" and (bar is None or not _interactive()))
+        if self.active and bar is not None:
+            bar.disable()  # tqdm redraws are unreadable in a log; these lines replace them
+        self.active = self.active and trainer.is_global_zero
+
+    def on_train_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self._start = self._last_t = time.monotonic()
+        self._start_step = self._last_step = trainer.global_step
+        self._val_start = 0.0
+        if self.active:
+            total = self._total_steps(trainer)
+            steps = (
+                f"{trainer.global_step}/{int(total)}" if math.isfinite(total) else str(trainer.global_step)
+            )
+            self._print(f"[train] start at step {steps}")
+
+    def on_train_batch_end(
+        self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs: Any, batch: Any, batch_idx: int
+    ) -> None:
+        if not self.active:
+            return
+        now, step = time.monotonic(), trainer.global_step
+        due_time = self.every_s > 0 and now - self._last_t >= self.every_s
+        due_step = self.every_n_steps > 0 and step != self._last_step and step % self.every_n_steps == 0
+        first = self._last_step == self._start_step and step > self._start_step
+        if not (due_time or due_step or first):
+            return
+        total = self._total_steps(trainer)
+        rate = (step - self._last_step) / max(now - self._last_t, 1e-9)
+        done = step - self._start_step
+        left = (total - step) * (now - self._start) / done if done > 0 else math.inf
+        steps = f"{step}/{int(total)} ({100 * step / total:.0f}%)" if math.isfinite(total) else f"{step}"
+        metrics = self._metrics(trainer, validation=False)
+        if not any("loss" in m for m in metrics.split("  ")):
+            loss = _scalar(outputs.get("loss") if isinstance(outputs, Mapping) else outputs)
+            metrics = (f"loss {loss:.4g}  " if loss is not None else "") + metrics
+        self._print(
+            f"[train] step {steps}  {metrics}  {rate:.2f} steps/s  "
+            f"elapsed {format_duration(now - self._start)}  left {format_duration(left)}".replace(
+                "    ", "  "
+            )
+        )
+        self._last_t, self._last_step = now, step
+
+    def on_validation_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self._val_start = time.monotonic()
+
+    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if not self.active or trainer.sanity_checking:
+            return
+        total = self._total_steps(trainer)
+        steps = f"{trainer.global_step}/{int(total)}" if math.isfinite(total) else f"{trainer.global_step}"
+        metrics = self._metrics(trainer, validation=True)
+        seconds = time.monotonic() - self._val_start
+        self._print(f"[val]   step {steps}  {metrics}  ({seconds:.1f} s)".replace("    ", "  "))
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if self.active:
+            elapsed = time.monotonic() - self._start
+            self._print(f"[train] done: {trainer.global_step} steps in {format_duration(elapsed)}")
