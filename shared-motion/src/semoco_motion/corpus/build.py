@@ -553,23 +553,11 @@ def _sample_meta(s: StagedSample, split: str) -> dict:
     return meta
 
 
-class _NoBar:
-    def update(self, n: int = 1) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
 def _progress(total: int, desc: str, unit: str, enabled: bool):
-    """A tqdm bar on stderr, or a silent stand-in (progress off, or tqdm not installed)."""
-    if not enabled:
-        return _NoBar()
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return _NoBar()
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr)
+    """A bar on a terminal, a periodic log line elsewhere, or silence (``semoco_motion.progress``)."""
+    from semoco_motion.progress import progress  # imports Lightning: only when a build runs
+
+    return progress(total, desc, unit, enabled=enabled)
 
 
 def _pretty(obj: object) -> str:

@@ -1,0 +1,576 @@
+"""Training data of the dual-axis generator: packet shards joined with caption features.
+
+The generator reads what the tokenizer half exports: packet shards
+(``packets/{split}/shard-r*.tar``, listed in ``packets/meta.json``; each
+sample holds ``codes.npy`` int16 ``[T, 16]``, column 0 the semantic code, and
+a ``json`` with the key, captions and codec id, see
+:mod:`semoco_tokenizer.cache`) and the caption feature store
+(:class:`semoco_motion.text.store.TextFeatureStore`). No codec and no text
+encoder runs during training.
+
+Rules (issue 8, "Data and training"):
+
+- Text: the token features of one of the clip's captions, drawn afresh every
+  epoch by a hash of ``(seed, epoch, key)``; at most ``max_text_tokens`` (64).
+- Motion: at most ``max_packets`` (300, 24 s at 12.5 Hz). A longer clip is
+  cropped at a random packet (a hash of ``(seed, epoch, key)``). The EOS
+  target is 1 at temporal position ``len`` (the state at the last packet: the
+  next packet would be the first after the clip) and 0 before it; a crop that
+  cuts the clip's end has no EOS target at ``len`` (``eos_mask`` False there,
+  reference.md "Pitfalls": truncated clips must not get an EOS target). A crop
+  whose window happens to end at the clip's own last packet is not truncated
+  and keeps its EOS target.
+- Clips without captions (the real, uncaptioned mocap recordings):
+  ``uncaptioned="null_text"`` (default) trains them as null-text examples
+  (``has_text`` False: the module replaces their text with the learned
+  null-text token, the unconditional branch of classifier-free guidance, so
+  real motion still shapes the unconditional model); ``"skip"`` leaves them out.
+- Batches are bucketed by length: ``bucket_batches`` batches' worth of
+  samples (after a seeded shuffle buffer) are sorted by packet count, cut into
+  batches, and the batches shuffled.
+- Refusals (:class:`MotionInputError`, naming both ids): packets of another
+  codec than ``codec_id`` (when None, the one ``meta.json`` names is taken and
+  recorded), a sample whose ``codec_id`` differs from ``meta.json``'s, a text
+  store of another encoder than ``text_encoder_id``, and a resumed checkpoint
+  trained on another codec or text encoder. The test split is never read.
+
+Shards are split by node (torch.distributed rank) and by DataLoader worker with
+:func:`semoco_motion.corpus.reader.split_shards` after a per-epoch shuffle of the
+shard list that is the same on every rank, so the readers of an epoch read
+disjoint shards that together cover the split.
+
+Resumable position (the approach of :mod:`semoco_tokenizer.data`): every
+choice above is a hash of ``(seed, epoch, rank, worker, key)``, so an epoch's
+sequence of batches is a pure function of the reader. Each training batch is
+tagged with its reader (worker) and the reader's position after it: ``(epoch,
+batches and samples consumed in that epoch)``. :class:`PacketDataModule`
+records the position of every batch the training loop consumes (in
+``on_after_batch_transfer``, so prefetched batches do not count), saves the
+positions of all ranks and workers in the checkpoint and, on resume, restarts
+each reader at its epoch and skips the batches it had consumed (the skipped
+batches are planned but not collated: no text lookups). An exact resume needs
+the same batch size, world size and number of workers; with other values each
+reader restarts at the next epoch, with a warning.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import random
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader, IterableDataset, get_worker_info
+
+from semoco_motion.atomic import read_json
+from semoco_motion.corpus.reader import node_rank_world, split_shards
+from semoco_motion.corpus.shards import iter_shard
+from semoco_motion.errors import MotionInputError
+from semoco_motion.text.store import TextFeatureStore
+from semoco_tokenizer.cache import META_FORMAT, packet_shards
+
+#: Version of the data-position entry in a checkpoint.
+POSITION_FORMAT = "semoco-generator-data-position/1"
+#: What to do with clips that have no caption.
+UNCAPTIONED_CHOICES = ("null_text", "skip")
+#: The paper's limits: 64 text tokens, 300 packets (reference.md: context 372 = 64 + 300 + margin).
+MAX_TEXT_TOKENS = 64
+MAX_PACKETS = 300
+
+
+# --- packets ------------------------------------------------------------------------------
+
+
+def read_packet_meta(packet_dir: str | Path) -> dict[str, Any]:
+    """``packets/meta.json``, checked to be a packet cache's.
+
+    Raises:
+        MotionInputError: no meta.json, bad JSON, or another format.
+    """
+    path = Path(packet_dir) / "meta.json"
+    meta = read_json(
+        path,
+        missing=f"{packet_dir}: no meta.json (make packets with `semoco-tokenizer cache --codec DIR "
+        "--corpus DIR --out DIR`)",
+    )
+    if meta.get("format") != META_FORMAT:
+        raise MotionInputError(f"{path}: format {meta.get('format')!r}, expected {META_FORMAT!r}")
+    return meta
+
+
+def meta_codec_id(meta: dict[str, Any]) -> str:
+    """The id of the codec that wrote a packet cache."""
+    return str(meta["codec"]["id"])
+
+
+def split_packet_shards(packet_dir: str | Path, split: str) -> list[str]:
+    """The shards of a packet split as ``meta.json`` lists them.
+
+    Raises:
+        MotionInputError: the cache has no shard of ``split``.
+    """
+    shards = [str(s) for s in packet_shards(packet_dir, split)]
+    if not shards:
+        raise MotionInputError(f"{packet_dir}: no {split!r} packet shards listed in meta.json")
+    return shards
+
+
+def iter_packet_shard(shard: str) -> Iterator[tuple[str, np.ndarray, dict[str, Any]]]:
+    """``(key, codes int16 [T, 16], json dict)`` for every sample of one packet shard, in order."""
+    for k, members in iter_shard(shard):
+        key = k.rsplit("/", 1)[-1]
+        try:
+            codes = np.load(io.BytesIO(members["codes.npy"]), allow_pickle=False)
+            info = json.loads(members["json"])
+        except KeyError as e:
+            raise MotionInputError(f"{shard}: sample {key!r} lacks member {e}") from None
+        yield key, codes, info
+
+
+def eos_targets(lengths: Tensor, truncated: Tensor, steps: int) -> tuple[Tensor, Tensor]:
+    """EOS targets and their mask for a batch of clips.
+
+    Args:
+        lengths: long ``[B]``, packets per clip (after any crop).
+        truncated: bool ``[B]``, clips whose end a crop cut off.
+        steps: temporal positions ``T + 1`` (BOS and every packet of the longest clip).
+
+    Returns:
+        ``target`` float ``[B, T + 1]``: 1 at index ``len`` (the state at the last packet,
+        whose next packet would be the first after the clip), 0 elsewhere; ``mask`` bool
+        ``[B, T + 1]``: indices ``0 .. len`` valid, except ``len`` of a truncated clip.
+    """
+    idx = torch.arange(steps)[None]
+    target = (idx == lengths[:, None]).float()
+    mask = idx <= lengths[:, None]
+    mask &= ~((idx == lengths[:, None]) & truncated[:, None])
+    target = target * (~truncated[:, None]).float()
+    return target, mask
+
+
+def gather_objects(obj: Any) -> list[Any]:
+    """``obj`` of every rank (a one-element list outside distributed runs); collective under DDP."""
+    _, world = node_rank_world()
+    if world == 1:
+        return [obj]
+    out: list[Any] = [None] * world
+    torch.distributed.all_gather_object(out, obj)
+    return out
+
+
+# --- the stream -----------------------------------------------------------------------------
+
+
+def _rng(*parts: object) -> random.Random:
+    # a str seed goes through SHA-512 inside random.seed: the same stream on every process and run
+    return random.Random(":".join(map(str, parts)))
+
+
+class PacketTextStream(IterableDataset):
+    """Batches of packets with caption features, bucketed by length (see the module docstring).
+
+    Args:
+        packet_dir: a packet cache (``meta.json`` + shards).
+        split: ``train`` or ``val``.
+        store: the caption feature store.
+        batch_size: clips per batch.
+        codec_id: the packets' expected codec id (``meta.json``'s).
+        train: endless, shuffled epochs with per-epoch caption and crop draws and a resumable
+            position; otherwise one pass in shard order with the draws of epoch 0.
+        max_packets, max_text_tokens: the paper's 300 and 64.
+        uncaptioned: ``"null_text"`` or ``"skip"``.
+        seed: seed of every choice.
+        shuffle_buffer: samples held by the shuffle buffer (training).
+        bucket_batches: batches' worth of samples sorted together by length.
+        start: ``{worker: (epoch, batches consumed in that epoch)}`` where each reader resumes.
+        rank, world_size: override torch.distributed's (read when the stream is created).
+
+    Yields:
+        the batch dict of the generator interface: ``codes`` long ``[B, T, 16]``, ``code_mask``
+        bool ``[B, T]``, ``eos_target`` float ``[B, T + 1]``, ``eos_mask`` bool ``[B, T + 1]``,
+        ``text`` float ``[B, L, C]``, ``text_mask`` bool ``[B, L]`` (>= 1 valid token per row;
+        a zero token for rows without text), ``has_text`` bool ``[B]``, ``lengths`` long ``[B]``,
+        ``start`` long ``[B]`` (first packet of a crop), ``keys``, ``captions`` (``""`` for none);
+        training batches also ``stream`` long ``[4]`` = (worker, epoch, batches, samples consumed
+        in that epoch after this batch).
+    """
+
+    def __init__(
+        self,
+        packet_dir: str | Path,
+        split: str,
+        store: TextFeatureStore,
+        batch_size: int,
+        codec_id: str,
+        *,
+        train: bool = True,
+        max_packets: int = MAX_PACKETS,
+        max_text_tokens: int = MAX_TEXT_TOKENS,
+        uncaptioned: str = "null_text",
+        seed: int = 3407,
+        shuffle_buffer: int = 1000,
+        bucket_batches: int = 16,
+        start: dict[int, tuple[int, int]] | None = None,
+        rank: int | None = None,
+        world_size: int | None = None,
+    ) -> None:
+        super().__init__()
+        if uncaptioned not in UNCAPTIONED_CHOICES:
+            raise ValueError(f"uncaptioned={uncaptioned!r}: expected one of {UNCAPTIONED_CHOICES}")
+        if batch_size < 1 or max_packets < 2 or max_text_tokens < 1:
+            raise ValueError("batch_size, max_packets (>= 2) and max_text_tokens must be positive")
+        self.packet_dir, self.split = Path(packet_dir), split
+        self.shards = split_packet_shards(packet_dir, split)
+        self.store, self.batch_size, self.codec_id = store, batch_size, codec_id
+        self.train = train
+        self.max_packets, self.max_text_tokens = max_packets, max_text_tokens
+        self.uncaptioned, self.seed = uncaptioned, seed
+        self.shuffle_buffer, self.bucket_batches = max(1, shuffle_buffer), max(1, bucket_batches)
+        self.start = dict(start or {})
+        # kept from the creating process: DataLoader workers may not see the process group
+        node = node_rank_world()
+        self.rank = node[0] if rank is None else rank
+        self.world_size = node[1] if world_size is None else world_size
+
+    # -- one epoch, as plans of batches
+
+    def reader_shards(self, epoch: int, worker: int, num_workers: int) -> list[str]:
+        """The shards reader (this rank, ``worker``) reads in ``epoch``."""
+        shards = list(self.shards)
+        if self.train:
+            _rng(self.seed, "shards", epoch).shuffle(shards)  # the same order on every rank
+        return split_shards(shards, self.rank, self.world_size, worker, num_workers)
+
+    def example(
+        self, key: str, codes: np.ndarray, info: dict[str, Any], shard: str, epoch: int
+    ) -> dict | None:
+        """One clip's training example before text lookup (None: an uncaptioned clip that is skipped)."""
+        if info.get("codec_id", self.codec_id) != self.codec_id:
+            raise MotionInputError(
+                f"{shard}: sample {key!r} holds packets of codec {info.get('codec_id')!r}, but the "
+                f"generator trains on codec {self.codec_id!r}"
+            )
+        captions = [str(c) for c in info.get("captions", [])]
+        if not captions and self.uncaptioned == "skip":
+            return None
+        n = int(codes.shape[0])
+        start = 0
+        if n > self.max_packets:
+            start = _rng(self.seed, epoch, key, "crop").randrange(n - self.max_packets + 1)
+        stop = min(n, start + self.max_packets)
+        caption = (
+            captions[_rng(self.seed, epoch, key, "caption").randrange(len(captions))] if captions else ""
+        )
+        return {
+            "key": key,
+            "codes": codes[start:stop],
+            "length": stop - start,
+            "start": start,
+            "truncated": stop < n,
+            "caption": caption,
+        }
+
+    def _examples(self, epoch: int, worker: int, num_workers: int) -> Iterator[dict]:
+        for shard in self.reader_shards(epoch, worker, num_workers):
+            for key, codes, info in iter_packet_shard(shard):
+                ex = self.example(key, codes, info, shard, epoch)
+                if ex is not None:
+                    yield ex
+
+    def _shuffled(self, items: Iterator[dict], rng: random.Random) -> Iterator[dict]:
+        buf: list[dict] = []
+        for item in items:
+            if len(buf) < self.shuffle_buffer:
+                buf.append(item)
+                continue
+            i = rng.randrange(len(buf))
+            buf[i], item = item, buf[i]
+            yield item
+        rng.shuffle(buf)
+        yield from buf
+
+    def plan_epoch(self, epoch: int, worker: int = 0, num_workers: int = 1) -> Iterator[list[dict]]:
+        """The epoch's batches of examples for one reader, in order (before collation)."""
+        items = self._examples(epoch, worker, num_workers)
+        rng = _rng(self.seed, "buffer", epoch, self.rank, worker)
+        if self.train:
+            items = self._shuffled(items, rng)
+        pool_size = self.batch_size * self.bucket_batches
+        pool: list[dict] = []
+
+        def flush(pool: list[dict]) -> list[list[dict]]:
+            pool.sort(key=lambda s: (s["length"], s["key"]))
+            batches = [pool[i : i + self.batch_size] for i in range(0, len(pool), self.batch_size)]
+            if self.train:
+                rng.shuffle(batches)
+            return batches
+
+        for item in items:
+            pool.append(item)
+            if len(pool) >= pool_size:
+                yield from flush(pool)
+                pool = []
+        if pool:
+            yield from flush(pool)
+
+    # -- collation
+
+    def collate(self, examples: list[dict]) -> dict[str, Any]:
+        """Pad a batch of examples and look up their caption features (see the class docstring)."""
+        B = len(examples)
+        lengths = torch.tensor([e["length"] for e in examples])
+        T = int(lengths.max())
+        codes = torch.zeros(B, T, examples[0]["codes"].shape[1], dtype=torch.long)
+        for i, e in enumerate(examples):
+            codes[i, : e["length"]] = torch.from_numpy(e["codes"].astype(np.int64))
+        code_mask = torch.arange(T)[None] < lengths[:, None]
+        truncated = torch.tensor([e["truncated"] for e in examples])
+        eos_target, eos_mask = eos_targets(lengths, truncated, T + 1)
+        has_text = torch.tensor([bool(e["caption"]) for e in examples])
+        rows = [
+            self.store.get(e["caption"])[: self.max_text_tokens].float()
+            if e["caption"]
+            else torch.zeros(1, self.store.width)  # a placeholder the null-text token replaces
+            for e in examples
+        ]
+        L_ = max(r.shape[0] for r in rows)
+        text = torch.zeros(B, L_, self.store.width)
+        text_mask = torch.zeros(B, L_, dtype=torch.bool)
+        for i, r in enumerate(rows):
+            text[i, : r.shape[0]] = r
+            text_mask[i, : r.shape[0]] = True
+        return {
+            "codes": codes,
+            "code_mask": code_mask,
+            "eos_target": eos_target,
+            "eos_mask": eos_mask,
+            "text": text,
+            "text_mask": text_mask,
+            "has_text": has_text,
+            "lengths": lengths,
+            "start": torch.tensor([e["start"] for e in examples]),
+            "keys": [e["key"] for e in examples],
+            "captions": [e["caption"] for e in examples],
+        }
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        info = get_worker_info()
+        worker, num_workers = (info.id, info.num_workers) if info is not None else (0, 1)
+        if not self.train:
+            for plan in self.plan_epoch(0, worker, num_workers):
+                yield self.collate(plan)
+            return
+        epoch, skip = self.start.get(worker, (0, 0))
+        while True:
+            batches = samples = 0
+            for plan in self.plan_epoch(epoch, worker, num_workers):
+                batches += 1
+                samples += len(plan)
+                if batches <= skip:
+                    continue
+                batch = self.collate(plan)
+                batch["stream"] = torch.tensor([worker, epoch, batches, samples])
+                yield batch
+            if batches == 0:
+                raise MotionInputError(
+                    f"{self.packet_dir}: training reader (rank {self.rank}/{self.world_size}, worker "
+                    f"{worker}) got no clip in epoch {epoch}: {len(self.shards)} {self.split!r} shards "
+                    "for the readers; use fewer DataLoader workers or packets written as more shards"
+                )
+            epoch, skip = epoch + 1, 0
+
+
+# --- the data module --------------------------------------------------------------------------
+
+
+class PacketDataModule(L.LightningDataModule):
+    """Generator training batches (train split) and validation batches (val split).
+
+    Args:
+        packet_dir: a packet cache written by ``semoco-tokenizer cache``.
+        text_store: the caption feature store (``semoco-motion text cache``).
+        batch_size: clips per batch and process (paper: 32).
+        val_batch_size: clips per validation batch (default ``batch_size``).
+        num_workers: DataLoader workers per process (each reads its own shards).
+        max_packets: longest motion in packets (paper: 300); longer clips are cropped.
+        max_text_tokens: longest text in tokens (paper: 64).
+        uncaptioned: ``null_text`` (train uncaptioned clips as null-text examples) or ``skip``.
+        codec_id: the packets' codec; None takes (and records) the one ``meta.json`` names.
+        text_encoder_id: the store's encoder; None takes (and records) the store's.
+        shuffle_buffer, bucket_batches: see :class:`PacketTextStream`.
+        seed: seed of every choice of the readers.
+        train_split, val_split: split names (never the test split).
+
+    Attributes set here for the model: ``codebook_sizes`` (``meta.json``), ``text_dim``
+    (the store's width), ``max_text_tokens``.
+    """
+
+    def __init__(
+        self,
+        packet_dir: str,
+        text_store: str,
+        batch_size: int = 32,
+        val_batch_size: int | None = None,
+        num_workers: int = 0,
+        max_packets: int = MAX_PACKETS,
+        max_text_tokens: int = MAX_TEXT_TOKENS,
+        uncaptioned: str = "null_text",
+        codec_id: str | None = None,
+        text_encoder_id: str | None = None,
+        shuffle_buffer: int = 1000,
+        bucket_batches: int = 16,
+        seed: int = 3407,
+        train_split: str = "train",
+        val_split: str = "val",
+    ) -> None:
+        super().__init__()
+        if "test" in (train_split, val_split):
+            raise MotionInputError("the generator never trains or selects on the test split")
+        if uncaptioned not in UNCAPTIONED_CHOICES:
+            raise MotionInputError(f"data.uncaptioned={uncaptioned!r}: expected one of {UNCAPTIONED_CHOICES}")
+        self.packet_dir, self.text_store = str(packet_dir), str(text_store)
+        self.meta = read_packet_meta(packet_dir)
+        found = meta_codec_id(self.meta)
+        if codec_id is not None and codec_id != found:
+            raise MotionInputError(
+                f"{packet_dir}: packets of codec {found!r}, but the generator config names codec "
+                f"{codec_id!r}; use packets cached with that codec (or set data.codec_id: null)"
+            )
+        self.codec_id = found
+        self.store = TextFeatureStore(text_store)
+        if text_encoder_id is not None:
+            self.store.check_encoder(
+                text_encoder_id, expected_by="the generator config (data.text_encoder_id)"
+            )
+        self.text_encoder_id = self.store.encoder_id
+        self.codebook_sizes = [int(k) for k in self.meta["codebook_sizes"]]
+        self.text_dim = int(self.store.width)
+        self.max_text_tokens = min(int(max_text_tokens), int(self.store.max_tokens))
+        self.batch_size = batch_size
+        self.val_batch_size = val_batch_size or batch_size
+        self.num_workers = num_workers
+        self.max_packets, self.uncaptioned = max_packets, uncaptioned
+        self.shuffle_buffer, self.bucket_batches, self.seed = shuffle_buffer, bucket_batches, seed
+        self.train_split, self.val_split = train_split, val_split
+        split_packet_shards(packet_dir, train_split)  # refuse a cache without training packets now
+        # this process's reader positions {worker: (epoch, batches, samples)}; resume positions
+        self._positions: dict[int, tuple[int, int, int]] = {}
+        self._resume: dict[int, tuple[int, int]] = {}
+        self._batches = 0
+
+    def has_split(self, split: str) -> bool:
+        return bool(packet_shards(self.packet_dir, split))
+
+    def packet_info(self) -> dict[str, Any]:
+        """What an export records about the packets: codec id and the packet meta (no shard list)."""
+        keep = ("format", "codec", "num_codes", "columns", "codebook_sizes", "packet_rate", "record_fps",
+                "downsample", "dtype", "padding", "min_records", "corpus")  # fmt: skip
+        return {"dir": self.packet_dir, **{k: self.meta[k] for k in keep if k in self.meta}}
+
+    def _stream(self, split: str, train: bool, start: dict | None = None) -> PacketTextStream:
+        return PacketTextStream(
+            self.packet_dir, split, self.store, self.batch_size if train else self.val_batch_size,
+            self.codec_id, train=train, max_packets=self.max_packets, max_text_tokens=self.max_text_tokens,
+            uncaptioned=self.uncaptioned, seed=self.seed, shuffle_buffer=self.shuffle_buffer,
+            bucket_batches=self.bucket_batches, start=start,
+        )  # fmt: skip
+
+    def setup(self, stage: str) -> None:
+        if stage != "fit":
+            return
+        _, world = node_rank_world()
+        readers = world * max(1, self.num_workers)
+        shards = split_packet_shards(self.packet_dir, self.train_split)
+        if len(shards) < readers:
+            raise MotionInputError(
+                f"{self.packet_dir}: {len(shards)} {self.train_split!r} packet shards for {readers} readers "
+                f"({world} processes x {max(1, self.num_workers)} workers): every reader needs one; use fewer "
+                "workers or cache the packets into smaller shards (`semoco-tokenizer cache --shard-mb`)"
+            )
+
+    def train_dataloader(self) -> DataLoader:
+        stream = self._stream(self.train_split, True, self._resume)
+        # batch_size=None: the stream yields whole batches (and the tags that make it resumable)
+        return DataLoader(stream, batch_size=None, num_workers=self.num_workers)
+
+    def val_dataloader(self) -> DataLoader | list:
+        if not self.has_split(self.val_split):
+            return []
+        return DataLoader(self._stream(self.val_split, False), batch_size=None, num_workers=0)
+
+    # --- data position ---------------------------------------------------------------------
+
+    def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
+        trainer = getattr(self, "trainer", None)
+        if (
+            isinstance(batch, dict)
+            and "stream" in batch
+            and trainer is not None
+            and trainer.training
+            and not trainer.sanity_checking
+        ):
+            worker, epoch, batches, samples = (int(v) for v in batch["stream"].tolist())
+            self._positions[worker] = (epoch, batches, samples)
+            self._batches += 1
+        return batch
+
+    def state_dict(self) -> dict[str, Any]:
+        """The reader positions of every rank and worker (collective under DDP: all ranks call it)."""
+        rank, world = node_rank_world()
+        local = {"rank": rank, "positions": {str(w): list(p) for w, p in self._positions.items()}}
+        ranks = gather_objects(local)
+        return {
+            "format": POSITION_FORMAT,
+            "batch_size": self.batch_size,
+            "num_workers": self.num_workers,
+            "world_size": world,
+            "batches": self._batches,
+            "codec_id": self.codec_id,
+            "text_encoder_id": self.text_encoder_id,
+            "positions": {str(r["rank"]): r["positions"] for r in ranks},
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if state_dict.get("format") != POSITION_FORMAT:
+            warnings.warn("checkpoint has no generator data position; the data stream restarts", stacklevel=2)
+            return
+        for what, mine in (("codec", self.codec_id), ("text encoder", self.text_encoder_id)):
+            theirs = state_dict.get(f"{what.replace(' ', '_')}_id")
+            if theirs is not None and theirs != mine:
+                raise MotionInputError(
+                    f"the checkpoint was trained with {what} {theirs!r}, but {self.packet_dir if what == 'codec' else self.text_store} "
+                    f"holds {what} {mine!r}: resume on the data it was trained on"
+                )
+        rank, world = node_rank_world()
+        self._batches = int(state_dict.get("batches", 0))
+        mine_pos = {
+            int(w): tuple(int(v) for v in p) for w, p in state_dict["positions"].get(str(rank), {}).items()
+        }
+        same = (
+            int(state_dict["world_size"]) == world
+            and int(state_dict["num_workers"]) == self.num_workers
+            and int(state_dict["batch_size"]) == self.batch_size
+        )
+        if same:
+            self._positions = {w: (p[0], p[1], p[2]) for w, p in mine_pos.items()}
+            self._resume = {w: (p[0], p[1]) for w, p in mine_pos.items()}
+            return
+        # another layout of readers: no exact continuation exists; start every reader at a fresh epoch
+        last = max(
+            (int(p[0]) for ranks in state_dict["positions"].values() for p in ranks.values()), default=-1
+        )
+        warnings.warn(
+            f"resuming with world size {world}, {self.num_workers} workers, batch {self.batch_size} "
+            f"(checkpoint: {state_dict['world_size']}, {state_dict['num_workers']}, {state_dict['batch_size']}): "
+            f"the data stream restarts at epoch {last + 1}, not at the exact position",
+            stacklevel=2,
+        )
+        self._resume = {w: (last + 1, 0) for w in range(max(1, self.num_workers))}
+        self._positions = {w: (last + 1, 0, 0) for w in self._resume}
