@@ -12,7 +12,7 @@ import pytest
 import torch
 from lightning.pytorch.demos.boring_classes import BoringModel
 
-from semoco_motion.progress import ProgressLog, format_duration, quiet_lightning
+from semoco_motion.progress import ProgressLines, ProgressLog, format_duration, progress, quiet_lightning
 
 
 class _Logged(BoringModel):
@@ -56,7 +56,7 @@ def test_lines_name_step_loss_rate_and_time_left(tmp_path):
 
 def test_auto_mode_logs_when_output_is_not_a_terminal(tmp_path, monkeypatch):
     out = io.StringIO()
-    monkeypatch.setattr("sys.stdout", io.StringIO())  # not a TTY
+    monkeypatch.setattr("sys.stderr", io.StringIO())  # not a TTY
     _fit(tmp_path, ProgressLog(every_s=3600, stream=out))
     assert "[train] step 1/20" in out.getvalue() and "[train] done" in out.getvalue()
 
@@ -94,3 +94,21 @@ def test_format_duration():
     assert format_duration(3725.4) == "1:02:05" and format_duration(float("inf")) == "?"
     with pytest.raises(ValueError, match="mode"):
         ProgressLog(mode="sometimes")
+
+
+def test_counter_lines_outside_lightning(monkeypatch):
+
+    out = io.StringIO()
+    with ProgressLines(4, "cache test", "clip", every_s=0, stream=out) as bar:
+        for _ in range(4):
+            bar.update()
+    lines = out.getvalue().splitlines()
+    assert (
+        lines[0].startswith("[cache test] 1/4 clips (25%)") and "clips/s" in lines[0] and "left" in lines[0]
+    )
+    assert len(lines) == 5 and lines[-1].startswith("[cache test] 4/4 clips (100%)")
+    monkeypatch.setattr("semoco_motion.progress._interactive", lambda: False)
+    assert isinstance(progress(3, "x"), ProgressLines)
+    silent = progress(3, "x", enabled=False)
+    silent.update()
+    silent.close()

@@ -10,7 +10,7 @@ import torch
 from PIL import Image
 
 from semoco_motion.metrics import foot_skate_m_s, jerk_m_s3, reconstruction_report
-from semoco_tokenizer.evaluate import PhysicsPool, ReconPool, evaluate_codec, nice_ticks, plot_lines
+from semoco_tokenizer.evaluate import PhysicsPool, ReconPool, evaluate_codec
 
 
 @pytest.fixture(scope="module")
@@ -75,13 +75,3 @@ def test_pooling_per_clip_equals_one_call_on_all_clips():
         assert ours[k] == pytest.approx(v, rel=1e-9), k
     assert phys.report()["foot_skate_m_s"] == pytest.approx(foot_skate_m_s(preds, 50.0), rel=1e-9)
     assert phys.report()["jerk_m_s3"] == pytest.approx(jerk_m_s3(preds, 50.0), rel=1e-9)
-
-
-def test_plot_ticks_and_png(tmp_path):
-    assert nice_ticks(0, 100) == [0, 20, 40, 60, 80, 100]
-    assert nice_ticks(0, 1) == [0, 0.2, 0.4, 0.6, 0.8, 1.0]
-    path = plot_lines(tmp_path / "p.png", [("a", [0, 1, 2], [0, 1, 4])], title="t", xlabel="x", ylabel="y")
-    with Image.open(path) as im:
-        assert im.size == (760, 500)
-        # axes and the line are drawn: the image is not blank
-        assert len(set(im.convert("L").getdata())) > 10

@@ -11,12 +11,12 @@ Every Lightning command of the project (``semoco-motion retrieval fit``,
         - class_path: semoco_motion.progress.ProgressLog
           init_args: {every_s: 30}
 
-On a terminal (stdout and stderr both TTYs) Lightning's own progress bar
-shows the run and the callback stays quiet. Elsewhere (CI, ``make demo >
-log``) it turns the bar off, since tqdm's carriage-return redraws make
+On a terminal (stderr, where progress goes, is a TTY) Lightning's own
+progress bar shows the run and the callback stays quiet. Elsewhere (CI,
+``make demo > log 2>&1``) it turns the bar off, since tqdm's carriage-return redraws make
 unreadable logs, and prints one line every ``every_s`` seconds (and/or every
-``every_n_steps`` optimizer steps), plus one after every validation and one
-at the end::
+``every_n_steps`` optimizer steps) to stderr, plus one after every validation
+and one at the end; stdout stays for the commands' results (JSON)::
 
     [train] step 240/2000 (12%)  train/loss 0.3121  3.84 steps/s  elapsed 0:01:03  left 0:07:39
     [val]   step 300/2000  val_loss 0.2874  (4.1 s)
@@ -28,6 +28,17 @@ checkpoint callbacks monitor; ``steps/s`` is the rate since the previous
 line, ``left`` extrapolates the run's average rate (validation included) to
 ``max_steps`` (or to the estimated total when only ``max_epochs`` is set).
 ``mode="always"`` prints the lines even on a terminal, ``"never"`` never.
+
+Work outside Lightning (corpus build, text cache, packet cache,
+evaluation) counts its items with :func:`progress`, the same rule as a
+plain object: a tqdm bar on a terminal, otherwise a line every ``every_s``
+seconds and one at the end::
+
+    with progress(len(clips), "tokenizer cache test", "clip") as bar:
+        for clip in clips:
+            ...
+            bar.update()
+    # [tokenizer cache test] 320/812 clips (39%)  10.5 clips/s  elapsed 0:00:30  left 0:00:47
 
 Constructing the callback also calls :func:`quiet_lightning`, so a run
 configured with it prints no Lightning advertisement; commands may call it
@@ -47,7 +58,7 @@ from typing import IO, Any, Literal
 import lightning.pytorch as pl
 import torch
 
-__all__ = ["ProgressLog", "format_duration", "quiet_lightning"]
+__all__ = ["ProgressLines", "ProgressLog", "format_duration", "progress", "quiet_lightning"]
 
 Mode = Literal["auto", "always", "never"]
 
@@ -88,7 +99,7 @@ def format_duration(seconds: float) -> str:
 
 
 def _interactive() -> bool:
-    return all(getattr(s, "isatty", lambda: False)() for s in (sys.stdout, sys.stderr))
+    return bool(getattr(sys.stderr, "isatty", lambda: False)())
 
 
 def _scalar(value: Any) -> float | None:
@@ -99,15 +110,98 @@ def _scalar(value: Any) -> float | None:
     return None
 
 
+class ProgressLines:
+    """A counter that prints ``[desc] done/total unit (pct)  rate  elapsed  left`` every ``every_s`` seconds.
+
+    The stand-in for a tqdm bar where output is not a terminal: the same
+    ``update(n)`` / ``close()`` / context-manager interface. ``total=None``
+    counts without a percentage or time left.
+    """
+
+    def __init__(
+        self,
+        total: int | None,
+        desc: str,
+        unit: str = "item",
+        every_s: float = 30.0,
+        stream: IO[str] | None = None,
+    ) -> None:
+        self.total, self.desc, self.unit, self.every_s, self.stream = total, desc, unit, every_s, stream
+        self.n = 0
+        self._start = self._last = time.monotonic()
+        self._closed = False
+
+    def __enter__(self) -> ProgressLines:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _line(self) -> str:
+        elapsed = time.monotonic() - self._start
+        rate = self.n / max(elapsed, 1e-9)
+        units = self.unit if (self.total or self.n) == 1 else f"{self.unit}s"
+        if self.total:
+            left = (self.total - self.n) / rate if rate > 0 else math.inf
+            done = f"{self.n}/{self.total} {units} ({100 * self.n / self.total:.0f}%)"
+            tail = f"  left {format_duration(left)}"
+        else:
+            done, tail = f"{self.n} {units}", ""
+        return f"[{self.desc}] {done}  {rate:.3g} {self.unit}s/s  elapsed {format_duration(elapsed)}{tail}"
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        now = time.monotonic()
+        if now - self._last >= self.every_s:
+            self._last = now
+            print(self._line(), file=self.stream or sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            print(self._line(), file=self.stream or sys.stderr, flush=True)
+
+
+def progress(
+    total: int | None, desc: str, unit: str = "item", enabled: bool = True, every_s: float = 30.0
+) -> Any:
+    """A progress counter for ``total`` items: tqdm on a terminal, :class:`ProgressLines` elsewhere.
+
+    ``enabled=False`` gives a silent one (same interface). Use as a context
+    manager or call ``update(n)`` and ``close()``.
+    """
+    if not enabled:
+        return _Silent()
+    if _interactive():
+        from tqdm import tqdm
+
+        return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr)
+    return ProgressLines(total, desc, unit, every_s=every_s)
+
+
+class _Silent:
+    def __enter__(self) -> _Silent:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 class ProgressLog(pl.Callback):
     """Periodic one-line progress of ``fit`` where output is not a terminal (see the module docstring).
 
     Args:
         every_s: seconds between two lines (``0`` or ``None``: no time-based lines).
         every_n_steps: optimizer steps between two lines (``None``: no step-based lines).
-        mode: ``"auto"`` (lines when stdout or stderr is not a terminal, or when the
+        mode: ``"auto"`` (lines when stderr is not a terminal, or when the
             trainer has no progress bar), ``"always"`` or ``"never"``.
-        stream: where lines go (default: ``sys.stdout`` at print time), flushed each line.
+        stream: where lines go (default: ``sys.stderr`` at print time), flushed each line.
     """
 
     def __init__(
@@ -129,7 +223,7 @@ class ProgressLog(pl.Callback):
     # --- helpers ---------------------------------------------------------------------------
 
     def _print(self, line: str) -> None:
-        stream = self.stream if self.stream is not None else sys.stdout
+        stream = self.stream if self.stream is not None else sys.stderr
         print(line, file=stream, flush=True)
 
     @staticmethod

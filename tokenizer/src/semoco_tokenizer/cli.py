@@ -12,6 +12,7 @@ Commands (each has ``--help``)::
     evaluate  --codec codec/ --corpus corpus/ --split test --out report.json
               [--levels K | --per-level] [--teacher DIR] [--checkpoint CKPT]
     ablation  --corpus corpus/ --teacher DIR --out DIR [--max-steps N]
+    plot      RUN_DIR [--out DIR]                           loss and codebook-perplexity curves
 
 ``--config`` takes a YAML path or the name of a built-in config
 (``semoco``, ``tiny``, ``single_chain``, ``single_chain_sem_l0``,
@@ -97,6 +98,13 @@ def _ablation(a: argparse.Namespace) -> int:
         variants=a.variants, split=a.split, max_clips=a.max_clips,
     )  # fmt: skip
     _print({"table": result["files"], "variants": [r["variant"] for r in result["rows"]]})
+    return 0
+
+
+def _plot(a: argparse.Namespace) -> int:
+    from semoco_tokenizer.plots import plot_training
+
+    _print(plot_training(a.run_dir, a.out))
     return 0
 
 
@@ -196,6 +204,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--split", default="test")
     b.add_argument("--max-clips", type=int, default=None)
     b.set_defaults(func=_ablation)
+
+    t = sub.add_parser(
+        "plot",
+        help="training curves of a fit run: loss.png and perplexity.png",
+        description="Reads the CSVLogger metrics.csv of a `fit` run (RUN_DIR/metrics.csv, or the newest one "
+        "below RUN_DIR); writes loss.png (training and validation loss) and perplexity.png (codebook "
+        "perplexity per packet column) into --out (default: beside metrics.csv).",
+    )
+    t.add_argument("run_dir", help="a run folder such as runs/tokenizer/tiny/version_0 (reads)")
+    t.add_argument("--out", default=None, help="folder for the PNGs (writes; default: the run folder)")
+    t.set_defaults(func=_plot)
     return p
 
 

@@ -52,18 +52,16 @@ each beside its ground truth); with ``per_level``, ``report.levels.png``
 from __future__ import annotations
 
 import json
-import math
 from collections import defaultdict
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from PIL import Image, ImageDraw, ImageFont
 from torch import Tensor
 
-from semoco_motion.atomic import atomic_path, atomic_write_text
+from semoco_motion.atomic import atomic_write_text
 from semoco_motion.corpus.reader import MIN_RECORDS, corpus_shards, decode_sample, window_starts
 from semoco_motion.corpus.shards import iter_shard
 from semoco_motion.metrics import (
@@ -79,6 +77,7 @@ from semoco_tokenizer.data import TEACHER_FRAMES, manifest_sha256
 from semoco_tokenizer.export import checkpoint_entry, column_names, packet_codebooks, semantic_embeddings
 from semoco_tokenizer.inference import decode_codes, encode_records, load_codec, normalise
 from semoco_tokenizer.models import SemanticHead
+from semoco_tokenizer.plots import plot_cdf, plot_levels, plot_training
 
 REPORT_FORMAT = "semoco-codec-eval/1"
 RECON_KEYS = (
@@ -237,152 +236,6 @@ def _load_head(checkpoint: str | Path, codec: Any) -> SemanticHead:
     head = SemanticHead(c.latent_dim, c.semantic_hidden, c.semantic_dim)
     head.load_state_dict(head_state)
     return head.eval()
-
-
-# --- plots ------------------------------------------------------------------------------------------
-
-PALETTE = ((31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14))
-
-
-def nice_ticks(lo: float, hi: float, target: int = 6) -> list[float]:
-    """Round tick values (1, 2, 5 x 10^k steps) covering ``[lo, hi]``."""
-    if not math.isfinite(lo) or not math.isfinite(hi) or hi <= lo:
-        hi = lo + 1.0
-    raw = (hi - lo) / max(1, target)
-    mag = 10 ** math.floor(math.log10(raw))
-    step = next(m * mag for m in (1, 2, 2.5, 5, 10) if m * mag >= raw)
-    first = math.ceil(lo / step - 1e-9) * step
-    ticks = []
-    v = first
-    while v <= hi + 1e-9 * step:
-        ticks.append(round(v, 10))
-        v += step
-    return ticks
-
-
-def _label(v: float) -> str:
-    return f"{v:g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.1e}"
-
-
-def plot_lines(
-    path: str | Path,
-    series: Sequence[tuple[str, Sequence[float], Sequence[float]]],
-    *,
-    title: str,
-    xlabel: str,
-    ylabel: str,
-    xlim: tuple[float, float] | None = None,
-    ylim: tuple[float, float] | None = None,
-    steps: bool = False,
-    markers: bool = False,
-    xticks: Sequence[float] | None = None,
-    size: tuple[int, int] = (760, 500),
-) -> Path:
-    """A line chart drawn with pillow: axes, ticks, grid, axis labels, title, legend.
-
-    Args:
-        series: ``(label, xs, ys)`` per line.
-        steps: draw each line as a right-continuous step function (for CDFs).
-        markers: dots at the data points.
-        xticks: tick positions on x (default: round values).
-    """
-    w, h = size
-    left, right, top, bottom = 78, 24, 46, 62
-    img = Image.new("RGB", size, (255, 255, 255))
-    d = ImageDraw.Draw(img)
-    font = ImageFont.load_default(size=13)
-    big = ImageFont.load_default(size=16)
-    xs_all = [x for _, xs, _ in series for x in xs]
-    ys_all = [y for _, _, ys in series for y in ys]
-    x0, x1 = xlim or (min(xs_all, default=0.0), max(xs_all, default=1.0))
-    y0, y1 = ylim or (min(ys_all, default=0.0), max(ys_all, default=1.0))
-    if x1 <= x0:
-        x1 = x0 + 1.0
-    if y1 <= y0:
-        y1 = y0 + 1.0
-    xt, yt = (list(xticks) if xticks is not None else nice_ticks(x0, x1)), nice_ticks(y0, y1)
-    if xlim is None:
-        x0, x1 = min(x0, xt[0]), max(x1, xt[-1])
-    if ylim is None:
-        y0, y1 = min(y0, yt[0]), max(y1, yt[-1])
-    pw, ph = w - left - right, h - top - bottom
-
-    def px(x: float) -> float:
-        return left + (x - x0) / (x1 - x0) * pw
-
-    def py(y: float) -> float:
-        return top + ph - (y - y0) / (y1 - y0) * ph
-
-    for t in xt:
-        if x0 - 1e-9 <= t <= x1 + 1e-9:
-            d.line([(px(t), top), (px(t), top + ph)], fill=(232, 232, 232))
-            d.line([(px(t), top + ph), (px(t), top + ph + 5)], fill=(0, 0, 0))
-            s = _label(t)
-            d.text((px(t) - d.textlength(s, font=font) / 2, top + ph + 8), s, fill=(0, 0, 0), font=font)
-    for t in yt:
-        if y0 - 1e-9 <= t <= y1 + 1e-9:
-            d.line([(left, py(t)), (left + pw, py(t))], fill=(232, 232, 232))
-            d.line([(left - 5, py(t)), (left, py(t))], fill=(0, 0, 0))
-            s = _label(t)
-            d.text((left - 8 - d.textlength(s, font=font), py(t) - 7), s, fill=(0, 0, 0), font=font)
-    d.rectangle([left, top, left + pw, top + ph], outline=(0, 0, 0))
-    d.text(((w - d.textlength(title, font=big)) / 2, 12), title, fill=(0, 0, 0), font=big)
-    d.text((left + (pw - d.textlength(xlabel, font=font)) / 2, h - 26), xlabel, fill=(0, 0, 0), font=font)
-    tw = int(d.textlength(ylabel, font=font)) + 4
-    label = Image.new("RGB", (tw, 18), (255, 255, 255))
-    ImageDraw.Draw(label).text((2, 1), ylabel, fill=(0, 0, 0), font=font)
-    rotated = label.rotate(90, expand=True)
-    img.paste(rotated, (8, top + (ph - rotated.height) // 2))
-
-    def clip_pt(x: float, y: float) -> tuple[float, float]:
-        return (min(max(px(x), left), left + pw), min(max(py(y), top), top + ph))
-
-    for i, (_, xs, ys) in enumerate(series):
-        color = PALETTE[i % len(PALETTE)]
-        pts: list[tuple[float, float]] = []
-        for j, (x, y) in enumerate(zip(xs, ys, strict=True)):
-            if steps and j > 0:
-                pts.append(clip_pt(x, ys[j - 1]))
-            pts.append(clip_pt(x, y))
-        if steps and xs:
-            pts.append(clip_pt(x1, ys[-1]))
-        if len(pts) > 1:
-            d.line(pts, fill=color, width=2)
-        if markers:
-            for x, y in zip(xs, ys, strict=True):
-                cx, cy = clip_pt(x, y)
-                d.ellipse([cx - 3, cy - 3, cx + 3, cy + 3], fill=color)
-    # the legend goes in the emptier of the two upper corners, on a white box over the lines
-    lw = 52 + max((d.textlength(name, font=font) for name, _, _ in series), default=0)
-    lh = 18 * len(series) + 8
-    ys_right = [y for _, xs, ys in series for x, y in zip(xs, ys, strict=True) if x > x0 + 0.6 * (x1 - x0)]
-    high_right = bool(ys_right) and max(ys_right) > y0 + 0.6 * (y1 - y0)
-    lx = left + 8 if high_right or not series else left + pw - lw - 8
-    ly0 = top + 8
-    d.rectangle([lx, ly0, lx + lw, ly0 + lh], fill=(255, 255, 255), outline=(160, 160, 160))
-    for i, (name, _, _) in enumerate(series):
-        color = PALETTE[i % len(PALETTE)]
-        ly = ly0 + 5 + 18 * i
-        d.line([(lx + 8, ly + 7), (lx + 36, ly + 7)], fill=color, width=3)
-        d.text((lx + 44, ly), name, fill=(0, 0, 0), font=font)
-    path = Path(path)
-    with atomic_path(path, suffix=".png") as tmp:
-        img.save(tmp)
-    return path
-
-
-def plot_cdf(path: str | Path, per_sequence: dict[str, Sequence[float]], title: str) -> Path:
-    """Cumulative distribution of per-sequence MPJPE (mm), one line per joint set."""
-    series = []
-    hi = 0.0
-    for name, values in per_sequence.items():
-        v = np.sort(np.asarray(values, dtype=np.float64))
-        if v.size:
-            series.append((name, v.tolist(), (np.arange(1, v.size + 1) / v.size).tolist()))
-            hi = max(hi, float(v[-1]))
-    return plot_lines(path, series, title=title, xlabel="per-sequence MPJPE (mm)",
-                      ylabel="fraction of sequences", xlim=(0.0, hi * 1.05 if hi > 0 else 1.0),
-                      ylim=(0.0, 1.0), steps=True)  # fmt: skip
 
 
 # --- the evaluation -----------------------------------------------------------------------------------
@@ -553,17 +406,13 @@ def evaluate_codec(
                           **{key: r[key] for key in RECON_KEYS}})  # fmt: skip
         report["per_level"] = curve
         if clips:
-            xs = [c["levels"] for c in curve]
-            files["levels_png"] = str(plot_lines(
-                f"{stem}.levels.png",
-                [("MPJPE-22", xs, [c["mpjpe22_mm"] for c in curve]),
-                 ("MPJPE-77", xs, [c["mpjpe77_mm"] for c in curve]),
-                 ("PA-MPJPE-22", xs, [c["pa_mpjpe22_mm"] for c in curve])],
-                title=f"Reconstruction by packet prefix ({split}, n={len(clips)})",
-                xlabel="kinematic levels after the semantic code (k)", ylabel="error (mm)",
-                xlim=(0.0, float(config.num_codes - 1)), markers=True,
-                ylim=(0.0, 1.05 * max(c["mpjpe77_mm"] for c in curve)), xticks=range(config.num_codes),
-            ))  # fmt: skip
+            files["levels_png"] = str(plot_levels(f"{stem}.levels.png", curve, config.num_codes,
+                                                  f"Reconstruction by packet prefix ({split}, n={len(clips)})"))  # fmt: skip
+    run = Path(checkpoint).resolve().parent.parent if checkpoint is not None else None
+    if run is not None and (run / "metrics.csv").is_file():
+        # the training run this checkpoint came from (<run>/checkpoints/*.ckpt): its loss and perplexity curves
+        plots = plot_training(run, stem.parent, prefix=f"{stem.name}.")
+        files.update({k: v for k, v in plots.items() if k != "metrics_csv"})
     report["files"] = files
     report["definitions"] = {
         "mpjpe": "pelvis-aligned mean per-joint position error, mm, frame-weighted over clips",

@@ -36,6 +36,7 @@ import os
 import re
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -72,8 +73,8 @@ class TextEncoder:
     def _encode_batch(self, texts: list[str]) -> tuple[Tensor, Tensor]:
         raise NotImplementedError
 
-    def encode(self, texts: list[str], batch_size: int = 64) -> tuple[Tensor, Tensor]:
-        """Token features of ``texts``.
+    def encode(self, texts: list[str], batch_size: int = 64, progress: Any = None) -> tuple[Tensor, Tensor]:
+        """Token features of ``texts``; ``progress.update(n)`` (a ``semoco_motion.progress`` counter) per batch.
 
         Returns:
             ``features`` float32 ``[B, L, C]`` on the CPU, zero at padded
@@ -89,6 +90,8 @@ class TextEncoder:
             feats, mask = self._encode_batch([str(t) for t in texts[start : start + batch_size]])
             feats, mask = feats[:, : self.max_tokens], mask[:, : self.max_tokens]
             parts.append((feats.float().cpu(), mask.bool().cpu()))
+            if progress is not None:
+                progress.update(int(mask.shape[0]))
         length = max(int(m.sum(1).max()) for _, m in parts)
         out = torch.zeros(len(texts), length, self.width)
         out_mask = torch.zeros(len(texts), length, dtype=torch.bool)

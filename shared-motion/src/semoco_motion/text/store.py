@@ -189,10 +189,14 @@ def build_text_store(
             todo[key] = caption
     if log:
         log(f"{len(todo)} new captions to encode with {encoder.encoder_id} ({len(known)} already stored)")
+    from semoco_motion.progress import progress  # imports Lightning: only when encoding
+
     items = list(todo.items())
+    # a bar on a terminal, a line every 30 s elsewhere; only for callers that asked for notes (the CLI)
+    bar = progress(len(items), "text cache", "caption", enabled=log is not None and bool(items))
     for start in range(0, len(items), chunk_size):
         part = items[start : start + chunk_size]
-        feats, mask = encoder.encode([c for _, c in part], batch_size=batch_size)
+        feats, mask = encoder.encode([c for _, c in part], batch_size=batch_size, progress=bar)
         lengths = mask.sum(1)
         if not torch.isfinite(feats).all():
             raise MotionInputError(f"{encoder.encoder_id}: non-finite token features")
@@ -213,6 +217,7 @@ def build_text_store(
         atomic_write_text(index_path, json.dumps(index))
         if log:
             log(f"{name}: {len(part)} captions, {int(lengths.sum())} tokens")
+    bar.close()
     if not index_path.exists():
         atomic_write_text(index_path, json.dumps(index))
     return TextFeatureStore(out_dir, encoder.encoder_id)
