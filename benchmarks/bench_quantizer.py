@@ -15,13 +15,22 @@ one k-means iteration); run enough steps for both to converge when
 comparing the EMA training itself (e.g. ``--size 256 --dim 128 --steps 300``).
 
 Reported: relative quantization error ``||x - q||^2 / ||x||^2`` of the
-held-out batch, mean time of a training step (assignment + EMA update +
-dead-code replacement) after the first, and ours / theirs ratios.
+held-out batch; the time of a training step (assignment + EMA update +
+dead-code replacement), the best after the first, ours and theirs; and the time of
+the nearest-code search in eval mode (``--eval-levels`` codebooks, the 15 of
+SeMoCo's kinematic RVQ, on ``--eval-vectors`` latents: ours
+``ResidualVQ.encode``, what ``semoco-tokenizer cache`` runs, theirs its eval
+forward) against its **matmul bound**, the ``--eval-levels`` bare
+``[N, D] x [D, K]`` matmuls the search cannot avoid, measured in the same
+run. Timings interleave the three and keep the best of ``--repeats`` (the
+CPU may be shared). Targets: eval within 1.3x of the bound; our training
+step at least 1.5x faster than theirs.
 ``vector-quantize-pytorch`` is a benchmark-only dependency
 (requirements-dev.txt); without it the benchmark says so and returns.
 
 Run: ``python -m benchmarks bench_quantizer`` or
-``python -m benchmarks.bench_quantizer [--levels 16 --size 1024 --dim 512 --vectors 2048 --steps 20]``.
+``python -m benchmarks.bench_quantizer [--levels 16 --size 1024 --dim 512 --vectors 2048 --steps 20
+--eval-levels 15 --eval-vectors 4096 --threads 2 --repeats 5]``.
 """
 
 from __future__ import annotations
@@ -59,7 +68,10 @@ def main(argv: list[str] | None = None) -> dict | None:
     p.add_argument("--vectors", type=int, default=2048, help="latents per training step")
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--decay", type=float, default=0.99)
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--eval-levels", type=int, default=15, help="codebooks of the eval-mode search")
+    p.add_argument("--eval-vectors", type=int, default=4096, help="latents of the eval-mode search")
+    p.add_argument("--repeats", type=int, default=5, help="timed repeats of the eval search (best kept)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv if argv is not None else [])
     try:
@@ -93,7 +105,7 @@ def main(argv: list[str] | None = None) -> dict | None:
     def step_theirs(x):
         return theirs(x[None])[0][0]
 
-    results = {}
+    results: dict = {}
     for name, module, step in (("ours", ours, step_ours), ("vector_quantize_pytorch", theirs, step_theirs)):
         module.train()
         times = []
@@ -105,15 +117,66 @@ def main(argv: list[str] | None = None) -> dict | None:
             module.eval()
             q = step(held_out)
         results[name] = {"error": _relative_error(held_out, q),
-                         "ms_per_step": 1e3 * sum(times[1:]) / max(1, len(times) - 1)}  # fmt: skip
+                         "ms_per_step": 1e3 * min(times[1:] or times)}  # fmt: skip
     a, b = results["ours"], results["vector_quantize_pytorch"]
     results["ratio"] = {"error": a["error"] / b["error"], "time": a["ms_per_step"] / b["ms_per_step"]}
-    print(f"{args.levels} levels x {args.size} codes x {args.dim} dims, decay {args.decay}, "
+
+    # eval-mode nearest-code search on trained codebooks (the first --eval-levels of each)
+    x = latent_batches(1, args.eval_vectors, args.dim, args.seed + 1)[0]
+    ours_eval = ResidualVQ(args.eval_levels, args.size, args.dim).eval()
+    ours_eval.codebooks.load_state_dict({k: v for k, v in ours.codebooks.state_dict().items()
+                                         if int(k.split(".")[0]) < args.eval_levels})  # fmt: skip
+    torch.manual_seed(args.seed)
+    theirs_eval = TheirRVQ(dim=args.dim, num_quantizers=args.eval_levels, codebook_size=args.size,
+                           decay=args.decay, kmeans_init=True, kmeans_iters=1, threshold_ema_dead_code=1,
+                           rotation_trick=False)  # fmt: skip
+    theirs_eval.train()
+    with torch.no_grad():
+        theirs_eval(train[0][None])  # initialise its codebooks
+    theirs_eval.eval()
+    books = [ours_eval.codebooks[i].embedding.t().contiguous() for i in range(args.eval_levels)]
+
+    def bound() -> None:
+        for e in books:
+            torch.mm(x, e)
+
+    def search_ours() -> None:
+        ours_eval.encode(x[None])
+
+    def search_theirs() -> None:
+        theirs_eval(x[None])
+
+    timed = {"matmul_bound": bound, "ours": search_ours, "vector_quantize_pytorch": search_theirs}
+    best = dict.fromkeys(timed, float("inf"))
+    with torch.no_grad():
+        for f in timed.values():
+            f()  # warm-up
+        for _ in range(args.repeats):
+            for name, f in timed.items():
+                t = time.perf_counter()
+                f()
+                best[name] = min(best[name], time.perf_counter() - t)
+    ms = {k: 1e3 * v for k, v in best.items()}
+    results["eval_search"] = {
+        "ms": ms,
+        "ours_over_bound": ms["ours"] / ms["matmul_bound"],
+        "theirs_over_bound": ms["vector_quantize_pytorch"] / ms["matmul_bound"],
+    }
+    results["train_speedup_vs_theirs"] = b["ms_per_step"] / a["ms_per_step"]
+
+    print(f"training: {args.levels} levels x {args.size} codes x {args.dim} dims, decay {args.decay}, "
           f"{args.vectors} latents x {args.steps} steps, {args.threads} thread(s)")  # fmt: skip
     print(f"{'':<26}{'rel. error':>12}{'ms / step':>12}")
     for name in ("ours", "vector_quantize_pytorch"):
         print(f"{name:<26}{results[name]['error']:>12.4f}{results[name]['ms_per_step']:>12.1f}")
-    print(f"{'ratio ours / theirs':<26}{results['ratio']['error']:>12.3f}{results['ratio']['time']:>12.3f}")
+    print(f"{'ratio ours / theirs':<26}{results['ratio']['error']:>12.3f}{results['ratio']['time']:>12.3f}"
+          f"   (theirs is {results['train_speedup_vs_theirs']:.2f}x slower; target >= 1.5x)")  # fmt: skip
+    print(f"eval search: {args.eval_levels} levels x {args.size} codes x {args.dim} dims, "
+          f"{args.eval_vectors} latents, best of {args.repeats}")  # fmt: skip
+    print(f"{'':<26}{'ms':>12}{'/ bound':>12}")
+    for name in ("matmul_bound", "ours", "vector_quantize_pytorch"):
+        print(f"{name:<26}{ms[name]:>12.1f}{ms[name] / ms['matmul_bound']:>12.2f}")
+    print("target: ours / bound <= 1.3")
     return results
 
 

@@ -181,6 +181,52 @@ def test_dead_codes_are_replaced_and_their_count_reset():
     assert torch.allclose(cb.embed_sum[3], cb.embedding[3] * cb.fresh_count)
 
 
+def _nearest(x: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+    """Exact nearest neighbours in float64 (the reference the fast search must equal)."""
+    return torch.cdist(x.double(), e.double()).argmin(-1)
+
+
+def test_search_is_the_exact_nearest_neighbour():
+    torch.manual_seed(0)
+    cb = EMACodebook(256, 32)
+    with torch.no_grad():
+        cb.embedding.copy_(torch.randn(256, 32) * torch.rand(256, 1) * 3)  # codes of different norms
+    x = torch.randn(4096, 32) * 2
+    assert torch.equal(cb.quantize(x), _nearest(x, cb.embedding))
+    assert cb.quantize(x.reshape(2, 2048, 32)).shape == (2, 2048)
+    # ties go to the first code, as argmin would
+    with torch.no_grad():
+        cb.embedding[7] = cb.embedding[3]
+    assert not (cb.quantize(cb.embedding[[3, 7]]) == 7).any()
+
+
+def test_cached_norms_follow_every_codebook_change():
+    torch.manual_seed(0)
+    cb = EMACodebook(16, 4, dead_code_threshold=1.0).train()
+    x = torch.randn(256, 4)
+
+    def check() -> None:
+        assert torch.equal(cb.quantize(x), _nearest(x, cb.embedding))
+        assert torch.allclose(cb.half_norms(), 0.5 * cb.embedding.pow(2).sum(-1))
+
+    cb(torch.randn(64, 4))  # initialisation and one EMA step
+    check()
+    for _ in range(3):  # EMA steps with dead-code replacement (data far from half of the codes)
+        _, _, m = cb(torch.randn(64, 4) + 4.0 * (torch.rand(64, 1) > 0.5))
+        check()
+    assert m["dead_codes"] >= 0
+    with torch.no_grad():  # a direct write into the buffer
+        cb.embedding[0] = 10.0
+    check()
+    other = EMACodebook(16, 4).train()
+    other(torch.randn(64, 4) * 5)
+    cb.load_state_dict(other.state_dict())
+    check()
+    assert torch.equal(cb.quantize(x), other.quantize(x))
+    cb.to(torch.float64).to(torch.float32)  # a new buffer
+    check()
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_state_dict_holds_ema_state_and_reloads_exactly(kind):
     torch.manual_seed(0)

@@ -141,12 +141,36 @@ class EMACodebook(nn.Module):
 
     # --- inference -------------------------------------------------------------------
 
+    def half_norms(self) -> Tensor:
+        """``||e_k||^2 / 2`` of every code, ``[K]`` float32, cached until the codebook changes.
+
+        The cache is keyed on the embedding buffer's identity and its version
+        counter, which every in-place write bumps (EMA step, dead-code
+        replacement, ``load_state_dict``'s copy, ``fill_``); ``.to()`` makes a
+        new buffer. So no update path has to remember to invalidate it.
+        """
+        e = self.embedding
+        key = (e.data_ptr(), e._version, e.device, e.dtype)
+        cached = getattr(self, "_half_norms", None)
+        if cached is None or cached[0] != key:
+            with torch.no_grad():
+                cached = (key, 0.5 * e.float().pow(2).sum(-1))
+            self._half_norms = cached
+        return cached[1]
+
     def quantize(self, x: Tensor) -> Tensor:
-        """Nearest code (squared Euclidean) of each vector: ``[..., D] -> [...]`` long."""
+        """Nearest code (squared Euclidean) of each vector: ``[..., D] -> [...]`` long.
+
+        ``argmin_k ||x - e_k||^2 = argmin_k (||e_k||^2 / 2 - x . e_k)``: ``||x||^2``
+        is the same for every k, so the search is one ``addmm`` of the cached
+        half norms and ``-x E^T`` followed by one pass over the ``[N, K]``
+        scores (benchmarks/bench_quantizer.py: within 1.3x of the bare matmul).
+        ``min(-1).indices`` is ``argmin(-1)`` (both the first minimum) but, in
+        torch 2.13 on the CPU, several times faster for ``[4096, 1024]``.
+        """
         flat = x.detach().float().reshape(-1, self.dim)
-        e = self.embedding.float()
-        dist_ = flat.pow(2).sum(-1, keepdim=True) - 2.0 * flat @ e.t() + e.pow(2).sum(-1)[None]
-        return dist_.argmin(-1).reshape(x.shape[:-1])
+        scores = torch.addmm(self.half_norms()[None], flat, self.embedding.float().t(), alpha=-1.0)
+        return scores.min(-1).indices.reshape(x.shape[:-1])
 
     def lookup(self, codes: Tensor) -> Tensor:
         """Code vectors ``[...] -> [..., D]`` (float32, constant: the codebook gets no gradient)."""
