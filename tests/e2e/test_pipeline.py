@@ -10,13 +10,16 @@ import json
 
 import pytest
 
+from semoco_generator.cli import main as generator_main
 from semoco_motion.cli import main as motion_main
+from semoco_motion.io.bvh import read_bvh
+from semoco_motion.io.npz import load_motion
 from semoco_tokenizer.cli import main as tokenizer_main
 
 pytestmark = pytest.mark.slow
 
 
-def test_corpus_to_packets_and_reports(tmp_path):
+def test_corpus_to_packets_to_generated_motion(tmp_path):
     corpus, feats, reports = tmp_path / "corpus", tmp_path / "textfeats", tmp_path / "reports"
     assert motion_main(["corpus", "build", "--source", "synthetic:40", "--out", str(corpus), "--split", "60:20:20",
                         "--shard-mb", "1", "--quiet"]) == 0  # fmt: skip
@@ -64,3 +67,31 @@ def test_corpus_to_packets_and_reports(tmp_path):
                            "--teacher", str(teacher), "--out", str(reports / "tokenizer.json")]) == 0  # fmt: skip
     report = json.loads((reports / "tokenizer.json").read_text())
     assert report["overall"]["mpjpe22_mm"] > 0
+
+    # the generator half reads only packets/, textfeats/ and codec/
+    gen = tmp_path / "gen"
+    gen_model = json.dumps({"width": 32, "layers": 1, "heads": 2, "kv_heads": 1, "head_dim": 16, "ffn": 64,
+                            "depth_width": 32, "depth_layers": 1, "depth_heads": 2, "depth_kv_heads": 1,
+                            "depth_ffn": 64})  # fmt: skip
+    gen_logger = json.dumps({"class_path": "lightning.pytorch.loggers.CSVLogger",
+                             "init_args": {"save_dir": str(gen), "name": "tiny"}})  # fmt: skip
+    assert generator_main(["fit", "--config", "tiny", "--data.packet_dir", str(tmp_path / "packets"),
+                           "--data.text_store", str(feats), "--model.generator", gen_model,
+                           "--data.batch_size", "4", "--trainer.max_steps", "4", "--trainer.val_check_interval", "2",
+                           "--trainer.default_root_dir", str(gen), "--trainer.logger", gen_logger]) == 0  # fmt: skip
+    best = sorted(gen.glob("tiny/version_*/checkpoints/best-*.ckpt"))[-1]
+    model = tmp_path / "model"
+    assert generator_main(["export", str(best), "--out", str(model)]) == 0
+    samples = tmp_path / "samples"
+    assert generator_main(["sample", "--model", str(model), "--codec", str(codec), "--text", "a person walks forward",
+                           "--seconds", "2", "--num-samples", "2", "--seed", "5", "--out", str(samples)]) == 0  # fmt: skip
+    index = json.loads((samples / "index.json").read_text())
+    assert [e["packets"] for e in index["samples"]] == [25, 25]
+    first = index["samples"][0]["files"]
+    motion = load_motion(samples / first["motion"])
+    assert motion.num_frames == 101 and motion.skeleton.num_joints == 77
+    assert read_bvh(samples / first["bvh"]).num_frames == 101
+    assert (samples / first["gif"]).stat().st_size > 0
+    # the packets file decodes with the tokenizer's own command
+    assert tokenizer_main(["decode", str(samples / first["packets"]), "--codec", str(codec),
+                           "--out", str(tmp_path / "decoded.npz")]) == 0  # fmt: skip

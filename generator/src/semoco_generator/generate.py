@@ -187,3 +187,68 @@ def write_samples(
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return index
+
+
+def sample_to_dir(
+    model_dir: str | Path,
+    codec_dir: str | Path,
+    prompts: Sequence[str],
+    out_dir: str | Path,
+    *,
+    seconds: float | None = None,
+    cfg_scale: float = 3.0,
+    temperature: float = 0.9,
+    top_p: float = 0.9,
+    num_samples: int = 1,
+    seed: int = 0,
+    text_encoder: str | None = None,
+    device: str = "cpu",
+) -> dict:
+    """``semoco-generator sample``: prompts -> packets -> motion files under ``out_dir`` (see :func:`write_samples`).
+
+    Every input is checked before anything is sampled: the model is a
+    text-to-motion model, the codec is the one its packets came from, the
+    text encoder is the one it trained with, ``seconds`` is a length the
+    model can produce.
+    """
+    from semoco_generator.export import anchor_tensor, load_generator
+    from semoco_generator.sampling import SamplingConfig, sample_packets
+    from semoco_motion.text.encoders import get_text_encoder
+    from semoco_tokenizer.inference import load_codec
+
+    if num_samples < 1:
+        raise MotionInputError(f"--num-samples must be at least 1, got {num_samples}")
+    model, meta = load_generator(model_dir, device)
+    if meta["task"] != "text-to-motion":
+        raise MotionInputError(f"{model_dir}: a {meta['task']} model; `sample` needs a text-to-motion model")
+    if not Path(codec_dir).is_dir():
+        raise MotionInputError(f"{codec_dir}: no such codec directory")
+    codec, stats, codec_meta = load_codec(codec_dir, device)
+    check_pair(meta, codec_meta, model_dir, codec_dir)
+    config = model.config
+    rate = float(codec.config.packet_rate)
+    trained_max = int(meta["training"].get("max_packets") or config.max_packets)
+    lengths = None
+    if seconds is not None:
+        n = seconds_to_packets(seconds, rate, 2, min(trained_max, config.max_packets))
+        lengths = [n] * (len(prompts) * num_samples)
+    want = meta["text_encoder"]["id"]
+    encoder = get_text_encoder(text_encoder_spec(want, text_encoder), device)
+    if encoder.encoder_id != want:
+        raise MotionInputError(
+            f"text encoder {encoder.encoder_id} is not the one {model_dir} trained with ({want})"
+        )
+    text, mask = encode_prompts(encoder, prompts, config.max_text_tokens)
+    text = text.repeat_interleave(num_samples, dim=0)
+    mask = mask.repeat_interleave(num_samples, dim=0)
+    settings = SamplingConfig(
+        cfg_scale=cfg_scale, temperature=temperature, top_p=top_p, max_packets=trained_max
+    )
+    generator = torch.Generator(device=device).manual_seed(int(seed))
+    samples = sample_packets(model, text, mask, settings, lengths=lengths, generator=generator)
+    anchor = anchor_tensor(meta)
+    motions = [packets_to_motion(codec, stats, codes, anchor) for codes in samples]
+    return write_samples(out_dir, prompts, samples, motions, anchor.numpy(), codec_id=codec_meta["codec_id"],
+                         packet_rate=rate, settings={**settings.to_dict(), "seed": int(seed),
+                         "forced_packets": lengths[0] if lengths else None}, model_id=meta["model_id"],
+                         num_samples=num_samples)  # fmt: skip
