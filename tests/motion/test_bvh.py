@@ -97,7 +97,11 @@ def test_write_in_centimetres(tmp_path: Path) -> None:
     motion = random_soma77_motion(frames=4)
     path = tmp_path / "cm.bvh"
     write_bvh(motion, path, scale=0.01, frame_time=0.02)
-    assert "OFFSET 0.000000 96.250000 0.000000" in path.read_text()
+    text = path.read_text()
+    # the root OFFSET is zero and its channels are the absolute position, in centimetres
+    assert text.split("\n")[3].strip() == "OFFSET 0.000000 0.000000 0.000000"
+    first = [float(v) for v in text.split("Frame Time: 0.02\n")[1].split("\n")[0].split()[:3]]
+    assert first == pytest.approx((motion.root_translation[0] * 100).tolist(), abs=1e-6)
     back = read_bvh(path, scale=0.01, skeleton=soma77())
     assert back.fps == 50.0
     assert (back.joints().double() - motion.joints()).abs().max() < 1e-5
@@ -157,11 +161,61 @@ def test_small_file_conventions(tmp_path: Path) -> None:
     # intrinsic, in the listed order: Z then X then Y
     want = euler_to_matrix(torch.deg2rad(torch.tensor([10.0, 20.0, 30.0], dtype=torch.float64)), "ZXY")
     assert torch.allclose(data.local_rotations[0, 1].double(), want, atol=1e-6)
-    # root translation = OFFSET + position channels
-    assert torch.allclose(data.root_translation[1], torch.tensor([1.0, 1.0, 0.0]))
+    # the root position channels are the absolute root position (the OFFSET is not added)
+    assert torch.allclose(data.root_translation, torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    assert data.skeleton.offsets[0].tolist() == [0.0, 1.0, 0.0]  # kept as the rest placement
     # frame 1: root turned 90 degrees about Y, so the spine end is straight above the root
     joints = data.to_motion().joints()
-    assert torch.allclose(joints[1, 2], torch.tensor([1.0, 1.8, 0.0]), atol=1e-6)
+    assert torch.allclose(joints[1, 2], torch.tensor([1.0, 0.8, 0.0]), atol=1e-6)
+
+
+def test_lafan1_style_root_offset_is_not_added_twice(tmp_path: Path) -> None:
+    # LAFAN1-style exporters repeat the first frame's root position in the OFFSET
+    text = BASE.replace("\tOFFSET 0 1 0\n", "\tOFFSET 0.5 0.9 0.2\n", 1).replace(
+        "0 0 0 0 0 0 10 20 30\n1 0 0 0 90 0 0 0 0", "0.5 0.9 0.2 0 0 0 10 20 30\n0.7 0.95 0.2 0 90 0 0 0 0"
+    )
+    motion = read_bvh(write_text(tmp_path, text))
+    want = torch.tensor([[0.5, 0.9, 0.2], [0.7, 0.95, 0.2]])
+    assert torch.allclose(motion.root_translation, want)
+    assert torch.allclose(motion.joints()[:, 0], want)
+
+
+def test_a_root_axis_without_a_channel_keeps_its_offset(tmp_path: Path) -> None:
+    text = BASE.replace("CHANNELS 6 Xposition Yposition Zposition", "CHANNELS 5 Xposition Zposition").replace(
+        "0 0 0 0 0 0 10 20 30\n1 0 0 0 90 0 0 0 0", "0 0 0 0 0 10 20 30\n1 0 0 90 0 0 0 0"
+    )
+    data = read_bvh_full(write_text(tmp_path, text))
+    assert torch.allclose(data.root_translation, torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 0.0]]))
+
+
+def _bvhio_world_positions(path: Path, frames: list[int]) -> dict[str, torch.Tensor]:
+    """World joint positions ``name -> [F, 3]`` (file units) as the independent reader bvhio sees them."""
+    bvhio = pytest.importorskip("bvhio")  # test-only dependency (requirements-dev.txt)
+    root = bvhio.readAsHierarchy(str(path))
+    out: dict[str, list[list[float]]] = {}
+    for frame in frames:
+        root.loadPose(frame)
+        for joint, _, _ in root.layout():
+            p = joint.PositionWorld
+            out.setdefault(joint.Name, []).append([p.x, p.y, p.z])
+    return {k: torch.tensor(v, dtype=torch.float64) for k, v in out.items()}
+
+
+def test_export_reads_the_same_in_bvhio(tmp_path: Path) -> None:
+    motion = random_soma77_motion(frames=6, seed=5)
+    motion = Motion(motion.skeleton, 50.0, motion.root_translation + torch.tensor([0.3, 0.0, -1.2],
+                    dtype=torch.float64), motion.local_rotations)  # fmt: skip
+    path = tmp_path / "clip.bvh"
+    write_bvh(motion, path)
+    theirs = _bvhio_world_positions(path, list(range(motion.num_frames)))
+    ours = motion.joints()
+    sk = motion.skeleton
+    checked = 0
+    for j in non_end_site_joints(sk):
+        name = sk.joint_names[j]
+        assert (theirs[name] - ours[:, j]).abs().max() < 1e-4, name  # metres
+        checked += 1
+    assert checked == 64
 
 
 def test_partial_channels_and_joint_positions(tmp_path: Path) -> None:
@@ -179,9 +233,9 @@ def test_partial_channels_and_joint_positions(tmp_path: Path) -> None:
     # a position channel on a non-root joint replaces that OFFSET component for the frame
     assert data.joint_translations is not None
     assert torch.allclose(data.joint_translations[:, 1], torch.tensor([[0.0, 0.7, 0.0], [0.0, 2.0, 0.0]]))
-    assert torch.allclose(data.joints()[1, 1], torch.tensor([0.0, 3.0, 0.0]))
+    assert torch.allclose(data.joints()[1, 1], torch.tensor([0.0, 2.0, 0.0]))  # the root is at 0 0 0
     # read_bvh keeps the offsets
-    assert torch.allclose(read_bvh(tmp_path / "small.bvh").joints()[1, 1], torch.tensor([0.0, 1.5, 0.0]))
+    assert torch.allclose(read_bvh(tmp_path / "small.bvh").joints()[1, 1], torch.tensor([0.0, 0.5, 0.0]))
 
 
 # (replace this, with that, the line number the error must name)

@@ -12,9 +12,15 @@ channels on any joint, and End Sites:
 * rotation channels are intrinsic rotations in the order listed
   (``Zrotation Yrotation Xrotation`` gives ``R = Rz Ry Rx``), degrees in the
   file;
-* the root translation is the root OFFSET plus the root position channels
-  (Meredith & Maddock's description of the format); on any other joint the
-  position channels replace the matching OFFSET components for that frame.
+* position channels are absolute: on the root they are the root's position
+  in the world (an axis without a channel keeps the OFFSET component), on
+  any other joint they replace the matching OFFSET components for that
+  frame. Readers disagree about the root (Meredith & Maddock's description
+  and three.js add the OFFSET; bvhio and Blender do not); files whose root
+  OFFSET equals the first frame's channels (LAFAN1 style) show that their
+  exporters mean them as absolute, and files with a zero root OFFSET (CMU,
+  Boxing) read the same either way. :func:`write_bvh` writes a zero root
+  OFFSET, so every reader places its files where this one does.
   :class:`~semoco_motion.motion.Motion` has fixed offsets, so :func:`read_bvh`
   ignores non-root position channels; :func:`read_bvh_full` keeps them as
   per-frame joint translations;
@@ -66,7 +72,7 @@ class BVHData:
         frame_time: seconds per frame, as written in the file.
         values: ``[N, C]`` float64 raw channel values (file units, degrees), columns in
             joint order then channel order.
-        root_translation: ``[N, 3]`` float32 metres, root OFFSET plus root position channels.
+        root_translation: ``[N, 3]`` float32 metres: the root position channels (absolute).
         local_rotations: ``[N, J, 3, 3]`` float32 parent-local rotations.
         joint_translations: ``[N, J, 3]`` float32 metres, each joint's per-frame translation
             from its parent in the parent frame (``[:, 0]`` is the root translation);
@@ -419,12 +425,9 @@ def read_bvh_full(path: str | Path, scale: float = 1.0) -> BVHData:
     for j, (chans, cols) in enumerate(zip(channels, columns, strict=True)):
         for i, c in enumerate(chans):
             if c.endswith("position"):
-                v = torch.from_numpy(values[:, cols.start + i] * scale)
-                axis = _AXIS[c[0]]
-                if j == 0:
-                    translations[:, 0, axis] += v
-                else:
-                    translations[:, j, axis] = v
+                # absolute on every joint, the root included (module docstring)
+                translations[:, j, _AXIS[c[0]]] = torch.from_numpy(values[:, cols.start + i] * scale)
+                if j > 0:
                     moving.append(j)
     root = translations[:, 0].clone()
     return BVHData(
@@ -448,7 +451,8 @@ def read_bvh(path: str | Path, scale: float = 1.0, skeleton: Skeleton | None = N
         scale: metres per file unit.
         skeleton: optional skeleton the file must match, e.g. ``soma77()`` for a file
             written by :func:`write_bvh`: the same tree in depth-first order, the same
-            names (End Sites may carry any leaf name) and the same offsets within 0.1 mm.
+            names (End Sites may carry any leaf name) and the same offsets within 0.1 mm
+            (except the root's, a rest placement that :func:`write_bvh` writes as zero).
             The motion is then returned on this skeleton, in its joint order and with its
             names, which End Sites cannot store.
 
@@ -498,7 +502,8 @@ def _match_skeleton(data: BVHData, skeleton: Skeleton) -> list[int]:
                 f"{where}: joint {k} ({name}) does not match joint {skeleton.joint_names[j]!r} "
                 f"of skeleton {skeleton.name!r} (different name or parent)"
             )
-        if not np.allclose(file_sk.offsets[k], skeleton.offsets[j], atol=1e-4):
+        # the root OFFSET is no bone: write_bvh writes zero for any skeleton
+        if k > 0 and not np.allclose(file_sk.offsets[k], skeleton.offsets[j], atol=1e-4):
             raise MotionInputError(
                 f"{where}: offset of {name} {file_sk.offsets[k].round(5).tolist()} differs from "
                 f"skeleton {skeleton.name!r} ({skeleton.offsets[j].round(5).tolist()})"
@@ -539,8 +544,10 @@ def write_bvh(
     and a leaf among them (SOMA77's ``Jaw`` and eyes) gets a zero-offset End Site
     that :func:`read_bvh` drops again. Joints are written depth first with children
     in index order, so a skeleton in depth-first order (SOMA77 is) reads back in its
-    own order. The root OFFSET is ``offsets[0]`` and its position channels hold
-    ``root_translation - offsets[0]``, matching the reader.
+    own order. The root OFFSET is ``0 0 0`` and its position channels hold the
+    absolute ``root_translation``, which every BVH reader places alike (module
+    docstring; files written before this convention read ``offsets[0]``, 0.96 m
+    for SOMA77, too low).
 
     Args:
         motion: the clip; ``root_translation [N, 3]`` metres, ``local_rotations [N, J, 3, 3]``.
@@ -581,7 +588,7 @@ def write_bvh(
             return
         keyword = "ROOT" if j == 0 else "JOINT"
         out.write(f"{pad}{keyword} {sk.joint_names[j]}\n{pad}{{\n")
-        out.write(f"{pad}\tOFFSET {fmt(sk.offsets[j])}\n")
+        out.write(f"{pad}\tOFFSET {fmt(sk.offsets[j] if j > 0 else np.zeros(3))}\n")
         if j == 0:
             out.write(f"{pad}\tCHANNELS 6 Xposition Yposition Zposition {rot_channels}\n")
         else:
@@ -595,7 +602,7 @@ def write_bvh(
 
     emit(0, 0)
     n = motion.num_frames
-    root = (motion.root_translation.detach().double().cpu().numpy() - sk.offsets[0]) / scale
+    root = motion.root_translation.detach().double().cpu().numpy() / scale
     euler = _euler_degrees(motion.local_rotations.detach().cpu()[:, channel_joints], order).reshape(n, -1)
     values = np.concatenate([root, euler], axis=1)
     out.write(f"MOTION\nFrames: {n}\nFrame Time: {frame_time:.10g}\n")
