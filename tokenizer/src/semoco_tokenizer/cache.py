@@ -123,6 +123,27 @@ def _partial_name(rank: int) -> str:
     return f".meta-r{rank}.json"
 
 
+def shard_samples(corpus_dir: str | Path, shards: list[str]) -> int | None:
+    """Samples the corpus manifest lists for ``shards`` (paths as ``corpus_shards`` gives them); None if unknown."""
+    try:
+        listed = {
+            str(Path(corpus_dir) / s["path"]): s.get("samples")
+            for v in load_manifest(corpus_dir)["shards"].values()
+            for s in v
+        }
+    except Exception:  # no manifest: count without a total
+        return None
+    counts = [listed.get(str(s)) for s in shards]
+    return None if any(c is None for c in counts) else int(sum(counts))
+
+
+def clip_progress(total: int | None, desc: str) -> Any:
+    """A bar on a terminal, a line every 30 s elsewhere (semoco_motion.progress)."""
+    from semoco_motion.progress import progress  # imports Lightning: only when work runs
+
+    return progress(total, desc, "clip")
+
+
 def cache_packets(
     codec_dir: str | Path,
     corpus_dir: str | Path,
@@ -174,8 +195,10 @@ def cache_packets(
         staging = out / split / f".staging-r{rank}"
         shutil.rmtree(staging, ignore_errors=True)
         n_clips = n_packets = n_skipped = 0
-        with ShardWriter(staging, int(shard_mb * 2**20), root=out) as writer:
+        bar = clip_progress(shard_samples(corpus_dir, todo), f"cache {split}")
+        with bar, ShardWriter(staging, int(shard_mb * 2**20), root=out) as writer:
             for sample in _iter_local(todo):
+                bar.update()
                 records = sample["records"]
                 n = int(records.shape[0])
                 if n < MIN_RECORDS:

@@ -73,6 +73,7 @@ from semoco_motion.metrics import (
 )
 from semoco_motion.skeleton import get_skeleton
 from semoco_motion.umr import materialize_motion
+from semoco_tokenizer.cache import clip_progress, shard_samples
 from semoco_tokenizer.data import TEACHER_FRAMES, manifest_sha256
 from semoco_tokenizer.export import checkpoint_entry, column_names, packet_codebooks, semantic_embeddings
 from semoco_tokenizer.inference import decode_codes, encode_records, load_codec, normalise
@@ -301,7 +302,12 @@ def evaluate_codec(
     clips: list[dict[str, Any]] = []
     skipped: list[dict[str, Any]] = []
     desc_rec, desc_gt, desc_head = [], [], []
+    total = shard_samples(corpus_dir, corpus_shards(corpus_dir, split))
+    bar = clip_progress(
+        total if max_clips is None or total is None else min(total, max_clips), f"evaluate {split}"
+    )
     for sample in iter_split(corpus_dir, split, with_joints=True):
+        bar.update()
         n = int(sample["records"].shape[0])
         if n < MIN_RECORDS:
             skipped.append(
@@ -339,6 +345,7 @@ def evaluate_codec(
                         z = semantic_embeddings(codec, codec.encode(x.to(device)))
                         desc_head.append(head(z).cpu())
 
+    bar.close()
     out_path = Path(out_path)
     stem = out_path.with_suffix("")
     files: dict[str, str] = {"report": str(out_path)}
