@@ -6,7 +6,24 @@ BVH_DIR=/usr/share/assimp/models/BVH
 mkdir -p "$DEMO_DIR"
 export HF_HUB_OFFLINE=1
 
+# Wall time of every stage: `stage NAME` closes the previous one; the table is printed at the end
+# and written to $DEMO_DIR/reports/timings.md.
+STAGE_NAMES=()
+STAGE_SECONDS=()
+STAGE=""
+STAGE_T0=0
+DEMO_T0=$(date +%s)
+stage() {
+    if [ -n "$STAGE" ]; then
+        STAGE_NAMES+=("$STAGE")
+        STAGE_SECONDS+=($(($(date +%s) - STAGE_T0)))
+    fi
+    STAGE=${1:-}
+    STAGE_T0=$(date +%s)
+}
+
 echo "== 1. representation: CMU 01_01 -> SOMA77 / UMR499 -> back, side by side"
+stage "1. representation (import, UMR round trip, GIF)"
 if [ -f "$BVH_DIR/01_01.bvh" ]; then
     # the source on its own 31-joint skeleton (CMU units are 0.056444 m), and retargeted to SOMA77
     semoco-motion import "$BVH_DIR/01_01.bvh" --map none --raw --scale 0.056444 --out "$DEMO_DIR/cmu_01_01.source.npz"
@@ -27,14 +44,17 @@ if [ -d "$BVH_DIR" ]; then
     # 8 s windows; 01_01 trains, 01_03 and Boxing_Toes are held out as real test clips
     SOURCES+=(--source "bvh:$BVH_DIR:window=8:name=mocap:split=scripts/demo_bvh_split.csv")
 fi
+stage "2. corpus build"
 if [ ! -f "$DEMO_DIR/corpus/manifest.json" ]; then
     semoco-motion corpus build "${SOURCES[@]}" --out "$DEMO_DIR/corpus" --workers 2
 fi
 semoco-motion corpus info "$DEMO_DIR/corpus"
 
 echo "== 3. text features and the retrieval models (semantic teacher, evaluator)"
+stage "3. text cache (MiniLM)"
 semoco-motion text cache --corpus "$DEMO_DIR/corpus" --encoder minilm --out "$DEMO_DIR/textfeats"
 for role in teacher evaluator; do
+    stage "3. retrieval fit + export: $role"
     if [ ! -f "$DEMO_DIR/$role/model.safetensors" ]; then
         seed=$([ "$role" = teacher ] && echo 3407 || echo 1234)
         semoco-motion retrieval fit --config tiny --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" \
@@ -42,6 +62,7 @@ for role in teacher evaluator; do
         semoco-motion retrieval export "$DEMO_DIR/runs/$role/checkpoints/best.ckpt" --out "$DEMO_DIR/$role"
     fi
 done
+stage "3. retrieval evaluate (evaluator, teacher)"
 mkdir -p "$DEMO_DIR/reports"
 semoco-motion retrieval evaluate --model "$DEMO_DIR/evaluator" --corpus "$DEMO_DIR/corpus" --split test \
     --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/retrieval.json"
@@ -49,17 +70,24 @@ semoco-motion retrieval evaluate --model "$DEMO_DIR/teacher" --corpus "$DEMO_DIR
     --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/retrieval_teacher.json"
 
 echo "== 4. SeMoCo tokenizer: train (tiny.yaml), export, cache packets, evaluate reconstruction"
+stage "4. tokenizer fit + export"
 if [ ! -f "$DEMO_DIR/codec/model.safetensors" ]; then
     semoco-tokenizer fit --config tiny --data.corpus_dir "$DEMO_DIR/corpus" --model.teacher_dir "$DEMO_DIR/teacher" \
         --trainer.default_root_dir "$DEMO_DIR/tokenizer" --trainer.logger.init_args.save_dir "$DEMO_DIR/tokenizer" \
         ${DEMO_TOKENIZER_STEPS:+--trainer.max_steps "$DEMO_TOKENIZER_STEPS"}
     best=$(ls -t "$DEMO_DIR"/tokenizer/tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
     semoco-tokenizer export "$best" --out "$DEMO_DIR/codec"
+    # training curves of this run: loss (training, validation) and codebook perplexity per column
+    mkdir -p "$DEMO_DIR/reports"
+    semoco-tokenizer plot "$(dirname "$(dirname "$best")")" --out "$DEMO_DIR/reports"
 fi
+stage "4. tokenizer packet cache"
 semoco-tokenizer cache --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/packets" --overwrite
+stage "4. tokenizer evaluate"
 semoco-tokenizer evaluate --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --split test \
     --teacher "$DEMO_DIR/teacher" --out "$DEMO_DIR/reports/tokenizer.json"
 # tokenize one motion file and look at what the codes give back, level by level
+stage "4. encode / decode CMU 01_01, GIF"
 if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
     semoco-tokenizer encode "$DEMO_DIR/cmu_01_01.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.packets.npz"
     semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.codec.npz"
@@ -70,4 +98,17 @@ if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
         --max-frames 500 --out "$DEMO_DIR/cmu_01_01_codec.gif"
 fi
 
+stage ""
+{
+    echo "| stage | seconds |"
+    echo "|---|---|"
+    for i in "${!STAGE_NAMES[@]}"; do
+        echo "| ${STAGE_NAMES[$i]} | ${STAGE_SECONDS[$i]} |"
+    done
+    echo "| total | $(($(date +%s) - DEMO_T0)) |"
+} > "$DEMO_DIR/reports/timings.md.tmp"
+mv "$DEMO_DIR/reports/timings.md.tmp" "$DEMO_DIR/reports/timings.md"
+echo "== stage timings (wall seconds; also in $DEMO_DIR/reports/timings.md; a stage whose outputs"
+echo "   already existed was skipped and shows its check only)"
+column -t -s '|' "$DEMO_DIR/reports/timings.md" 2>/dev/null | grep -v -- '^ *---' || cat "$DEMO_DIR/reports/timings.md"
 echo "demo outputs are in $DEMO_DIR"
