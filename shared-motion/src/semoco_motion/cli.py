@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from semoco_motion.errors import MotionInputError
+from semoco_motion.errors import MotionInputError, run_cli
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
@@ -211,13 +211,14 @@ def _add_optional_commands(sub: argparse._SubParsersAction) -> None:
     add_retrieval_commands(sub)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except MotionInputError as e:
-        print(f"semoco-motion: error: {e}", file=sys.stderr)
-        return 2
+    return int(args.func(args) or 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The console script: user errors exit 2 with one line (:func:`semoco_motion.errors.run_cli`)."""
+    return run_cli("semoco-motion", _run, argv)
 
 
 if __name__ == "__main__":

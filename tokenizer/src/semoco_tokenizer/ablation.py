@@ -34,6 +34,7 @@ from typing import Any
 import yaml
 
 from semoco_motion.atomic import atomic_write_text
+from semoco_motion.errors import MotionInputError
 
 ALL_VARIANTS = ("single_chain", "single_chain_sem_l0", "single_chain_sem_l01", "split_nosem", "semoco")
 #: The four rows of the paper's tokenizer table (a).
@@ -59,7 +60,7 @@ def variant_codec(variant: str) -> dict[str, Any]:
     from semoco_tokenizer.lightning_cli import config_path
 
     if variant not in ALL_VARIANTS:
-        raise ValueError(f"unknown variant {variant!r}; known: {ALL_VARIANTS}")
+        raise MotionInputError(f"unknown variant {variant!r}; known: {ALL_VARIANTS}")
     config = yaml.safe_load(config_path(variant).read_text())
     return dict((config.get("model") or {}).get("codec") or {})
 
@@ -148,7 +149,7 @@ def run_ablation(
             codec["semantic_dim"] = _teacher_width(teacher)
         config = build_codec_config(preset, codec)
         if config.semantic_loss and teacher is None:
-            raise ValueError(f"variant {v} distils the teacher: pass --teacher DIR")
+            raise MotionInputError(f"variant {v} distils the teacher: pass --teacher DIR")
         run_dir = out / v
         logger = {"class_path": "lightning.pytorch.loggers.CSVLogger",
                   "init_args": {"save_dir": str(run_dir), "name": "fit"}}  # fmt: skip

@@ -37,10 +37,10 @@ ranks finishing together write the same file).
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import shutil
+import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -48,12 +48,27 @@ from typing import Any
 import numpy as np
 import torch
 
-from semoco_motion.atomic import atomic_path, atomic_write_text
-from semoco_motion.corpus.reader import MIN_RECORDS, corpus_shards, decode_sample, load_manifest, split_shards
-from semoco_motion.corpus.shards import ShardWriter, iter_shard, json_bytes, npy_bytes
+from semoco_motion.atomic import atomic_path, atomic_write_text, read_json
+from semoco_motion.corpus.reader import (
+    MIN_RECORDS,
+    corpus_shards,
+    decode_member,
+    iter_samples,
+    load_manifest,
+    split_shards,
+)
+from semoco_motion.corpus.shards import (
+    DamagedShardError,
+    DamageLog,
+    ShardWriter,
+    handle_damage,
+    iter_shard,
+    json_bytes,
+    npy_bytes,
+)
 from semoco_motion.errors import MotionInputError
 from semoco_tokenizer.data import manifest_sha256
-from semoco_tokenizer.inference import decode_codes, encode_records, load_codec, num_packets
+from semoco_tokenizer.inference import check_packets, decode_codes, encode_records, load_codec, num_packets
 
 META_FORMAT = "semoco-packets/1"
 SAMPLE_FORMAT = "semoco-packet-sample/1"
@@ -80,19 +95,13 @@ def resolve_rank(rank: int | None = None, world_size: int | None = None) -> tupl
         world_size = torch.distributed.get_world_size() if world_size is None else world_size
     rank, world_size = (0 if rank is None else rank), (1 if world_size is None else world_size)
     if not 0 <= rank < world_size:
-        raise ValueError(f"rank {rank} outside world size {world_size}")
+        raise MotionInputError(f"rank {rank} outside world size {world_size}")
     return rank, world_size
 
 
 def shard_name(rank: int, index: int) -> str:
     """File name of a rank's ``index``-th packet shard of a split."""
     return f"shard-r{rank}-{index:06d}.tar"
-
-
-def _iter_local(shards: list[str]) -> Iterator[dict]:
-    for url in shards:
-        for key, members in iter_shard(url):
-            yield decode_sample({"__key__": key, "__url__": url, **members}, with_joints=False)
 
 
 def _sample_json(sample: dict, split: str, records: int, packets: int, codec_id: str, config: Any) -> dict:
@@ -156,15 +165,21 @@ def cache_packets(
     overwrite: bool = False,
     device: str = "cpu",
     log: Callable[[str], None] | None = None,
+    skip_damaged: bool = False,
 ) -> dict[str, Any]:
     """Encode this rank's share of the corpus into packet shards (see the module docstring).
 
+    A damaged corpus shard or sample stops the run (nothing of this call is
+    left behind); with ``skip_damaged`` it is skipped and listed under
+    ``damaged`` in the partial meta and ``meta.json``.
+
     Returns:
-        this rank's partial meta (``rank``, ``world_size``, ``counts``, ``shards``, ``skipped``)
-        with ``merged`` = whether ``meta.json`` was written by this call.
+        this rank's partial meta (``rank``, ``world_size``, ``counts``, ``shards``, ``skipped``,
+        ``damaged``) with ``merged`` = whether ``meta.json`` was written by this call.
 
     Raises:
         FileExistsError: this rank's shards exist already and ``overwrite`` is off.
+        DamagedShardError: a damaged corpus shard or sample, without ``skip_damaged``.
     """
     rank, world = resolve_rank(rank, world_size)
     say = log or (lambda msg: None)
@@ -175,6 +190,7 @@ def cache_packets(
     manifest = load_manifest(corpus_dir)
     splits = list(splits or [s for s in SPLITS if manifest.get("shards", {}).get(s)])
     out = Path(out_dir)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     for split in splits:
         mine = sorted((out / split).glob(f"shard-r{rank}-*.tar"))
@@ -190,42 +206,36 @@ def cache_packets(
     counts: dict[str, dict[str, int]] = {}
     shards: dict[str, list[dict]] = {}
     skipped: list[dict] = []
-    for split in splits:
-        todo = split_shards(corpus_shards(corpus_dir, split), rank, world, 0, 1)
-        staging = out / split / f".staging-r{rank}"
-        shutil.rmtree(staging, ignore_errors=True)
-        n_clips = n_packets = n_skipped = 0
-        bar = clip_progress(shard_samples(corpus_dir, todo), f"cache {split}")
-        with bar, ShardWriter(staging, int(shard_mb * 2**20), root=out) as writer:
-            for sample in _iter_local(todo):
-                bar.update()
-                records = sample["records"]
-                n = int(records.shape[0])
-                if n < MIN_RECORDS:
-                    n_skipped += 1
-                    skipped.append({"split": split, "key": sample["key"], "records": n,
-                                    "reason": f"fewer than {MIN_RECORDS} records (two packets)"})  # fmt: skip
-                    continue
-                codes = encode_records(codec, stats, records).numpy().astype(np.int16)
-                assert codes.shape[0] == num_packets(n, config.downsample)
-                info = _sample_json(sample, split, n, int(codes.shape[0]), codec_id, config)
-                writer.write(
-                    sample["key"],
-                    {"codes.npy": npy_bytes(codes), "anchor.npy": npy_bytes(sample["anchor"].astype(np.float32)),
-                     "json": json_bytes(info)},
-                )  # fmt: skip
-                n_clips += 1
-                n_packets += int(codes.shape[0])
-        listed = []
-        for i, s in enumerate(writer.shards):
-            final = out / split / shard_name(rank, i)
-            os.replace(out / s.path, final)  # each shard appears under its final name only when complete
-            listed.append({"path": final.relative_to(out).as_posix(), "samples": s.samples, "bytes": s.bytes,
-                           "sha256": s.sha256, "rank": rank})  # fmt: skip
-        shutil.rmtree(staging, ignore_errors=True)
-        counts[split] = {"clips": n_clips, "packets": n_packets, "skipped": n_skipped}
-        shards[split] = listed
-        say(f"rank {rank}/{world} {split}: {n_clips} clips, {n_packets} packets, {n_skipped} skipped")
+    damaged = DamageLog() if skip_damaged else None
+    written: list[Path] = []
+    try:
+        for split in splits:
+            counts[split], shards[split] = _encode_split(
+                codec,
+                stats,
+                corpus_dir,
+                out,
+                split,
+                rank,
+                world,
+                shard_mb,
+                codec_id,
+                damaged,
+                skipped,
+                written,
+            )
+            c = counts[split]
+            say(f"rank {rank}/{world} {split}: {c['clips']} clips, {c['packets']} packets, "
+                f"{c['skipped']} skipped, {c['damaged']} damaged")  # fmt: skip
+    except BaseException:
+        # nothing half-written: this call's shards go, and the folder when this call made it
+        for p in written:
+            p.unlink(missing_ok=True)
+        for split in splits:
+            shutil.rmtree(out / split / f".staging-r{rank}", ignore_errors=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
 
     partial = {
         "rank": rank,
@@ -235,6 +245,7 @@ def cache_packets(
         "counts": counts,
         "shards": shards,
         "skipped": skipped,
+        "damaged": [] if damaged is None else damaged.items,
     }
     atomic_write_text(out / _partial_name(rank), json.dumps(partial, indent=1))
     base = {
@@ -255,6 +266,52 @@ def cache_packets(
     return partial
 
 
+def _encode_split(
+    codec: Any, stats: Any, corpus_dir: str | Path, out: Path, split: str, rank: int, world: int,
+    shard_mb: float, codec_id: str, damaged: DamageLog | None, skipped: list[dict], written: list[Path],
+) -> tuple[dict[str, int], list[dict]]:  # fmt: skip
+    """Encode this rank's shards of one split; returns its counts and shard list (appends to
+    ``skipped`` and ``written``)."""
+    config = codec.config
+    todo = split_shards(corpus_shards(corpus_dir, split), rank, world, 0, 1)
+    staging = out / split / f".staging-r{rank}"
+    shutil.rmtree(staging, ignore_errors=True)
+    n_clips = n_packets = n_skipped = 0
+    n_damaged = len(damaged or [])
+    bar = clip_progress(shard_samples(corpus_dir, todo), f"cache {split}")
+    with bar, ShardWriter(staging, int(shard_mb * 2**20), root=out) as writer:
+        for sample in iter_samples(todo, with_joints=False, damaged=damaged):
+            bar.update()
+            records = sample["records"]
+            n = int(records.shape[0])
+            if n < MIN_RECORDS:
+                n_skipped += 1
+                skipped.append({"split": split, "key": sample["key"], "records": n,
+                                "reason": f"fewer than {MIN_RECORDS} records (two packets)"})  # fmt: skip
+                continue
+            codes = encode_records(codec, stats, records).numpy().astype(np.int16)
+            assert codes.shape[0] == num_packets(n, config.downsample)
+            info = _sample_json(sample, split, n, int(codes.shape[0]), codec_id, config)
+            writer.write(
+                sample["key"],
+                {"codes.npy": npy_bytes(codes), "anchor.npy": npy_bytes(sample["anchor"].astype(np.float32)),
+                 "json": json_bytes(info)},
+            )  # fmt: skip
+            n_clips += 1
+            n_packets += int(codes.shape[0])
+    listed = []
+    for i, s in enumerate(writer.shards):
+        final = out / split / shard_name(rank, i)
+        os.replace(out / s.path, final)  # each shard appears under its final name only when complete
+        written.append(final)
+        listed.append({"path": final.relative_to(out).as_posix(), "samples": s.samples, "bytes": s.bytes,
+                       "sha256": s.sha256, "rank": rank})  # fmt: skip
+    shutil.rmtree(staging, ignore_errors=True)
+    counts = {"clips": n_clips, "packets": n_packets, "skipped": n_skipped,
+              "damaged": len(damaged or []) - n_damaged}  # fmt: skip
+    return counts, listed
+
+
 def merge_partials(out_dir: str | Path, world_size: int, base: dict[str, Any]) -> bool:
     """Write ``meta.json`` from the W per-rank partials when all exist; return whether it was written."""
     out = Path(out_dir)
@@ -263,16 +320,19 @@ def merge_partials(out_dir: str | Path, world_size: int, base: dict[str, Any]) -
         p = out / _partial_name(r)
         if not p.is_file():
             return False
-        parts.append(json.loads(p.read_text()))
+        parts.append(read_json(p))
     if {p["codec_id"] for p in parts} != {base["codec"]["id"]} or {p["world_size"] for p in parts} != {
         world_size
     }:
-        raise ValueError(f"{out}: rank partials disagree on codec id or world size; rerun with --overwrite")
+        raise MotionInputError(
+            f"{out}: rank partials disagree on codec id or world size; rerun with --overwrite"
+        )
     splits = sorted({s for p in parts for s in p["splits"]}, key=lambda s: (*SPLITS, s).index(s))
     counts, shards = {}, {}
     for s in splits:
         counts[s] = {
-            k: sum(p["counts"].get(s, {}).get(k, 0) for p in parts) for k in ("clips", "packets", "skipped")
+            k: sum(p["counts"].get(s, {}).get(k, 0) for p in parts)
+            for k in ("clips", "packets", "skipped", "damaged")
         }
         shards[s] = sorted((x for p in parts for x in p["shards"].get(s, [])), key=lambda x: x["path"])
     listed = {x["path"] for v in shards.values() for x in v}
@@ -288,24 +348,43 @@ def merge_partials(out_dir: str | Path, world_size: int, base: dict[str, Any]) -
         "world_size": world_size,
         "unlisted_files": unlisted,
         "counts": counts,
-        "total": {k: sum(c[k] for c in counts.values()) for k in ("clips", "packets", "skipped")},
+        "total": {k: sum(c[k] for c in counts.values()) for k in ("clips", "packets", "skipped", "damaged")},
         "skipped": sorted((x for p in parts for x in p["skipped"]), key=lambda x: (x["split"], x["key"])),
+        "damaged": [x for p in parts for x in p.get("damaged", [])],
         "shards": shards,
     }
     atomic_write_text(out / "meta.json", json.dumps(meta, indent=1) + "\n")
     return True
 
 
+def _packet_sample(shard: str | Path, key: str, members: dict[str, bytes]) -> dict[str, Any]:
+    raw = {"__key__": key, "__url__": str(shard), **members}
+    return {
+        "key": key.rsplit("/", 1)[-1],
+        "shard": str(shard),
+        "codes": decode_member(raw, "codes.npy"),
+        "anchor": decode_member(raw, "anchor.npy"),
+        "meta": decode_member(raw, "json"),
+    }
+
+
 def read_packet_sample(shard: str | Path, key: str) -> dict[str, Any]:
-    """One sample of a packet shard: ``codes`` int16 ``[T, 16]``, ``anchor`` ``[465]``, ``meta`` (its json)."""
+    """One sample of a packet shard: ``codes`` int16 ``[T, 16]``, ``anchor`` ``[465]``, ``meta`` (its json).
+
+    Raises:
+        MotionInputError: no sample ``key`` in the shard (the message lists a few keys it has).
+        DamagedShardError: the shard is damaged before ``key`` or one of its members does not decode.
+    """
+    if not Path(shard).is_file():
+        raise MotionInputError(f"{shard}: packet shard not found")
+    keys = []
     for k, members in iter_shard(shard):
-        if k.rsplit("/", 1)[-1] == key:
-            return {
-                "codes": np.load(io.BytesIO(members["codes.npy"]), allow_pickle=False),
-                "anchor": np.load(io.BytesIO(members["anchor.npy"]), allow_pickle=False),
-                "meta": json.loads(members["json"]),
-            }
-    raise MotionInputError(f"{shard}: no sample with key {key!r}")
+        short = k.rsplit("/", 1)[-1]
+        if short == key:
+            return _packet_sample(shard, k, members)
+        keys.append(short)
+    have = ", ".join(keys[:3]) + (", ..." if len(keys) > 3 else "")
+    raise MotionInputError(f"{shard}: no sample with key {key!r} ({len(keys)} samples: {have})")
 
 
 def packet_shards(packet_dir: str | Path, split: str) -> list[Path]:
@@ -313,21 +392,33 @@ def packet_shards(packet_dir: str | Path, split: str) -> list[Path]:
     packet_dir = Path(packet_dir)
     meta = packet_dir / "meta.json"
     if meta.is_file():
-        return [packet_dir / s["path"] for s in json.loads(meta.read_text())["shards"].get(split, [])]
+        return [packet_dir / s["path"] for s in read_json(meta).get("shards", {}).get(split, [])]
+    if not packet_dir.is_dir():
+        raise MotionInputError(
+            f"{packet_dir}: no such packet directory (make one with `semoco-tokenizer cache`)"
+        )
     return sorted((packet_dir / split).glob("shard-*.tar"))
 
 
-def iter_packet_samples(packet_dir: str | Path, split: str) -> Iterator[dict[str, Any]]:
-    """Every sample of a packet split (``key``, ``shard``, ``codes``, ``anchor``, ``meta``), shard by shard."""
+def iter_packet_samples(
+    packet_dir: str | Path, split: str, damaged: DamageLog | None = None
+) -> Iterator[dict[str, Any]]:
+    """Every sample of a packet split (``key``, ``shard``, ``codes``, ``anchor``, ``meta``), shard by shard.
+
+    A damaged shard or sample raises :class:`~semoco_motion.corpus.shards.DamagedShardError`
+    naming shard and member; with a ``damaged`` log it is recorded and skipped.
+    """
     for shard in packet_shards(packet_dir, split):
-        for k, members in iter_shard(shard):
-            yield {
-                "key": k.rsplit("/", 1)[-1],
-                "shard": str(shard),
-                "codes": np.load(io.BytesIO(members["codes.npy"]), allow_pickle=False),
-                "anchor": np.load(io.BytesIO(members["anchor.npy"]), allow_pickle=False),
-                "meta": json.loads(members["json"]),
-            }
+        try:
+            for k, members in iter_shard(shard):
+                try:
+                    sample = _packet_sample(shard, k, members)
+                except DamagedShardError as e:
+                    handle_damage(e, damaged)
+                    continue
+                yield sample
+        except DamagedShardError as e:
+            handle_damage(e, damaged)
 
 
 # --- files -----------------------------------------------------------------------------------
@@ -397,17 +488,25 @@ def _load_packets_npz(path: str | Path) -> dict[str, Any]:
             data = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise MotionInputError(f"{path}: file not found") from None
-    if str(data.get("format", "")) != NPZ_FORMAT:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise MotionInputError(f"{path}: not a readable .npz file ({e})") from None
+    if not isinstance(data, dict) or str(data.get("format", "")) != NPZ_FORMAT:
         raise MotionInputError(f"{path}: not a {NPZ_FORMAT} packets file")
-    return {
-        "codes": data["codes"],
-        "anchor": data["anchor"],
-        "records": int(data["records"]),
-        "codec_id": str(data["codec_id"]),
-        "captions": [str(c) for c in data["captions"]],
-        "source": str(data["source"]),
-        "canonical": json.loads(str(data["canonical"])) if "canonical" in data else None,
-    }
+    missing = [k for k in ("codes", "anchor", "records", "codec_id") if k not in data]
+    if missing:
+        raise MotionInputError(f"{path}: packets file without {', '.join(missing)}")
+    try:
+        return {
+            "codes": data["codes"],
+            "anchor": data["anchor"],
+            "records": int(data["records"]),
+            "codec_id": str(data["codec_id"]),
+            "captions": [str(c) for c in data.get("captions", [])],
+            "source": str(data.get("source", Path(path).name)),
+            "canonical": json.loads(str(data["canonical"])) if "canonical" in data else None,
+        }
+    except (TypeError, ValueError) as e:
+        raise MotionInputError(f"{path}: malformed packets file ({e})") from None
 
 
 def _to_world(motion: Any, canonical: dict) -> Any:
@@ -444,34 +543,48 @@ def decode_packets_file(
     """
     from semoco_motion.io.npz import save_motion
     from semoco_motion.skeleton import get_skeleton
-    from semoco_motion.umr import materialize_motion
+    from semoco_motion.umr import UMRLayout, materialize_motion
 
     codec, stats, meta = load_codec(codec_dir, device)
     if shard is not None:
         if key is None:
-            raise MotionInputError("decode from a shard needs the sample key")
+            raise MotionInputError(f"{shard}: decode from a shard needs the sample key")
         s = read_packet_sample(shard, key)
+        where = f"{shard}: sample {key}"
+        if "records" not in s["meta"]:
+            raise MotionInputError(f"{where}: its json has no 'records' count")
         data = {"codes": s["codes"], "anchor": s["anchor"], "records": int(s["meta"]["records"]),
                 "codec_id": s["meta"].get("codec_id", ""), "captions": s["meta"].get("captions", []),
                 "source": f"{s['meta'].get('source', '')}:{key}", "canonical": None}  # fmt: skip
     else:
         assert packets_path is not None
         data = _load_packets_npz(packets_path)
+        where = str(packets_path)
+    # everything is checked before the codec runs: codec id, codes, anchor
     if data["codec_id"] and data["codec_id"] != meta["codec_id"]:
         raise MotionInputError(
-            f"packets were made by codec {data['codec_id']}, not by {meta['codec_id']} ({codec_dir})"
+            f"{where}: packets were made by codec {data['codec_id']}, not by {meta['codec_id']} ({codec_dir})"
         )
-    records = decode_codes(codec, stats, data["codes"], levels=levels, num_records=data["records"])
+    if world and not data["canonical"]:
+        raise MotionInputError(
+            f"{where}: these packets carry no canonical placement (--world needs `encode` output)"
+        )
+    check_packets(codec, data["codes"], levels, data["records"], where)
     skeleton = get_skeleton(codec.config.skeleton)
-    anchor = torch.as_tensor(np.asarray(data["anchor"], dtype=np.float32))
+    anchor_dim = UMRLayout.for_skeleton(skeleton).anchor_dim
+    anchor_in = np.asarray(data["anchor"])
+    if anchor_in.shape != (anchor_dim,) or anchor_in.dtype.kind != "f" or not np.isfinite(anchor_in).all():
+        raise MotionInputError(
+            f"{where}: anchor of shape {anchor_in.shape}, dtype {anchor_in.dtype}; expected finite float [{anchor_dim}]"
+        )
+    records = decode_codes(
+        codec, stats, data["codes"], levels=levels, num_records=data["records"], source=where
+    )
+    anchor = torch.as_tensor(anchor_in.astype(np.float32))
     motion = materialize_motion(records, anchor, skeleton, codec.config.fps)
     motion.captions = list(data["captions"])
     motion.source = f"semoco-tokenizer decode ({meta['codec_id']}, levels={levels}) of {data['source']}"
     if world:
-        if not data["canonical"]:
-            raise MotionInputError(
-                "these packets carry no canonical placement (--world needs `encode` output)"
-            )
         motion = _to_world(motion, data["canonical"])
     save_motion(motion, out_path)
     used = codec.config.num_codes if levels is None else levels + 1

@@ -26,10 +26,16 @@ import json
 import os
 import sys
 
+from semoco_motion.errors import MotionInputError, run_cli
 from semoco_tokenizer import __version__
 from semoco_tokenizer.lightning_cli import LIGHTNING_COMMANDS, run_lightning
 
 # --- argparse commands ------------------------------------------------------------------
+
+SKIP_DAMAGED_HELP = (
+    "skip a truncated shard or a sample that does not decode, and count it in the output "
+    "(default: stop with an error naming the shard and member)"
+)
 
 
 def _print(obj: dict) -> None:
@@ -49,9 +55,14 @@ def _cache(a: argparse.Namespace) -> int:
 
     result = cache_packets(
         a.codec, a.corpus, a.out, rank=a.rank, world_size=a.world_size, splits=a.splits,
-        shard_mb=a.shard_mb, overwrite=a.overwrite, device=a.device,
+        shard_mb=a.shard_mb, overwrite=a.overwrite, device=a.device, skip_damaged=a.skip_damaged,
     )  # fmt: skip
-    _print({k: result[k] for k in ("rank", "world_size", "counts", "merged")})
+    _print(
+        {
+            **{k: result[k] for k in ("rank", "world_size", "counts", "merged")},
+            "damaged": len(result["damaged"]),
+        }
+    )
     return 0
 
 
@@ -67,9 +78,9 @@ def _decode(a: argparse.Namespace) -> int:
     from semoco_tokenizer.cache import decode_packets_file
 
     if (a.packets is None) == (a.shard is None):
-        raise SystemExit("decode: give either a packets .npz or --shard SHARD --key KEY")
+        raise MotionInputError("decode: give either a packets .npz or --shard SHARD --key KEY")
     if a.shard is not None and a.key is None:
-        raise SystemExit("decode: --shard needs --key")
+        raise MotionInputError(f"{a.shard}: decode --shard needs --key")
     info = decode_packets_file(
         a.packets, a.codec, a.out, levels=a.levels, shard=a.shard, key=a.key, world=a.world, device=a.device
     )
@@ -83,10 +94,12 @@ def _evaluate(a: argparse.Namespace) -> int:
     report = evaluate_codec(
         a.codec, a.corpus, a.split, a.out, levels=a.levels, per_level=a.per_level, teacher=a.teacher,
         checkpoint=a.checkpoint, max_clips=a.max_clips, gif=not a.no_gif, device=a.device,
+        skip_damaged=a.skip_damaged,
     )  # fmt: skip
     o = report["overall"]
     _print({"out": str(a.out), "num_clips": o["num_clips"], "mpjpe22_mm": o["mpjpe22_mm"],
-            "mpjpe77_mm": o["mpjpe77_mm"], "pa_mpjpe22_mm": o["pa_mpjpe22_mm"], "files": report["files"]})  # fmt: skip
+            "mpjpe77_mm": o["mpjpe77_mm"], "pa_mpjpe22_mm": o["pa_mpjpe22_mm"], "files": report["files"],
+            "damaged": report["damaged"]["count"]})  # fmt: skip
     return 0
 
 
@@ -139,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--splits", nargs="+", default=None, help="splits to encode (default: all)")
     c.add_argument("--shard-mb", type=float, default=64.0, help="packet shard size cap in MiB")
     c.add_argument("--overwrite", action="store_true", help="replace this rank's earlier shards")
+    c.add_argument("--skip-damaged", action="store_true", help=SKIP_DAMAGED_HELP)
     c.add_argument("--device", default="cpu")
     c.set_defaults(func=_cache)
 
@@ -187,6 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--checkpoint", default=None, help="training checkpoint: semantic-head cosine (reads)")
     v.add_argument("--max-clips", type=int, default=None, help="evaluate only the first N clips")
     v.add_argument("--no-gif", action="store_true", help="skip the worst / median GIF")
+    v.add_argument("--skip-damaged", action="store_true", help=SKIP_DAMAGED_HELP)
     v.add_argument("--device", default="cpu")
     v.set_defaults(func=_evaluate)
 
@@ -218,8 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _run(argv: list[str]) -> int:
     if argv and argv[0] in LIGHTNING_COMMANDS:
         run_lightning(argv[0], argv[1:])
         return 0
@@ -228,8 +242,13 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 0
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
     return int(args.func(args))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The console script: user errors exit 2 with one line (:func:`semoco_motion.errors.run_cli`)."""
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    return run_cli("semoco-tokenizer", _run, list(sys.argv[1:] if argv is None else argv))
 
 
 if __name__ == "__main__":

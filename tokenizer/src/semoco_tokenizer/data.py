@@ -50,6 +50,7 @@ from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from semoco_motion.corpus.reader import CorpusDataset, collate, load_manifest
+from semoco_motion.errors import MotionInputError
 from semoco_motion.stats import NormStats
 
 #: Version of the data-position entry in a checkpoint.
@@ -173,6 +174,8 @@ class CodecDataModule(L.LightningDataModule):
             semantic loss needs a teacher).
         seed: seed of every choice of the reader (window choice, shard order, shuffle).
         train_split, val_split: split names.
+        allow_empty_val: train even when the corpus has no validation shard (no
+            validation loss, no ``best-*.ckpt``); off, ``fit`` refuses such a corpus.
 
     Batches: ``records [B, 64, 499]`` normalised with the corpus's training
     statistics, ``mask [B, 64]``, ``lengths [B]``, ``anchor [B, 465]``,
@@ -194,6 +197,7 @@ class CodecDataModule(L.LightningDataModule):
         seed: int = 3407,
         train_split: str = "train",
         val_split: str = "val",
+        allow_empty_val: bool = False,
     ) -> None:
         super().__init__()
         if window % 4:
@@ -207,8 +211,13 @@ class CodecDataModule(L.LightningDataModule):
         self.with_joints = with_joints
         self.seed = seed
         self.train_split, self.val_split = train_split, val_split
-        self.stats = NormStats.load(Path(corpus_dir) / "stats.json")
+        self.allow_empty_val = allow_empty_val
+        if not Path(corpus_dir).is_dir():
+            raise MotionInputError(
+                f"{corpus_dir}: no such corpus directory (make one with `semoco-motion corpus build`)"
+            )
         self.manifest = load_manifest(corpus_dir)
+        self.stats = NormStats.load(Path(corpus_dir) / "stats.json")
         self.corpus_manifest_sha256 = manifest_sha256(corpus_dir)
         # this process's reader positions {worker: (epoch, windows consumed)}; resume positions
         self._positions: dict[int, tuple[int, int]] = {}
@@ -220,6 +229,20 @@ class CodecDataModule(L.LightningDataModule):
     def has_split(self, split: str) -> bool:
         """Whether the corpus has at least one shard of ``split``."""
         return bool(self.manifest.get("shards", {}).get(split))
+
+    def setup(self, stage: str) -> None:
+        """Refuse to fit without validation data unless ``allow_empty_val`` (the best checkpoint is
+        chosen on validation)."""
+        if stage not in ("fit", "validate"):
+            return
+        if not self.has_split(self.train_split) and stage == "fit":
+            raise MotionInputError(f"{self.corpus_dir}: the {self.train_split!r} split has no shard")
+        if not self.has_split(self.val_split) and (stage == "validate" or not self.allow_empty_val):
+            raise MotionInputError(
+                f"{self.corpus_dir}: the {self.val_split!r} split is empty, so no validation loss and no "
+                "best checkpoint; rebuild the corpus with more groups or other --split ratios, or pass "
+                "--data.allow_empty_val true to train without validation"
+            )
 
     def _dataset(self, split: str, train: bool) -> CorpusDataset:
         return CorpusDataset(

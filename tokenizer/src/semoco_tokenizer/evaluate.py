@@ -62,8 +62,9 @@ import torch
 from torch import Tensor
 
 from semoco_motion.atomic import atomic_write_text
-from semoco_motion.corpus.reader import MIN_RECORDS, corpus_shards, decode_sample, window_starts
-from semoco_motion.corpus.shards import iter_shard
+from semoco_motion.corpus.reader import MIN_RECORDS, corpus_shards, iter_samples, window_starts
+from semoco_motion.corpus.shards import DamageLog
+from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics import (
     foot_skate_stats,
     jerk_m_s3,
@@ -95,15 +96,18 @@ RECALL_KS = (1, 5, 10)
 # --- reading the split -------------------------------------------------------------------
 
 
-def iter_split(corpus_dir: str | Path, split: str, with_joints: bool = True) -> Iterator[dict]:
-    """Every clip of a split (local shards, manifest order) with its shard path in ``shard``."""
-    for url in corpus_shards(corpus_dir, split):
-        for key, members in iter_shard(url):
-            s = decode_sample({"__key__": key, "__url__": url, **members}, with_joints)
-            s["shard"] = url
-            s["source"] = s["meta"].get("source", "")
-            s["captions"] = list(s["meta"].get("captions", []))
-            yield s
+def iter_split(
+    corpus_dir: str | Path, split: str, with_joints: bool = True, damaged: DamageLog | None = None
+) -> Iterator[dict]:
+    """Every clip of a split (local shards, manifest order) with its shard path in ``shard``.
+
+    A damaged shard or sample stops it (``DamagedShardError`` naming shard and member)
+    unless ``damaged`` is given: then it is recorded there and skipped.
+    """
+    for s in iter_samples(corpus_shards(corpus_dir, split), with_joints, damaged):
+        s["source"] = s["meta"].get("source", "")
+        s["captions"] = list(s["meta"].get("captions", []))
+        yield s
 
 
 # --- pooling per-clip numbers --------------------------------------------------------------
@@ -229,10 +233,10 @@ def _load_head(checkpoint: str | Path, codec: Any) -> SemanticHead:
     state = entry["state_dict"]
     for k, v in codec.state_dict().items():
         if k not in state or not torch.equal(state[k].to(v.device), v):
-            raise ValueError(f"{checkpoint}: its codec differs from the exported one (tensor {k})")
+            raise MotionInputError(f"{checkpoint}: its codec differs from the exported one (tensor {k})")
     head_state = {k[len("semantic_head.") :]: v for k, v in state.items() if k.startswith("semantic_head.")}
     if not head_state:
-        raise ValueError(f"{checkpoint}: no semantic head (trained without the semantic loss)")
+        raise MotionInputError(f"{checkpoint}: no semantic head (trained without the semantic loss)")
     c = codec.config
     head = SemanticHead(c.latent_dim, c.semantic_hidden, c.semantic_dim)
     head.load_state_dict(head_state)
@@ -264,6 +268,7 @@ def evaluate_codec(
     max_clips: int | None = None,
     gif: bool = True,
     device: str = "cpu",
+    skip_damaged: bool = False,
 ) -> dict[str, Any]:
     """Evaluate an exported codec on a corpus split and write the report and plots (module docstring).
 
@@ -274,6 +279,8 @@ def evaluate_codec(
         checkpoint: the training checkpoint of this codec, for the semantic head's cosine (optional).
         max_clips: evaluate only the first N usable clips of the split.
         gif: render the worst / median GIF.
+        skip_damaged: skip damaged shards and samples (listed under ``damaged`` in the report)
+            instead of stopping at the first.
 
     Returns:
         the report dictionary (also written to ``out_path``).
@@ -281,7 +288,7 @@ def evaluate_codec(
     codec, stats, meta = load_codec(codec_dir, device)
     config = codec.config
     if levels is not None and not 0 <= levels < config.num_codes:
-        raise ValueError(f"levels {levels}: must be in 0..{config.num_codes - 1}")
+        raise MotionInputError(f"levels {levels}: must be in 0..{config.num_codes - 1}")
     skeleton = get_skeleton(config.skeleton)
     fps = config.fps
     teacher_model = None
@@ -302,11 +309,12 @@ def evaluate_codec(
     clips: list[dict[str, Any]] = []
     skipped: list[dict[str, Any]] = []
     desc_rec, desc_gt, desc_head = [], [], []
+    damaged = DamageLog() if skip_damaged else None
     total = shard_samples(corpus_dir, corpus_shards(corpus_dir, split))
     bar = clip_progress(
         total if max_clips is None or total is None else min(total, max_clips), f"evaluate {split}"
     )
-    for sample in iter_split(corpus_dir, split, with_joints=True):
+    for sample in iter_split(corpus_dir, split, with_joints=True, damaged=damaged):
         bar.update()
         n = int(sample["records"].shape[0])
         if n < MIN_RECORDS:
@@ -370,6 +378,7 @@ def evaluate_codec(
         },
         "codebooks": codebook_report(codec, counts),
         "skipped": {"count": len(skipped), "clips": skipped},
+        "damaged": (damaged or DamageLog()).to_dict(),
     }
     if teacher_model is None:
         report["semantic"] = None

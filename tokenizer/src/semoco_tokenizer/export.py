@@ -30,6 +30,7 @@ from safetensors.torch import save_file
 from torch import Tensor
 
 from semoco_motion.atomic import atomic_path, atomic_write_text
+from semoco_motion.errors import MotionInputError
 from semoco_tokenizer.exported import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, file_sha256
 from semoco_tokenizer.models import CodecConfig, EMACodebook, SeMoCo, SplitQuantizer
 
@@ -87,9 +88,15 @@ def checkpoint_entry(path: str | Path) -> dict[str, Any]:
         ``{"semoco": the module's checkpoint entry, "state_dict": codec tensors without
         the "codec." prefix (semantic head included), "global_step": int}``.
     """
-    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
-    if "semoco" not in ckpt:
-        raise ValueError(f"{path}: not a SeMoCo training checkpoint (no 'semoco' entry)")
+    if not Path(path).is_file():
+        raise MotionInputError(f"{path}: checkpoint not found")
+    try:
+        ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    except Exception as e:  # a file that is no checkpoint makes the unpickler fail in any way
+        first = f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+        raise MotionInputError(f"{path}: not a readable Lightning checkpoint ({first})") from None
+    if not isinstance(ckpt, dict) or "semoco" not in ckpt or "state_dict" not in ckpt:
+        raise MotionInputError(f"{path}: not a SeMoCo training checkpoint (no 'semoco' entry)")
     state = {k[len("codec.") :]: v for k, v in ckpt["state_dict"].items() if k.startswith("codec.")}
     return {"semoco": ckpt["semoco"], "state_dict": state, "global_step": int(ckpt.get("global_step", 0))}
 
@@ -98,14 +105,14 @@ def export_checkpoint(checkpoint: str | Path, out_dir: str | Path) -> dict[str, 
     """Write ``model.safetensors`` + ``config.json`` for a training checkpoint; return the config dict.
 
     Raises:
-        ValueError: not a SeMoCo checkpoint, or one without normalisation statistics.
+        MotionInputError: not a SeMoCo checkpoint, or one without normalisation statistics.
     """
     entry = checkpoint_entry(checkpoint)
     semoco = entry["semoco"]
     config = CodecConfig.from_dict(semoco["codec_config"])
     stats = semoco.get("stats")
     if stats is None:
-        raise ValueError(
+        raise MotionInputError(
             f"{checkpoint}: no normalisation statistics (was it trained through CodecDataModule?)"
         )
     weights = {

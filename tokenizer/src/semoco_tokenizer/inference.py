@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from semoco_motion.errors import MotionInputError
 from semoco_motion.stats import NormStats
 from semoco_tokenizer.exported import read_export
 from semoco_tokenizer.models import SeMoCo, pad_to_packets
@@ -88,6 +89,47 @@ def encode_records(codec: SeMoCo, stats: NormStats, records: np.ndarray | Tensor
     return codec.encode(padded)[0].cpu()
 
 
+def check_packets(
+    codec: SeMoCo,
+    codes: np.ndarray | Tensor,
+    levels: int | None = None,
+    num_records: int | None = None,
+    source: str = "codes",
+) -> None:
+    """Refuse packets the codec cannot decode, before it runs: integer ``[T, n]`` codes, ``1 <= n <= 16``,
+    every code inside its column's codebook, ``levels`` in range, ``num_records`` fitting ``T`` packets.
+
+    Raises:
+        MotionInputError: naming ``source`` (the file, or shard and key), and for a code outside
+            its codebook the packet, the column and the code.
+    """
+    from semoco_tokenizer.export import column_names
+
+    config = codec.config
+    c = torch.as_tensor(codes) if isinstance(codes, Tensor) else torch.from_numpy(np.asarray(codes))
+    if c.dtype.is_floating_point or c.dtype.is_complex or c.dtype == torch.bool:
+        raise MotionInputError(f"{source}: codes of dtype {c.dtype}; packets hold integer codes (int16)")
+    if c.ndim != 2 or not 1 <= c.shape[1] <= config.num_codes or c.shape[0] == 0:
+        raise MotionInputError(
+            f"{source}: codes of shape {tuple(c.shape)}; expected [packets >= 1, {config.num_codes}]"
+        )
+    if levels is not None and not 0 <= levels < c.shape[1]:
+        raise MotionInputError(f"{source}: levels={levels}; these packets allow 0 .. {c.shape[1] - 1}")
+    size = config.codebook_size
+    bad = (c < 0) | (c >= size)
+    if bool(bad.any()):
+        t, col = (int(v) for v in bad.nonzero()[0])
+        raise MotionInputError(
+            f"{source}: packet {t}, column {col} ({column_names(config)[col]}): code {int(c[t, col])} "
+            f"outside the codebook (0 .. {size - 1}); {int(bad.sum())} such codes"
+        )
+    if num_records is not None and num_packets(num_records, config.downsample) != c.shape[0]:
+        raise MotionInputError(
+            f"{source}: {num_records} records do not fit {c.shape[0]} packets "
+            f"(expected {num_packets(num_records, config.downsample)})"
+        )
+
+
 @torch.no_grad()
 def decode_codes(
     codec: SeMoCo,
@@ -95,14 +137,20 @@ def decode_codes(
     codes: np.ndarray | Tensor,
     levels: int | None = None,
     num_records: int | None = None,
+    source: str = "codes",
 ) -> Tensor:
     """Raw records from one clip's packets: ``codes [T, n]`` -> ``[num_records or 4T, 499]`` float32 (CPU).
 
     Args:
         levels: kinematic levels used after the semantic code (0..15); None = all columns given.
         num_records: trim the decoded ``4T`` records to the clip's length (drops the padding).
+        source: what the codes came from, for error messages.
+
+    Raises:
+        MotionInputError: packets the codec cannot decode (:func:`check_packets`).
     """
+    check_packets(codec, codes, levels, num_records, source)
     device = next(codec.parameters()).device
-    c = torch.as_tensor(np.asarray(codes)).long()[None].to(device)
+    c = torch.as_tensor(np.asarray(codes) if not isinstance(codes, Tensor) else codes).long()[None].to(device)
     rec = denormalise(codec.decode(c, levels=levels)[0], stats).cpu()
     return rec if num_records is None else rec[: int(num_records)]

@@ -39,6 +39,7 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
+from semoco_motion.errors import MotionInputError
 from semoco_motion.retrieval.roles import load_teacher
 from semoco_motion.schedules import warmup_cosine
 from semoco_motion.skeleton import SMPL22_IN_SOMA77
@@ -153,14 +154,14 @@ class SeMoCoModule(L.LightningModule):
         if self.teacher is not None:
             return
         if self.teacher_dir is None:
-            raise ValueError(
+            raise MotionInputError(
                 "the codec config has semantic_loss on, which needs the frozen teacher: pass "
                 "--model.teacher_dir DIR (an exported retrieval model), or set codec.semantic_loss: false"
             )
         teacher = load_teacher(self.teacher_dir, self.device)
         width = int(teacher.config.latent_dim)
         if width != self.config.semantic_dim:
-            raise ValueError(
+            raise MotionInputError(
                 f"teacher {self.teacher_dir} gives {width}-D descriptors but the codec's semantic head "
                 f"outputs {self.config.semantic_dim}: set --model.codec.semantic_dim {width}"
             )
@@ -299,7 +300,7 @@ class SeMoCoModule(L.LightningModule):
         )
         total = int(self.trainer.max_steps)
         if total <= 0:
-            raise ValueError("set trainer.max_steps: the cosine schedule needs the step budget")
+            raise MotionInputError("set trainer.max_steps: the cosine schedule needs the step budget")
         warmup, min_ratio = self.warmup_steps, self.min_lr_ratio
 
         def factor(step: int) -> float:

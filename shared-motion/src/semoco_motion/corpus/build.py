@@ -18,7 +18,8 @@ Pipeline:
 4. Split by group (recording), per source, 80:5:15: groups with an official
    split keep it; the rest are ordered by ``sha256(seed, source, group)`` (a
    seeded permutation that does not depend on library versions) and cut at
-   80 % and 85 %.
+   80 % and 85 %; a source of at least three groups gives every split at
+   least one (:func:`split_counts`; the manifest's ``split_notes`` says so).
 5. Write each split's samples, in a seeded order, into size-capped tar shards;
    compute normalisation statistics from the train records; write
    ``stats.json``, ``skipped.json`` and, last, ``manifest.json``.
@@ -213,11 +214,36 @@ def _order(seed: int, *parts: str) -> str:
     return hashlib.sha256(":".join([str(seed), *parts]).encode()).hexdigest()
 
 
+def split_counts(n: int, ratios: tuple[float, float, float] = DEFAULT_RATIOS) -> tuple[list[int], bool]:
+    """Groups per split (train, val, test) for ``n`` seeded groups, and whether a split was topped up.
+
+    The cuts are ``round(0.80 n)`` and ``round(0.85 n)``; with ``n >= 3``, a
+    split with a positive ratio that the rounding left empty gets one group
+    from the largest split (e.g. 11 groups: 9 / 0 / 2 -> 8 / 1 / 2), so a
+    small corpus still has validation data to choose a checkpoint on and
+    test data to report.
+    """
+    total = sum(ratios)
+    train_end, val_end = ratios[0] / total, (ratios[0] + ratios[1]) / total
+    a, b = int(np.floor(train_end * n + 0.5)), int(np.floor(val_end * n + 0.5))
+    counts = [a, b - a, n - b]
+    topped = False
+    if n >= 3:
+        for i in (1, 2, 0):
+            if ratios[i] > 0 and counts[i] == 0:
+                donor = max(range(3), key=lambda j: (counts[j], -j))
+                counts[donor] -= 1
+                counts[i] += 1
+                topped = True
+    return counts, topped
+
+
 def assign_splits(
     groups: dict[str, list[str]],
     overrides: dict[str, dict[str, str]],
     seed: int,
     ratios: tuple[float, float, float] = DEFAULT_RATIOS,
+    notes: list[str] | None = None,
 ) -> dict[str, str]:
     """``{group: split}`` for the groups of every source.
 
@@ -226,22 +252,30 @@ def assign_splits(
         overrides: ``{source label: {group id: split}}`` (official splits).
         seed: split seed.
         ratios: train, val, test fractions (normalised to sum 1).
+        notes: when given, a line is appended for every source whose split was topped up.
 
     Per source, groups without an override are ordered by
-    ``sha256(seed:source:group)`` and the first ``round(0.80 n)`` go to
-    train, the next up to ``round(0.85 n)`` to val, the rest to test.
+    ``sha256(seed:source:group)`` and cut by :func:`split_counts`: the first
+    ``round(0.80 n)`` go to train, the next up to ``round(0.85 n)`` to val,
+    the rest to test, with every split given at least one group when the
+    source has at least three.
     """
     total = sum(ratios)
     if total <= 0 or any(r < 0 for r in ratios):
         raise MotionInputError(f"split ratios {ratios} must be non-negative with a positive sum")
-    train_end, val_end = ratios[0] / total, (ratios[0] + ratios[1]) / total
     out: dict[str, str] = {}
     for source, gs in groups.items():
         fixed = overrides.get(source, {})
         free = sorted(g for g in set(gs) if g not in fixed)
         free.sort(key=lambda g: _order(seed, "split", source, g))
         n = len(free)
-        a, b = int(np.floor(train_end * n + 0.5)), int(np.floor(val_end * n + 0.5))
+        (a, n_val, _), topped = split_counts(n, ratios)
+        b = a + n_val
+        if topped and notes is not None:
+            notes.append(
+                f"{source}: {n} groups; every split given at least one group "
+                f"(train {a}, val {n_val}, test {n - b} groups)"
+            )
         for i, g in enumerate(free):
             out[g] = "train" if i < a else "val" if i < b else "test"
         for g in set(gs):
@@ -442,7 +476,8 @@ def _finish(
     for s in kept:
         groups.setdefault(s.source, []).append(s.group)
     overrides = {src.label: {f"{src.label}/{g}": sp for g, sp in src.split_overrides.items()} for src in srcs}
-    split_of = assign_splits(groups, overrides, seed, ratios)
+    split_notes: list[str] = []
+    split_of = assign_splits(groups, overrides, seed, ratios, split_notes)
     by_split: dict[str, list[StagedSample]] = {sp: [] for sp in SPLITS}
     for s in kept:
         by_split[split_of[s.group]].append(s)
@@ -479,6 +514,7 @@ def _finish(
         "producer": {"package": "semoco-motion", "version": semoco_motion.__version__},
         "seed": seed,
         "split_ratios": dict(zip(SPLITS, [r / sum(ratios) for r in ratios], strict=True)),
+        "split_notes": split_notes,
         "representation": {
             "skeleton": "soma77",
             "fps": CORPUS_FPS,
@@ -574,4 +610,5 @@ __all__ = [
     "content_hash",
     "process_item",
     "sample_key",
+    "split_counts",
 ]

@@ -8,11 +8,10 @@ prints it and exits 2). ``python -m semoco_motion.corpus`` runs them alone.
 from __future__ import annotations
 
 import argparse
-import sys
 
 from semoco_motion.corpus.build import DEFAULT_SEED, build_corpus
 from semoco_motion.corpus.info import corpus_info, format_manifest
-from semoco_motion.errors import MotionInputError
+from semoco_motion.errors import run_cli
 
 SOURCE_HELP = (
     "input source, repeatable: synthetic:N[:seed=S] | bvh:DIR[:MAP][:scale=F] | amass:DIR[:texts=DIR]; "
@@ -92,11 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m semoco_motion.corpus")
     add_corpus_commands(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except MotionInputError as e:
-        print(f"corpus: error: {e}", file=sys.stderr)
-        return 2
+    return run_cli("corpus", args.func, args)
 
 
 __all__ = ["add_corpus_commands", "main"]

@@ -120,6 +120,7 @@ def format_manifest(manifest: dict, where: str = "") -> str:
         f"normalisation statistics: {manifest['stats']['file']} from {manifest['stats']['split']} "
         f"({manifest['stats']['records']:,} records)",
     ]
+    lines += [f"split: {note}" for note in manifest.get("split_notes", [])]
     return "\n".join(lines)
 
 

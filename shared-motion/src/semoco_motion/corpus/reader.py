@@ -5,8 +5,8 @@ Training (:class:`CorpusDataset`, a :class:`torch.utils.data.IterableDataset`)::
     shard list (manifest order)
       -> shuffled per epoch with the seed (same order on every rank)
       -> split by node (torch.distributed rank / world size) and by DataLoader worker
-      -> tar -> samples (webdataset's ``tarfile_samples``; a local reader when
-         webdataset is not installed)
+      -> tar -> samples (:func:`~semoco_motion.corpus.shards.iter_shard`, which
+         names the shard and member of a truncated or damaged tar and stops)
       -> decode, normalise records with the train statistics (NormStats)
       -> ``mode="windows"``: up to ``max_windows`` windows of ``window`` records
          at stride ``stride`` per clip, chosen per epoch from the seed;
@@ -47,7 +47,7 @@ from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
 from semoco_motion.atomic import read_json
-from semoco_motion.corpus.shards import iter_shard
+from semoco_motion.corpus.shards import DamagedShardError, DamageLog, handle_damage, iter_shard
 from semoco_motion.errors import MotionInputError
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout
@@ -122,40 +122,90 @@ def _npy(data: bytes) -> np.ndarray:
     return np.load(io.BytesIO(data), allow_pickle=False)
 
 
-def _raw_samples(shards: list[str]) -> Iterator[dict[str, Any]]:
-    """``{"__key__", "__url__", "<ext>": bytes}`` for every sample of ``shards``, in order."""
+#: What a member that does not decode raises (bad .npy header or size, bad JSON or UTF-8).
+DECODE_ERRORS = (ValueError, EOFError, OSError, UnicodeDecodeError)
+
+
+def decode_member(raw: dict[str, Any], ext: str) -> Any:
+    """One member of a raw sample decoded by its extension (``.npy`` -> array, ``json`` -> dict).
+
+    Raises:
+        DamagedShardError: the member is missing or does not decode; names shard, sample and member.
+    """
+    url, key = raw.get("__url__"), raw.get("__key__")
+    member = f"{key}.{ext}"
+    if ext not in raw:
+        raise DamagedShardError(f"{url}: sample {key!r} lacks member {member}", url, member)
     try:
-        from webdataset.tariterators import tarfile_samples
-    except ImportError:  # the package is optional: local shards read fine without it
-        for url in shards:
+        if ext == "json" or ext.endswith(".json"):
+            value = json.loads(raw[ext])
+            if not isinstance(value, dict):
+                raise ValueError(f"a JSON {type(value).__name__}, not an object")
+            return value
+        if ext.endswith(".npy"):
+            return _npy(raw[ext])
+        return raw[ext]
+    except DECODE_ERRORS as e:
+        raise DamagedShardError(f"{url}: member {member} does not decode ({e})", url, member) from None
+
+
+def _raw_samples(shards: list[str], damaged: DamageLog | None = None) -> Iterator[dict[str, Any]]:
+    """``{"__key__", "__url__", "<ext>": bytes}`` for every sample of ``shards``, in order.
+
+    Read with :func:`~semoco_motion.corpus.shards.iter_shard` (not webdataset's
+    tar reader, which takes a shard cut between two members for a complete one).
+    A damaged shard raises, or, with a ``damaged`` log, is recorded and the rest
+    of that shard is skipped.
+    """
+    for url in shards:
+        try:
             for key, members in iter_shard(url):
                 yield {"__key__": key, "__url__": url, **members}
-        return
-    yield from tarfile_samples([{"url": u} for u in shards])
+        except DamagedShardError as e:
+            handle_damage(e, damaged)
 
 
 def decode_sample(raw: dict[str, Any], with_joints: bool = True) -> dict:
     """Decode a raw WebDataset sample into ``records [N-1, 499]``, ``anchor [465]``, ``joints [N, 77, 3]``
-    (float32 numpy, metres) and ``meta`` (the sample's JSON)."""
-    try:
-        meta = json.loads(raw["json"])
-        out = {
-            "key": str(raw["__key__"]).rsplit("/", 1)[-1],
-            "records": _npy(raw["records.npy"]),
-            "anchor": _npy(raw["anchor.npy"]),
-            "meta": meta,
-        }
-        if with_joints:
-            out["joints"] = _npy(raw["joints.npy"])
-    except KeyError as e:
-        raise MotionInputError(
-            f"{raw.get('__url__')}: sample {raw.get('__key__')!r} lacks member {e}"
-        ) from None
+    (float32 numpy, metres), ``meta`` (the sample's JSON), ``key`` and ``shard`` (its path).
+
+    Raises:
+        DamagedShardError: a member is missing or does not decode (names shard and member).
+    """
+    out = {
+        "key": str(raw["__key__"]).rsplit("/", 1)[-1],
+        "shard": str(raw.get("__url__", "")),
+        "records": decode_member(raw, "records.npy"),
+        "anchor": decode_member(raw, "anchor.npy"),
+        "meta": decode_member(raw, "json"),
+    }
+    if with_joints:
+        out["joints"] = decode_member(raw, "joints.npy")
     return out
 
 
-def iter_corpus_samples(corpus_dir: str | Path, split: str, with_joints: bool = True) -> Iterator[dict]:
+def iter_samples(
+    shards: list[str], with_joints: bool = True, damaged: DamageLog | None = None
+) -> Iterator[dict]:
+    """Every sample of ``shards`` in order, decoded (:func:`decode_sample`).
+
+    A damaged shard or sample raises :class:`~semoco_motion.corpus.shards.DamagedShardError`
+    (naming shard and member); with a ``damaged`` log it is recorded there and
+    skipped (the rest of a truncated shard, or the one sample that does not decode).
+    """
+    for raw in _raw_samples(shards, damaged):
+        try:
+            yield decode_sample(raw, with_joints)
+        except DamagedShardError as e:
+            handle_damage(e, damaged)
+
+
+def iter_corpus_samples(
+    corpus_dir: str | Path, split: str, with_joints: bool = True, damaged: DamageLog | None = None
+) -> Iterator[dict]:
     """Every sample of ``split`` in shard order, decoded, unnormalised (for evaluation code).
+
+    Damaged shards and samples: as :func:`iter_samples`.
 
     Yields:
         dicts with ``key``; ``records`` float32 ``[N-1, 499]``; ``anchor``
@@ -163,8 +213,7 @@ def iter_corpus_samples(corpus_dir: str | Path, split: str, with_joints: bool = 
         canonical, y up); ``meta`` (the sample JSON); and, copied from it for
         convenience, ``captions``, ``group``, ``source``, ``split``, ``fps``.
     """
-    for raw in _raw_samples(corpus_shards(corpus_dir, split)):
-        s = decode_sample(raw, with_joints)
+    for s in iter_samples(corpus_shards(corpus_dir, split), with_joints, damaged):
         meta = s["meta"]
         s.update(
             captions=list(meta.get("captions", [])),
@@ -544,6 +593,7 @@ __all__ = [
     "corpus_shards",
     "decode_sample",
     "iter_corpus_samples",
+    "iter_samples",
     "load_manifest",
     "node_rank_world",
     "split_shards",

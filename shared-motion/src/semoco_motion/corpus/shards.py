@@ -24,6 +24,7 @@ from types import TracebackType
 import numpy as np
 
 from semoco_motion.atomic import atomic_path
+from semoco_motion.errors import MotionInputError
 
 BLOCK = tarfile.BLOCKSIZE  # 512
 RECORD = tarfile.RECORDSIZE  # 10240: tarfile pads the archive to a multiple of this
@@ -174,33 +175,114 @@ def read_shard(path: str | Path) -> list[tuple[str, dict[str, bytes]]]:
     return list(iter_shard(path))
 
 
+class DamagedShardError(MotionInputError):
+    """A shard that cannot be read to its end, or one of its members that does not decode.
+
+    The message names the shard and the member; ``shard`` and ``member`` hold them.
+    """
+
+    def __init__(self, message: str, shard: str | Path | None = None, member: str | None = None) -> None:
+        super().__init__(message)
+        self.shard = None if shard is None else str(shard)
+        self.member = member
+
+
+class DamageLog:
+    """What a reader skipped because it was damaged (``--skip-damaged``); ``None`` in its place = stop.
+
+    :meth:`record` keeps ``{"shard", "member", "problem"}`` for the report.
+    """
+
+    def __init__(self) -> None:
+        self.items: list[dict[str, str | None]] = []
+
+    def record(self, error: DamagedShardError) -> None:
+        self.items.append({"shard": error.shard, "member": error.member, "problem": str(error)})
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def to_dict(self) -> dict:
+        return {"count": len(self.items), "items": list(self.items)}
+
+
+def handle_damage(error: DamagedShardError, damaged: DamageLog | None) -> None:
+    """Re-raise ``error`` (no log: the reader stops) or record it (the reader skips the damaged part)."""
+    if damaged is None:
+        raise error
+    damaged.record(error)
+
+
+def _has_end_marker(path: str | Path, offset: int) -> bool:
+    """Whether a zero block (the end-of-archive marker) follows the last member, at ``offset``.
+
+    ``tarfile`` ends iteration silently at the end of the file, so a shard cut
+    exactly between two members would otherwise read as a complete, shorter one.
+    """
+    with open(path, "rb") as f:
+        f.seek(offset)
+        block = f.read(BLOCK)
+    return len(block) == BLOCK and block.count(0) == BLOCK
+
+
 def iter_shard(path: str | Path):
-    """Iterate ``(key, {extension: bytes})`` over a local shard (members grouped by key, WebDataset style)."""
+    """Iterate ``(key, {extension: bytes})`` over a local shard (members grouped by key, WebDataset style).
+
+    A sample is yielded only once all its members are read, so a damaged shard
+    never gives a partial sample.
+
+    Raises:
+        DamagedShardError: the shard is missing, not a tar, truncated (including a cut
+            between members: the end-of-archive marker is missing) or has a bad header;
+            the message names the shard and the member where reading stopped.
+    """
     key: str | None = None
     sample: dict[str, bytes] = {}
-    with tarfile.open(path, "r") as tar:
-        for info in tar:
-            if not info.isreg():
-                continue
-            base = info.name.rsplit("/", 1)[-1]
-            k, _, ext = base.partition(".")
-            prefix = info.name[: len(info.name) - len(base)]
-            k = prefix + k
-            if k != key:
-                if key is not None:
-                    yield key, sample
-                key, sample = k, {}
-            f = tar.extractfile(info)
-            assert f is not None
-            sample[ext] = f.read()
+    member: str | None = None
+    last_good: str | None = None
+    try:
+        with tarfile.open(path, "r:") as tar:
+            for info in tar:
+                member = info.name
+                if not info.isreg():
+                    continue
+                base = info.name.rsplit("/", 1)[-1]
+                k, _, ext = base.partition(".")
+                prefix = info.name[: len(info.name) - len(base)]
+                k = prefix + k
+                if k != key:
+                    if key is not None:
+                        yield key, sample
+                    key, sample = k, {}
+                f = tar.extractfile(info)
+                assert f is not None
+                sample[ext] = f.read()
+                last_good = info.name
+            end = tar.offset
+    except FileNotFoundError:
+        raise DamagedShardError(f"{path}: shard not found", path) from None
+    except (tarfile.TarError, EOFError, OSError) as e:
+        where = (
+            f"member {member}"
+            if member and member != last_good
+            else (f"after member {last_good}" if last_good else "at the first member")
+        )
+        raise DamagedShardError(f"{path}: {where}: damaged or truncated tar ({e})", path, member) from None
+    if last_good is not None and not _has_end_marker(path, end):
+        raise DamagedShardError(
+            f"{path}: truncated after member {last_good} (no end-of-archive marker)", path, last_good
+        )
     if key is not None:
         yield key, sample
 
 
 __all__ = [
     "SHARD_PATTERN",
+    "DamageLog",
+    "DamagedShardError",
     "ShardInfo",
     "ShardWriter",
+    "handle_damage",
     "iter_shard",
     "json_bytes",
     "member_size",

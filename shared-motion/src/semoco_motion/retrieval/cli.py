@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from semoco_motion.errors import run_cli
+
 
 def _fit(args: argparse.Namespace) -> int:
     from semoco_motion.retrieval.fit import fit, load_config
@@ -124,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="semoco-motion")
     add_retrieval_commands(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["retrieval", *(sys.argv[1:] if argv is None else argv)])
-    return args.func(args)
+    return run_cli("semoco-motion retrieval", args.func, args)
 
 
 if __name__ == "__main__":

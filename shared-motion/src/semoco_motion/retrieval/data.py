@@ -46,6 +46,8 @@ class DataConfig:
             (paper sup:tmr-soma).
         num_workers: DataLoader worker processes.
         train_split, val_split: corpus split names.
+        allow_empty_val: fit even when the validation split has no usable clip
+            (no ``best.ckpt``); off, ``fit`` refuses such a corpus.
     """
 
     batch_size: int = 256
@@ -55,6 +57,7 @@ class DataConfig:
     num_workers: int = 0
     train_split: str = "train"
     val_split: str = "val"
+    allow_empty_val: bool = False
 
     @classmethod
     def from_dict(cls, data: dict) -> DataConfig:

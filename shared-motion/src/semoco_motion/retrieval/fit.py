@@ -100,6 +100,12 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
 
     dm = RetrievalDataModule(corpus, text_store, data_cfg, store.encoder_id)
     dm.setup("fit")
+    if not dm.has_val and not data_cfg.allow_empty_val:
+        raise MotionInputError(
+            f"{corpus}: the {data_cfg.val_split!r} split has no usable clip, so no validation R-sum and no "
+            "best.ckpt; rebuild the corpus with more groups or other --split ratios, or pass "
+            "--set data.allow_empty_val=true to train without validation"
+        )
     module_cfg = dict(config.get("module", {}))
     module = RetrievalModule(
         model=model_cfg, loss=config.get("loss", {}), optim=config.get("optim", {}), seed=seed, **module_cfg

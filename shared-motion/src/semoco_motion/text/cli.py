@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from semoco_motion.errors import MotionInputError, run_cli
+
 
 def _cache(args: argparse.Namespace) -> int:
     from semoco_motion.retrieval.corpus import corpus_captions
@@ -14,8 +16,7 @@ def _cache(args: argparse.Namespace) -> int:
 
     captions = corpus_captions(args.corpus, tuple(args.splits))
     if not captions:
-        print(f"{args.corpus}: no captions in splits {args.splits}", file=sys.stderr)
-        return 1
+        raise MotionInputError(f"{args.corpus}: no captions in splits {args.splits}")
     encoder = get_text_encoder(args.encoder, device=args.device)
     store = build_text_store(
         captions, encoder, args.out, batch_size=args.batch_size, chunk_size=args.chunk_size, log=print
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="semoco-motion")
     add_text_commands(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["text", *(sys.argv[1:] if argv is None else argv)])
-    return args.func(args)
+    return run_cli("semoco-motion text", args.func, args)
 
 
 if __name__ == "__main__":
