@@ -188,3 +188,13 @@ def test_resume_skips_the_consumed_batches(packets, text_store):
         assert got["keys"] == want["keys"] and torch.equal(got["codes"], want["codes"])
         assert torch.equal(got["text"], want["text"]) and torch.equal(got["stream"], want["stream"])
     assert straight[-1]["stream"][1] == 1
+
+
+def test_validation_ranks_run_equal_steps_and_cover_the_split_once(packets, text_store):
+    keys, counts = [], []
+    for rank in range(2):  # 3 val clips in batches of 1: ranks get 2 and 1 (+ one padding batch)
+        stream = _stream(packets, text_store, split="val", train=False, batch_size=1, rank=rank, world_size=2)
+        batches = list(stream)
+        counts.append(len(batches))
+        keys += [k for b in batches if float(b["weight"]) == 1.0 for k in b["keys"]]
+    assert counts == [2, 2] and sorted(keys) == sorted(k for k, _, _ in default_clips()["val"])

@@ -39,6 +39,11 @@ Shards are split by node (torch.distributed rank) and by DataLoader worker with
 shard list that is the same on every rank, so the readers of an epoch read
 disjoint shards that together cover the split.
 
+Validation reads the val split with the draws of epoch 0 (deterministic), no
+shuffle; every rank plans the whole split and takes every W-th batch, padded
+with a zero-weight batch so that all ranks run the same number of validation
+steps (under DDP each one is a collective).
+
 Resumable position (the approach of :mod:`semoco_tokenizer.data`): every
 choice above is a hash of ``(seed, epoch, rank, worker, key)``, so an epoch's
 sequence of batches is a pure function of the reader. Each training batch is
@@ -199,7 +204,8 @@ class PacketTextStream(IterableDataset):
         a zero token for rows without text), ``has_text`` bool ``[B]``, ``lengths`` long ``[B]``,
         ``start`` long ``[B]`` (first packet of a crop), ``keys``, ``captions`` (``""`` for none);
         training batches also ``stream`` long ``[4]`` = (worker, epoch, batches, samples consumed
-        in that epoch after this batch).
+        in that epoch after this batch); validation batches ``weight`` (0 for a rank's padding
+        batch, see :meth:`_validation_batches`).
     """
 
     def __init__(
@@ -242,10 +248,11 @@ class PacketTextStream(IterableDataset):
     # -- one epoch, as plans of batches
 
     def reader_shards(self, epoch: int, worker: int, num_workers: int) -> list[str]:
-        """The shards reader (this rank, ``worker``) reads in ``epoch``."""
+        """The shards reader (this rank, ``worker``) reads in ``epoch`` (validation: all of them)."""
         shards = list(self.shards)
-        if self.train:
-            _rng(self.seed, "shards", epoch).shuffle(shards)  # the same order on every rank
+        if not self.train:
+            return shards  # every rank plans the whole split and takes its share of the batches
+        _rng(self.seed, "shards", epoch).shuffle(shards)  # the same order on every rank
         return split_shards(shards, self.rank, self.world_size, worker, num_workers)
 
     def example(
@@ -360,12 +367,23 @@ class PacketTextStream(IterableDataset):
             "captions": [e["caption"] for e in examples],
         }
 
+    def _validation_batches(self) -> Iterator[dict[str, Any]]:
+        # Rank r takes batches r, r + W, ...; a rank short of a batch repeats batch 0 with weight 0.
+        # Every rank runs the same number of steps: under DDP each validation step is a collective
+        # (the wrapped forward broadcasts buffers), so uneven counts would hang the run.
+        plans = list(self.plan_epoch(0))
+        per_rank = -(-len(plans) // self.world_size)
+        for i in range(per_rank):
+            j = self.rank + i * self.world_size
+            batch = self.collate(plans[j] if j < len(plans) else plans[0])
+            batch["weight"] = torch.tensor(1.0 if j < len(plans) else 0.0)
+            yield batch
+
     def __iter__(self) -> Iterator[dict[str, Any]]:
         info = get_worker_info()
         worker, num_workers = (info.id, info.num_workers) if info is not None else (0, 1)
         if not self.train:
-            for plan in self.plan_epoch(0, worker, num_workers):
-                yield self.collate(plan)
+            yield from self._validation_batches()
             return
         epoch, skip = self.start.get(worker, (0, 0))
         while True:

@@ -109,7 +109,9 @@ class TemporalTransformer(nn.Module):
             text, text_mask = text.new_zeros(b, 1, c.text_dim), text_mask.new_zeros(b, 1)
         tokens = self.text_proj(F.normalize(text.to(self.text_proj.weight.dtype), dim=-1))
         valid = text_mask
-        if drop_text is not None and bool(drop_text.any()):
+        # always through the null token when drop_text is given, even if no row is dropped: under DDP
+        # every parameter must take part in every step's graph (and no host sync is needed)
+        if drop_text is not None:
             drop = drop_text.bool().to(tokens.device)
             null_row = torch.zeros_like(tokens)
             null_row[:, 0] = self.null_text.to(tokens.dtype)
