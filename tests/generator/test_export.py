@@ -97,3 +97,24 @@ def test_load_refuses_a_damaged_export(exported, tmp_path):
         load_generator(copy)
     with pytest.raises(MotionInputError, match="no such model directory"):
         load_generator(tmp_path / "nowhere")
+
+
+def test_from_pretrained_loads_without_lightning_and_models_never_import_export(exported):
+    import ast
+
+    import semoco_generator.models as models
+    from semoco_generator.models import DualAxisLM
+
+    model = DualAxisLM.from_pretrained(exported)
+    reference, _ = load_generator(exported)
+    for (k, a), (k2, b) in zip(model.state_dict().items(), reference.state_dict().items(), strict=True):
+        assert k == k2 and torch.equal(a, b)
+    # the import direction: models/ reads exports through exported.py, never through export.py
+    training = {"semoco_generator.export", "semoco_generator.module", "semoco_generator.data",
+                "semoco_generator.lightning_cli"}  # fmt: skip
+    for path in Path(models.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom | ast.Import):
+                names = [node.module] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
+                bad = [n for n in names if n and (n in training or n.startswith("lightning"))]
+                assert not bad, (path.name, bad)

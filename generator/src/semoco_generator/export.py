@@ -37,15 +37,9 @@ import numpy as np
 import torch
 from safetensors.torch import save_file
 
-from semoco_generator.exported import (
-    CONFIG_NAME,
-    EXPORT_FORMAT,
-    WEIGHTS_NAME,
-    model_id_from_sha,
-    read_export,
-)
+from semoco_generator.exported import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, model_id_from_sha
 from semoco_generator.models import DualAxisLM, GeneratorConfig
-from semoco_motion.atomic import atomic_path, atomic_write_text
+from semoco_motion.atomic import atomic_path, atomic_write_text, read_json
 from semoco_motion.errors import MotionInputError
 from semoco_tokenizer.exported import file_sha256
 
@@ -175,22 +169,10 @@ def load_generator(
     """Load an exported generator: ``(DualAxisLM in eval mode, config.json dict)``; no Lightning, no pickle.
 
     Raises:
-        MotionInputError: see :func:`semoco_generator.exported.read_export`; or tensors that do not
-            fit the recorded architecture.
+        MotionInputError: see :meth:`DualAxisLM.from_pretrained`.
     """
-    meta, weights = read_export(directory)
-    try:
-        config = GeneratorConfig.from_dict(meta["architecture"])
-    except (TypeError, ValueError) as e:
-        raise MotionInputError(f"{Path(directory) / CONFIG_NAME}: bad architecture ({e})") from None
-    model = DualAxisLM(config)
-    try:
-        model.load_state_dict(weights, strict=True)
-    except RuntimeError as e:
-        raise MotionInputError(
-            f"{Path(directory) / WEIGHTS_NAME}: tensors do not fit the architecture ({str(e).splitlines()[0]})"
-        ) from None
-    return model.to(device).eval(), meta
+    model = DualAxisLM.from_pretrained(directory, device)
+    return model, read_json(Path(directory) / CONFIG_NAME)
 
 
 def anchor_tensor(meta: dict[str, Any]) -> torch.Tensor:

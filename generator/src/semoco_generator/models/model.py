@@ -16,8 +16,10 @@ text (classifier-free guidance) is the caller's ``drop_text``.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import NamedTuple
 
+import torch
 from torch import Tensor, nn
 
 from semoco_generator.models.blocks import init_weights
@@ -77,6 +79,31 @@ class DualAxisLM(nn.Module):
             kin = flat.new_zeros(b, t, *flat.shape[1:])
             kin[code_mask] = flat
         return DualAxisOutput(self.semantic_head(states), kin, self.eos_head(hidden)[..., 0], hidden)
+
+    @classmethod
+    def from_pretrained(cls, directory: str | Path, device: str | torch.device = "cpu") -> DualAxisLM:
+        """An exported model (``semoco-generator export``) in eval mode; neither Lightning nor pickle.
+
+        Raises:
+            MotionInputError: see :func:`semoco_generator.exported.read_export`, or tensors that do
+                not fit the recorded architecture.
+        """
+        from semoco_generator.exported import CONFIG_NAME, WEIGHTS_NAME, read_export
+        from semoco_motion.errors import MotionInputError
+
+        meta, weights = read_export(directory)
+        try:
+            model = cls(GeneratorConfig.from_dict(meta["architecture"]))
+        except (TypeError, ValueError) as e:
+            raise MotionInputError(f"{Path(directory) / CONFIG_NAME}: bad architecture ({e})") from None
+        try:
+            model.load_state_dict(weights, strict=True)
+        except RuntimeError as e:
+            first = str(e).splitlines()[0]
+            raise MotionInputError(
+                f"{Path(directory) / WEIGHTS_NAME}: tensors do not fit the architecture ({first})"
+            ) from None
+        return model.to(device).eval()
 
     def count_parameters(self) -> int:
         """Trainable parameters (the frozen text encoder is not part of the module)."""
