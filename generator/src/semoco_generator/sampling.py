@@ -30,6 +30,7 @@ same logits (tested), for the benchmarks.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -147,6 +148,7 @@ def sample_packets(
     batch: int | None = None,
     generator: torch.Generator | None = None,
     drop_text: Tensor | None = None,
+    on_packet: Callable[[int, Tensor, Tensor], None] | None = None,
 ) -> list[Tensor]:
     """Sample one packet sequence per prompt.
 
@@ -157,6 +159,10 @@ def sample_packets(
         lengths: forced lengths in packets ``[B]`` (EOS ignored), or None to stop at EOS.
         generator: the random source (seeded by the caller).
         drop_text: bool ``[B]``: sample these rows with the null text (the "no text" floor).
+        on_packet: called after each temporal step as ``on_packet(t, packets [B, 16], kept [B] bool)``
+            (CPU tensors; ``kept`` is false for rows that have already stopped, whose packet t is
+            trimmed), so that a caller can decode while sampling goes on (the streaming viewer);
+            it changes nothing sampled, and an exception it raises ends the sampling.
 
     Returns:
         ``B`` long tensors ``[T_b, 16]`` on the CPU.
@@ -211,6 +217,8 @@ def sample_packets(
             break
         packet = _sample_packet(model, h, b, s, temps, generator)  # [B, 16] on device
         out[:, t] = packet.cpu()
+        if on_packet is not None:
+            on_packet(t, out[:, t].clone(), ~done)
         both = torch.cat([packet, packet]) if guided else packet
         if s.use_cache:
             h = model.temporal.step(cache, both)
