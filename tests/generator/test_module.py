@@ -207,3 +207,14 @@ def test_ddp_two_cpu_processes(text_store, tmp_path):
     assert set(positions) == {"0", "1"} and all(p["0"][:2] == [1, 1] for p in positions.values())
     assert len(ckpt["semoco_generator"]["rng"]) == 2
     json.dumps(ckpt["PacketDataModule"])  # plain data
+
+
+def test_validate_a_checkpoint(tiny_run, packets, text_store, tmp_path):
+    from semoco_generator.lightning_cli import run_lightning
+
+    args = fit_args(packets, text_store, tmp_path / "val", 6)
+    cli = run_lightning("validate", [*args, "--ckpt_path", str(tiny_run["best"])])
+    value = float(cli.trainer.callback_metrics["val_loss"])
+    assert value == pytest.approx(
+        float(tiny_run["cli"].trainer.checkpoint_callback.best_model_score), rel=1e-5
+    )

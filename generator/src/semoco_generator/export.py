@@ -28,18 +28,17 @@ with neither Lightning nor pickle, through :mod:`semoco_generator.exported`.
 from __future__ import annotations
 
 import json
-import os
 import pickle
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import save_file
+from safetensors.torch import save
 
 from semoco_generator.exported import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, model_id_from_sha
 from semoco_generator.models import DualAxisLM, GeneratorConfig
-from semoco_motion.atomic import atomic_path, atomic_write_text, read_json
+from semoco_motion.atomic import atomic_write_bytes, atomic_write_text, read_json
 from semoco_motion.errors import MotionInputError
 from semoco_tokenizer.exported import file_sha256
 
@@ -123,16 +122,16 @@ def export_checkpoint(
     probe = DualAxisLM(config)
     probe.load_state_dict(weights, strict=True)
     packet_dir = packet_dir if packet_dir is not None else data["packets"]["dir"]
-    anchor, clips = canonical_anchor(packet_dir, data["codec_id"])
+    start_anchor = None  # the motion predictor decodes from the observed anchor (paper Sec. 3.1)
+    if config.text_conditioned:
+        anchor, clips = canonical_anchor(packet_dir, data["codec_id"])
+        start_anchor = {"values": [float(v) for v in anchor], "rule": ANCHOR_RULE, "packets": str(packet_dir),
+                        "clips": clips}  # fmt: skip
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_dir / WEIGHTS_NAME, suffix=".safetensors") as tmp:
-        save_file(weights, str(tmp), metadata={"format": EXPORT_FORMAT})
-        # safetensors writes a fresh private file; give it the permissions a plain open() would
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+    # serialised in memory, then written under a temporary name and renamed (semoco_motion.atomic)
+    atomic_write_bytes(out_dir / WEIGHTS_NAME, save(weights, metadata={"format": EXPORT_FORMAT}))
     sha = file_sha256(out_dir / WEIGHTS_NAME)
     packets = {k: v for k, v in data["packets"].items() if k != "dir"}
     meta = {
@@ -144,12 +143,7 @@ def export_checkpoint(
         "trainable_parameters": probe.count_parameters(),
         "codec": {"id": data["codec_id"], "packets": packets},
         "text_encoder": dict(data["text_encoder"]),
-        "canonical_anchor": {
-            "values": [float(v) for v in anchor],
-            "rule": ANCHOR_RULE,
-            "packets": str(packet_dir),
-            "clips": clips,
-        },
+        "canonical_anchor": start_anchor,
         "training": {
             "checkpoint": str(checkpoint),
             "global_step": ckpt["global_step"],
