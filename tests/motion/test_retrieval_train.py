@@ -137,8 +137,10 @@ def test_fit_export_evaluate(
 
     foreign = tmp_path / "foreign"
     build_text_store(["a person jumps up and down"], HashTextEncoder(8), foreign)
-    with pytest.raises(TextStoreMismatchError):
-        retrieval_main([*args[:7], "--text-store", str(foreign), "--out", str(report_path)])
+    capsys.readouterr()
+    # a user error: status 2 and one line naming the store (semoco_motion.errors.run_cli)
+    assert retrieval_main([*args[:7], "--text-store", str(foreign), "--out", str(report_path)]) == 2
+    assert f"error: text store {foreign}" in capsys.readouterr().err
     with pytest.raises(MotionInputError, match="unknown config sections"):
         load_config("tiny", ["modle.latent_dim=8"])
 
