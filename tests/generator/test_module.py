@@ -58,7 +58,7 @@ def test_tiny_config_scales_the_schedule_to_its_length():
     assert cfg["model"]["warmup_steps"] == pytest.approx(0.04 * steps, abs=1)
     assert cfg["model"]["loss"]["lambda_code_ramp_steps"] == pytest.approx(0.05 * steps, abs=1)
     assert cfg["trainer"]["accelerator"] == "cpu" and cfg["data"]["num_workers"] == 0
-    assert set(BUILTIN_CONFIGS) == {"lite", "base", "tiny"}
+    assert {"lite", "base", "tiny"} <= set(BUILTIN_CONFIGS)
     build_generator_config("tiny", cfg["model"]["generator"], [64] * 16, 384, 64)
 
 

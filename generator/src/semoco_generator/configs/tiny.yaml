@@ -4,9 +4,12 @@
 # warm-up + cosine, clip 1.0, seed 3407); smaller widths (temporal 128 x 4 layers,
 # code predictor 64 x 2 layers), batch 16, float32 on the CPU, and the step counts
 # scaled to the run: of the paper's 100,000 steps, 4 % warm up (4,000) and 5 % ramp
-# lambda_code (5,000), so 800 steps warm up for 32 and ramp for 40. The learning rate
+# lambda_code (5,000), so 600 steps warm up for 24 and ramp for 30. The learning rate
 # is 2e-3 instead of 2e-4: a model this small, trained this briefly, needs the larger
-# step (a deviation for the demo only).
+# step (a deviation for the demo only). Speed: about 15 GFLOP a step (batch 16 of about
+# 76 packets; the depth axis, 16 positions per packet, is two thirds of it); measured
+# 0.77 s a step on one thread of the two shared cores under a load of about 5, so an
+# unloaded machine should run the 600 steps in about 3 to 4 minutes.
 #   semoco-generator fit --config tiny --data.packet_dir runs/demo/packets \
 #       --data.text_store runs/demo/textfeats
 seed_everything: 3407
@@ -29,11 +32,11 @@ model:
     depth_ffn: 128
     null_text_prob: 0.1
   loss:
-    lambda_code_ramp_steps: 40
+    lambda_code_ramp_steps: 30
   lr: 2.0e-3
   weight_decay: 0.01
   betas: [0.9, 0.95]
-  warmup_steps: 32
+  warmup_steps: 24
   min_lr_ratio: 0.05
 data:
   packet_dir: runs/demo/packets
@@ -53,7 +56,7 @@ trainer:
   devices: 1
   strategy: auto
   precision: 32-true
-  max_steps: 800
+  max_steps: 600
   gradient_clip_val: 1.0
   val_check_interval: 100
   check_val_every_n_epoch: null
