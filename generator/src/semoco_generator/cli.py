@@ -8,6 +8,11 @@ Commands (each has ``--help``)::
     export    CKPT --out model/ [--packets DIR]       model.safetensors + config.json
     sample    --model model/ --codec codec/ --text "..." [--prompts FILE] [--seconds S]
               [--cfg 3.0] [--num-samples K] [--seed N] --out out/   packets, .npz, .bvh, .gif, index.json
+    prepare-prediction --codec codec/ --corpus corpus/ --out predpackets/   predictor training windows
+    predict   --model predictor/ --codec codec/ --motion clip.npz|clip.bvh [--observe 0.5] [--seconds 2]
+              [--num-samples K] [--seed N] [--start S] --out out/          continue an observed motion
+    evaluate-prediction --model predictor/ --codec codec/ --corpus corpus/ --split test [--samples 50]
+              --out report.json                            ADE/FDE, minADE/minFDE, APD, baselines, ceiling
 
 User errors (missing or mismatched inputs) exit with status 2 and one line
 naming the file; nothing is written.
@@ -94,6 +99,155 @@ def add_sample_command(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=_sample)
 
 
+def _prepare_prediction(a: argparse.Namespace) -> int:
+    from semoco_generator.prediction_data import prepare_prediction
+
+    meta = prepare_prediction(a.codec, a.corpus, a.out, splits=tuple(a.splits), observe_seconds=a.observe,
+                              stride_seconds=a.stride, max_future_seconds=a.max_future, max_clips=a.max_clips,
+                              shard_mb=a.shard_mb, overwrite=a.overwrite, device=a.device)  # fmt: skip
+    _print({"out": str(a.out), "codec_id": meta["codec"]["id"], "counts": meta["counts"]})
+    return 0
+
+
+def _predict(a: argparse.Namespace) -> int:
+    from semoco_generator.predict import predict_to_dir
+
+    index = predict_to_dir(a.model, a.codec, a.motion, a.out, observe=a.observe, seconds=a.seconds,
+                           num_samples=a.num_samples, seed=a.seed, start=a.start, joint_map=a.map, scale=a.scale,
+                           temperature=a.temperature, top_p=a.top_p, device=a.device)  # fmt: skip
+    for e in index["samples"]:
+        print(f"{a.out}/{e['files']['gif']}: {e['observed_frames']} + {e['predicted_frames']} frames")
+    print(f"{a.out}/{index['gif']}: the samples side by side")
+    return 0
+
+
+def _evaluate_prediction(a: argparse.Namespace) -> int:
+    from semoco_generator.evaluate_prediction import evaluate_prediction
+
+    report = evaluate_prediction(a.model, a.codec, a.corpus, a.out, split=a.split, samples=a.samples,
+                                 observe=a.observe, seconds=a.seconds, start_every=a.start_every,
+                                 max_clips=a.max_clips, seed=a.seed, device=a.device)  # fmt: skip
+    overall = {p: {r: v["overall"][r].get("ADE_smpl22") for r in ("model", "zero_velocity", "constant_velocity",
+                                                                   "codec_ceiling")}
+               for p, v in report["results"].items()}  # fmt: skip
+    _print({"out": str(a.out), "clips": report["clips"], "ADE_smpl22_m": overall})
+    return 0
+
+
+def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
+    """``prepare-prediction``, ``predict`` and ``evaluate-prediction`` (the motion predictor, issue 11)."""
+    p = sub.add_parser(
+        "prepare-prediction",
+        help="corpus -> prediction windows: prefix encoded on its own + future packets (predictor training)",
+        description="Reads the codec and the corpus's train and val splits (never test); for windows starting "
+        "every --stride seconds writes the observed prefix's packets (cut, canonicalised and encoded alone), the "
+        "future packets (the window encoded in the prefix's frame) and the observed anchor, as shards + meta.json.",
+    )
+    p.add_argument("--codec", required=True, help="exported codec")
+    p.add_argument("--corpus", required=True, help="corpus built by `semoco-motion corpus build`")
+    p.add_argument("--out", required=True, help="output folder (predpackets/)")
+    p.add_argument("--splits", nargs="+", default=["train", "val"], help="splits to prepare (never test)")
+    p.add_argument("--observe", type=float, default=0.5, help="observed seconds (1 + 4k frames)")
+    p.add_argument("--stride", type=float, default=1.0, help="seconds between window starts")
+    p.add_argument("--max-future", type=float, default=None, help="cap the future at this many seconds")
+    p.add_argument("--max-clips", type=int, default=None, help="at most this many clips per split")
+    p.add_argument("--shard-mb", type=float, default=64.0)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_prepare_prediction)
+
+    r = sub.add_parser(
+        "predict",
+        help="continue an observed motion: .npz, .bvh and .gif per sample, samples side by side",
+        description="Reads a prediction model, its codec and a motion (.npz, or .bvh retargeted with --map); "
+        "observes --observe seconds from --start, samples --num-samples continuations of --seconds and writes "
+        "sample-KK.npz/.bvh/.gif, samples.gif (observed frames grey) and index.json into --out.",
+    )
+    r.add_argument("--model", required=True, help="exported prediction model")
+    r.add_argument("--codec", required=True, help="exported codec the model's packets came from")
+    r.add_argument("--motion", required=True, help="a .npz motion (semoco-motion/1) or a .bvh file")
+    r.add_argument("--observe", type=float, default=0.5, help="observed seconds (1 + 4k frames at 50 fps)")
+    r.add_argument("--seconds", type=float, default=2.0, help="predicted seconds")
+    r.add_argument("--start", type=float, default=0.0, help="seconds into the clip where observing starts")
+    r.add_argument("--num-samples", type=int, default=3)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--temperature", type=float, default=0.9)
+    r.add_argument("--top-p", type=float, default=0.9)
+    r.add_argument("--map", default="cmu", help="BVH joint map (as `semoco-motion import`)")
+    r.add_argument("--scale", type=float, default=1.0, help="BVH units -> metres")
+    r.add_argument("--device", default="cpu")
+    r.add_argument("--out", required=True, help="output folder")
+    r.set_defaults(func=_predict)
+
+    e = sub.add_parser(
+        "evaluate-prediction",
+        help="ADE/FDE, minADE_K/minFDE_K, APD beside zero/constant velocity and the codec ceiling",
+        description="Reads a prediction model, its codec and a corpus split; writes the JSON report and a "
+        "markdown table (same name, .md).",
+    )
+    e.add_argument("--model", required=True)
+    e.add_argument("--codec", required=True)
+    e.add_argument("--corpus", required=True)
+    e.add_argument("--split", default="test")
+    e.add_argument("--samples", type=int, default=50, help="samples per observed prefix (minADE_K, APD)")
+    e.add_argument("--observe", type=float, default=0.5)
+    e.add_argument("--seconds", type=float, default=2.0)
+    e.add_argument("--start-every", type=float, default=2.5, help="seconds between inside start points")
+    e.add_argument("--max-clips", type=int, default=None, help="evaluate the first N clips only")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--device", default="cpu")
+    e.add_argument("--out", required=True, help="report.json (the table goes beside it as .md)")
+    e.set_defaults(func=_evaluate_prediction)
+
+
+def _evaluate(a: argparse.Namespace) -> int:
+    from semoco_generator.evaluate import evaluate_generator
+    from semoco_generator.export import load_generator
+
+    model, meta = load_generator(a.model, a.device)
+    report = evaluate_generator(model, meta, a.model, a.codec, a.evaluator, a.packets, a.corpus, a.text_store,
+                                a.split, a.out, repeats=a.repeats, mode=a.mode, max_clips=a.max_clips,
+                                gallery_size=a.gallery_size, batch_size=a.batch_size, seed=a.seed,
+                                evaluator_text_store=a.evaluator_text_store, device=a.device)  # fmt: skip
+    rows = report["results"]["overall"]["rows"]
+    _print({"out": str(a.out), "table": report["files"]["table"], "mode": report["mode"],
+            **{m: {r: v[m]["mean"] for r, v in rows.items() if v[m]} for m in ("R@3", "FID")}})  # fmt: skip
+    return 0
+
+
+def add_evaluate_command(sub: argparse._SubParsersAction) -> None:
+    """``evaluate``: the text-to-motion report (real, codec, model and null-text rows)."""
+    e = sub.add_parser(
+        "evaluate",
+        help="text-to-motion report: FID, R@k, MedR, MM-Dist, Align, Diversity, FootSkate, Jerk for real, codec, "
+        "model and null-text rows",
+        description="Reads an exported text-to-motion model, its codec, an independent evaluator, the packet "
+        "cache, the corpus and the caption features of a split; writes the JSON report and a markdown table "
+        "(same name, .md). Ground-truth lengths are forced; the model decodes from its canonical anchor.",
+    )
+    e.add_argument("--model", required=True, help="exported generator (semoco-generator export)")
+    e.add_argument("--codec", required=True, help="exported codec the model's packets came from")
+    e.add_argument(
+        "--evaluator", required=True, help="exported retrieval evaluator (not the codec's teacher)"
+    )
+    e.add_argument("--packets", required=True, help="packet cache of the corpus (semoco-tokenizer cache)")
+    e.add_argument("--corpus", required=True, help="corpus (ground-truth joints, captions, sources)")
+    e.add_argument("--text-store", required=True, help="caption features of the model's text encoder")
+    e.add_argument("--evaluator-text-store", default=None,
+                   help="caption features of the evaluator's encoder, when it is not the model's")  # fmt: skip
+    e.add_argument("--split", default="test")
+    e.add_argument("--repeats", type=int, default=30, help="repeats (mean and std over them)")
+    e.add_argument("--mode", choices=("regenerate", "once"), default="regenerate",
+                   help="regenerate per repeat (the paper's protocol) or sample each caption once (cheaper)")  # fmt: skip
+    e.add_argument("--max-clips", type=int, default=None, help="evaluate the first N clips only")
+    e.add_argument("--gallery-size", type=int, default=32, help="R-precision gallery (1 true + N-1 others)")
+    e.add_argument("--batch-size", type=int, default=32, help="prompts per sampling call")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--device", default="cpu")
+    e.add_argument("--out", required=True, help="report.json (the table goes beside it as .md)")
+    e.set_defaults(func=_evaluate)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="semoco-generator", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -105,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)  # fmt: skip
     add_export_command(sub)
     add_sample_command(sub)
+    add_prediction_commands(sub)
     return p
 
 

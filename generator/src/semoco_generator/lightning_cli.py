@@ -5,6 +5,13 @@ The data module is built first; its ``codebook_sizes`` (the packets'
 are linked into the model's arguments at instantiation, so the embedding
 tables and the text projection always match the data (issue 8: "the
 embedding tables take their sizes from the packet shards' meta.json").
+
+The same CLI trains the motion predictor (``--config predictor_tiny`` ...):
+a config whose ``data`` section names a ``prediction_dir`` (or a command line
+with ``--data.prediction_dir``) gets
+:class:`semoco_generator.prediction_data.PredictionDataModule` instead of
+the packet + text data module; model, optimiser, checkpoints and resume are
+the same.
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 LIGHTNING_COMMANDS = ("fit", "validate")
-BUILTIN_CONFIGS = ("lite", "base", "tiny")
+BUILTIN_CONFIGS = ("lite", "base", "tiny", "predictor_lite", "predictor_base", "predictor_tiny")
 #: Data-module attributes that size the model (source, target).
 DATA_TO_MODEL = (
     ("data.codebook_sizes", "model.codebook_sizes"),
@@ -42,6 +49,28 @@ def resolve_config_args(args: list[str]) -> list[str]:
         elif a.startswith("--config="):
             out[i] = "--config=" + str(config_path(a.split("=", 1)[1]))
     return out
+
+
+def is_prediction_run(args: list[str]) -> bool:
+    """Whether ``args`` (built-in config names resolved) train the motion predictor: a ``--config``
+    whose ``data`` section has ``prediction_dir``, or ``--data.prediction_dir`` on the command line."""
+    import yaml
+
+    for i, a in enumerate(args):
+        if a == "--data.prediction_dir" or a.startswith("--data.prediction_dir="):
+            return True
+        path = args[i + 1] if a == "--config" and i + 1 < len(args) else None
+        if a.startswith("--config="):
+            path = a.split("=", 1)[1]
+        if path and Path(path).is_file():
+            try:
+                loaded = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+            except (OSError, yaml.YAMLError):
+                continue  # the Lightning CLI reports it
+            data = loaded.get("data") if isinstance(loaded, dict) else None
+            if isinstance(data, dict) and "prediction_dir" in data:
+                return True
+    return False
 
 
 def run_lightning(command: str, args: list[str]) -> Any:
@@ -71,10 +100,15 @@ def run_lightning(command: str, args: list[str]) -> Any:
     warnings.filterwarnings(
         "ignore", message=".*LightningCLI's args parameter is intended to run from within Python"
     )
+    args = resolve_config_args(args)
+    if is_prediction_run(args):
+        from semoco_generator.prediction_data import PredictionDataModule as datamodule
+    else:
+        datamodule = PacketDataModule
     return GeneratorCLI(
         GeneratorModule,
-        PacketDataModule,
-        args=[command, *resolve_config_args(args)],
+        datamodule,
+        args=[command, *args],
         seed_everything_default=3407,
         save_config_kwargs={"overwrite": True},
         trainer_defaults={
@@ -86,4 +120,5 @@ def run_lightning(command: str, args: list[str]) -> Any:
     )
 
 
-__all__ = ["BUILTIN_CONFIGS", "LIGHTNING_COMMANDS", "config_path", "resolve_config_args", "run_lightning"]
+__all__ = ["BUILTIN_CONFIGS", "LIGHTNING_COMMANDS", "config_path", "is_prediction_run", "resolve_config_args",
+           "run_lightning"]  # fmt: skip

@@ -149,6 +149,11 @@ class GeneratorModule(L.LightningModule):
                 f"{dm.packet_dir}: codebooks of {dm.codebook_sizes[:2]}... entries, but the model's tables have "
                 f"{list(c.codebook_sizes[:2])}...: train on the packets the model was built for"
             )
+        if c.text_conditioned == (dm.text_dim is None):
+            raise MotionInputError(
+                f"{dm.packet_dir}: a {'text-to-motion' if c.text_conditioned else 'prediction'} model needs "
+                f"{'packets + a text store (data.packet_dir, data.text_store)' if c.text_conditioned else 'a prediction cache (data.prediction_dir)'}"
+            )
         if c.text_conditioned and dm.text_dim != c.text_dim:
             raise MotionInputError(
                 f"{dm.text_store}: {dm.text_dim}-D text features, but the model projects {c.text_dim}-D ones"
@@ -191,9 +196,15 @@ class GeneratorModule(L.LightningModule):
         # through forward, i.e. inside the strategy's wrapped call
         return self(batch["codes"], batch["code_mask"], text, text_mask, self.drop_text(batch, train))
 
+    @staticmethod
+    def _loss_view(batch: dict[str, Any]) -> dict[str, Any]:
+        """The batch the objective sees: for the motion predictor, ``code_mask`` without the observed
+        prefix (``loss_mask``: the prefix stays fixed and gets no loss, paper sup:motion-prediction)."""
+        return {**batch, "code_mask": batch["loss_mask"]} if "loss_mask" in batch else batch
+
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
         out = self._outputs(batch, train=True)
-        terms = generator_loss(out, batch, self.global_step, self.loss_weights)
+        terms = generator_loss(out, self._loss_view(batch), self.global_step, self.loss_weights)
         b = batch["codes"].shape[0]
         self.log("train/loss", terms["total"], prog_bar=True, batch_size=b)
         self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "total"}, batch_size=b)
@@ -211,10 +222,10 @@ class GeneratorModule(L.LightningModule):
         out = self._outputs(batch, train=False)
         # the full lambda_code: comparable across steps (see the module docstring)
         full = self.loss_weights.lambda_code_ramp_steps
-        terms = generator_loss(out, batch, max(full, self.global_step), self.loss_weights)
+        terms = generator_loss(out, self._loss_view(batch), max(full, self.global_step), self.loss_weights)
         # a rank's padding batch (data.PacketTextStream: equal step counts under DDP) weighs 0
         keep = batch["weight"].double() if "weight" in batch else 1.0
-        packets = batch["code_mask"].sum().double() * keep
+        packets = self._loss_view(batch)["code_mask"].sum().double() * keep
         eos_positions = batch["eos_mask"].sum().double() * keep
         ends = (batch["eos_target"] * batch["eos_mask"]).sum().double() * keep
         for name, value in terms.items():

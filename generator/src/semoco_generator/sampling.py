@@ -25,6 +25,11 @@ every row has stopped. Everything random comes from one
 
 ``use_cache=False`` recomputes both axes from scratch at every step: the
 same logits (tested), for the benchmarks.
+
+Motion prediction (``prefix``): the observed packets ``[B, P, 16]`` start the
+causal history after BOS (paper sup:motion-prediction); they are run into the
+temporal cache (or, uncached, into the recomputed sequence) before the first
+sampled packet, and the returned packets are the continuation only.
 """
 
 from __future__ import annotations
@@ -123,10 +128,13 @@ def guide(logits: Tensor, batch: int, scale: float) -> Tensor:
 class _Recompute:
     """Both axes recomputed from scratch at each step (``use_cache=False``); same interface as the caches."""
 
-    def __init__(self, model: DualAxisLM, text, text_mask, drop_text, rows: int) -> None:
+    def __init__(self, model: DualAxisLM, text, text_mask, drop_text, rows: int, prefix=None) -> None:
         self.model, self.text, self.text_mask, self.drop_text = model, text, text_mask, drop_text
-        self.codes = torch.zeros(
-            rows, 0, model.config.num_codes, dtype=torch.long, device=model.eos_head.weight.device
+        device = model.eos_head.weight.device
+        self.codes = (
+            torch.zeros(rows, 0, model.config.num_codes, dtype=torch.long, device=device)
+            if prefix is None
+            else prefix.to(device)
         )
 
     def hidden(self) -> Tensor:
@@ -148,6 +156,7 @@ def sample_packets(
     batch: int | None = None,
     generator: torch.Generator | None = None,
     drop_text: Tensor | None = None,
+    prefix: Tensor | None = None,
     on_packet: Callable[[int, Tensor, Tensor], None] | None = None,
 ) -> list[Tensor]:
     """Sample one packet sequence per prompt.
@@ -159,13 +168,15 @@ def sample_packets(
         lengths: forced lengths in packets ``[B]`` (EOS ignored), or None to stop at EOS.
         generator: the random source (seeded by the caller).
         drop_text: bool ``[B]``: sample these rows with the null text (the "no text" floor).
+        prefix: long ``[B, P, 16]`` observed packets that start the causal history after BOS
+            (motion prediction); ``lengths`` and EOS then count the continuation only.
         on_packet: called after each temporal step as ``on_packet(t, packets [B, 16], kept [B] bool)``
             (CPU tensors; ``kept`` is false for rows that have already stopped, whose packet t is
             trimmed), so that a caller can decode while sampling goes on (the streaming viewer);
             it changes nothing sampled, and an exception it raises ends the sampling.
 
     Returns:
-        ``B`` long tensors ``[T_b, 16]`` on the CPU.
+        ``B`` long tensors ``[T_b, 16]`` on the CPU (the continuation, without the prefix).
     """
     s = settings or SamplingConfig()
     c = model.config
@@ -177,8 +188,14 @@ def sample_packets(
         if lengths.shape != (b,) or int(lengths.min()) < 1:
             raise ValueError(f"lengths must be {b} positive packet counts, got {lengths.tolist()}")
     limit = int(lengths.max()) if lengths is not None else s.max_packets
-    if limit > c.max_packets:
-        raise ValueError(f"{limit} packets exceed the model's {c.max_packets}")
+    observed = 0
+    if prefix is not None:
+        if prefix.ndim != 3 or prefix.shape[0] != b or prefix.shape[2] != c.num_codes:
+            raise ValueError(f"prefix must be [{b}, P, {c.num_codes}], got {tuple(prefix.shape)}")
+        observed = int(prefix.shape[1])
+        prefix = prefix.long().to(device)
+    if observed + limit > c.max_packets:
+        raise ValueError(f"{observed} + {limit} packets exceed the model's {c.max_packets}")
     guided = c.text_conditioned and s.cfg_scale != 1.0
     rows = 2 * b if guided else b
     if c.text_conditioned:
@@ -196,10 +213,15 @@ def sample_packets(
 
     if s.use_cache:
         ell = min(text.shape[1], c.max_text_tokens) if c.text_conditioned else 0
-        cache = model.temporal.new_cache(rows, max(ell, 1 if c.text_conditioned else 0) + 1 + limit)
+        cache = model.temporal.new_cache(
+            rows, max(ell, 1 if c.text_conditioned else 0) + 1 + observed + limit
+        )
         h = model.temporal.prefill(cache, rows, text, text_mask, drop)
+        for i in range(observed):  # the observed packets, after BOS
+            h = model.temporal.step(cache, torch.cat([prefix[:, i]] * (rows // b)))
     else:
-        recompute = _Recompute(model, text, text_mask, drop, rows)
+        rows_prefix = None if prefix is None else torch.cat([prefix] * (rows // b))
+        recompute = _Recompute(model, text, text_mask, drop, rows, rows_prefix)
         h = recompute.hidden()
 
     out = torch.zeros(b, limit, c.num_codes, dtype=torch.long)

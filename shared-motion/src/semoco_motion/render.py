@@ -64,8 +64,10 @@ RGB = tuple[int, int, int]
 
 __all__ = [
     "GIF_MAX_FPS",
+    "SIDE_COLORS",
     "RenderClip",
     "render_frame",
+    "joint_sides",
     "render_motions",
     "save_still",
 ]
@@ -100,6 +102,7 @@ _TEXT_COLOR: RGB = (30, 30, 36)
 _CAPTION_COLOR: RGB = (88, 90, 100)
 _DIVIDER_COLOR: RGB = (190, 193, 200)
 _HEADER_BACKGROUND: RGB = (255, 255, 255)
+_OBSERVED_COLOR: RGB = (150, 152, 160)
 
 
 @dataclass
@@ -117,6 +120,8 @@ class RenderClip:
         color: RGB colour of the central bones and the trail (default dark
             grey); left and right bones keep their red and blue.
         joint_names: optional names; used to tell the left side from the right.
+        observed_frames: the first this many frames are drawn in grey, every bone alike (an
+            observed prefix, e.g. of a motion prediction); the rest in the colours above.
     """
 
     positions: np.ndarray | Tensor
@@ -126,6 +131,7 @@ class RenderClip:
     label: str = ""
     color: RGB | None = None
     joint_names: tuple[str, ...] | None = None
+    observed_frames: int = 0
 
     @classmethod
     def from_motion(
@@ -135,6 +141,7 @@ class RenderClip:
         caption: str | None = None,
         label: str | None = None,
         color: RGB | None = None,
+        observed_frames: int = 0,
     ) -> RenderClip:
         """Joint positions by forward kinematics; caption and label default to the
         motion's first caption and its source."""
@@ -147,6 +154,7 @@ class RenderClip:
             label=label if label is not None else motion.source,
             color=color,
             joint_names=tuple(motion.skeleton.joint_names),
+            observed_frames=observed_frames,
         )
 
 
@@ -284,6 +292,7 @@ class _Clip:
     dot_joint: np.ndarray  # [D]
     dot_color: list[RGB]  # [D]
     trail_color: RGB
+    observed_frames: int = 0
 
     @property
     def num_frames(self) -> int:
@@ -369,7 +378,22 @@ def _check_clip(clip: RenderClip, index: int) -> _Clip:
         dot_joint=dots,
         dot_color=[_shade(side_color[int(sides[j])], 0.72) for j in dots],
         trail_color=_mix(centre, (255, 255, 255), 0.25) if clip.color is not None else (96, 150, 90),
+        observed_frames=max(0, int(clip.observed_frames)),
     )
+
+
+#: RGB colour of each side (+1 the character's left, -1 its right, 0 central); the 3D viewer uses them too.
+SIDE_COLORS: dict[int, RGB] = {1: _LEFT_COLOR, -1: _RIGHT_COLOR, 0: _CENTRE_COLOR}
+
+
+def joint_sides(first_frame: np.ndarray, names: Sequence[str] | None = None) -> np.ndarray:
+    """``[J]`` side of each joint, +1 left, -1 right, 0 centre (the rule of the module docstring).
+
+    Args:
+        first_frame: ``[J, 3]`` joint positions of the clip's first frame.
+        names: joint names (used when given).
+    """
+    return _sides(first_frame, names)
 
 
 def _sides(first_frame: np.ndarray, names: Sequence[str] | None) -> np.ndarray:
@@ -799,18 +823,21 @@ class _Scene:
         base = clip.bone_width.tolist()
         dots = clip.dot_joint.tolist()
         n_bones = len(child)
+        observed = f < clip.observed_frames
         for p in order:
             if p < n_bones:
                 a, b = parent[p], child[p]
                 if ok_list[a] and ok_list[b]:
                     width = max(1, round(base[p] * ss * size[p]))
-                    draw.line([*pts[a], *pts[b]], fill=clip.bone_color[p], width=width)
+                    fill = _OBSERVED_COLOR if observed else clip.bone_color[p]
+                    draw.line([*pts[a], *pts[b]], fill=fill, width=width)
             else:
                 j = dots[p - n_bones]
                 if ok_list[j]:
                     r = 2.4 * ss * size[p]
                     x, y = pts[j]
-                    draw.ellipse([x - r, y - r, x + r, y + r], fill=clip.dot_color[p - n_bones])
+                    fill = _shade(_OBSERVED_COLOR, 0.72) if observed else clip.dot_color[p - n_bones]
+                    draw.ellipse([x - r, y - r, x + r, y + r], fill=fill)
         panel.paste(canvas.reduce(ss), (x0, y0))
 
 
