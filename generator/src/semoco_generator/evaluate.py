@@ -1,0 +1,637 @@
+"""Text-to-motion evaluation of an exported generator (paper "Evaluation Metrics", reference.md
+"Evaluation protocols"; issue 8, "Evaluation").
+
+Four rows, side by side, on one corpus split::
+
+    real       the split's ground-truth motion (corpus joints)
+    codec      its cached packets decoded with the clip's own anchor: the ceiling a
+               generator on this codec can reach
+    model      text -> packets with the ground-truth length forced, decoded from the
+               model's canonical anchor (paper Sec. 3.1), SamplingConfig.evaluation()
+    null text  the same sampling with the learned null-text token for every row
+               (``drop_text`` all True): the floor that shows what the text adds
+
+Metrics, all from :mod:`semoco_motion.metrics` in the frozen evaluator's space
+(:func:`semoco_motion.retrieval.load_evaluator`; clips embedded from their
+first ``max_frames`` at 30 fps, as ``semoco-motion retrieval evaluate`` does):
+
+* FID against the real embeddings of the same clips (the real row is the
+  reference and has none);
+* text -> motion R@1/2/3/5 and MedR in galleries of 32 distinct clips (one
+  caption per clip, the galleries a random partition of the clips);
+* MM-Dist and Align of (caption, motion) pairs; Diversity over 300 random pairs;
+* FootSkate (m/s) and Jerk (m/s^3) of world-space joints at 50 fps, pooled over
+  clips (each contact and each jerk term counts once).
+
+Repeats. Every repeat draws one caption per captioned clip (seeded) and
+computes every metric on that draw; the report gives mean and std
+(population) over the repeats. ``mode="regenerate"`` (the paper's protocol)
+samples the model and null-text rows afresh in every repeat;
+``mode="once"`` (cheaper, for the demo) samples each caption of each clip
+once and each clip once with the null text before the repeats, and a repeat
+picks the samples of its drawn captions (so its galleries are redrawn from
+those samples); the report says which.
+
+Captions. Text metrics (R@k, MedR, MM-Dist, Align) and the model row need a
+caption, so the ``overall`` block holds the captioned clips only (every row
+then covers the same clips). Uncaptioned clips (the real mocap recordings)
+are not dropped: they appear in their source's block, where the real, codec
+and null-text rows get FID, Diversity, FootSkate and Jerk (the null text is
+how the generator trains on them) and the model row and text metrics are
+None.
+
+Refusals (:class:`MotionInputError`, naming files and ids): a model trained on
+another codec than ``--codec``, packets written by another codec, a text store
+of another encoder than the model's (or the evaluator's), an evaluator that
+is the codec's teacher, packet keys missing from the corpus, a split without
+captioned clips.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import random
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from semoco_generator.export import anchor_tensor
+from semoco_generator.generate import check_codes, check_pair, packets_to_motion
+from semoco_generator.models import DualAxisLM
+from semoco_generator.sampling import SamplingConfig, sample_packets
+from semoco_motion.atomic import atomic_write_text
+from semoco_motion.errors import MotionInputError
+from semoco_motion.metrics import (
+    align,
+    diversity,
+    fid,
+    foot_skate_stats,
+    gallery_retrieval,
+    jerk_m_s3,
+    mean_std,
+    mm_dist,
+)
+from semoco_motion.progress import progress
+from semoco_motion.retrieval import RetrievalModel, load_evaluator
+from semoco_motion.retrieval.corpus import iter_clips
+from semoco_motion.retrieval.features import (
+    FEATURE_FPS,
+    evaluator_joints,
+    motion_features,
+    resample_positions,
+)
+from semoco_motion.text.store import TextFeatureStore
+from semoco_tokenizer.cache import iter_packet_samples
+from semoco_tokenizer.inference import load_codec
+
+REPORT_FORMAT = "semoco-generator-eval/1"
+ROWS = ("real", "codec", "model", "null_text")
+ROW_LABELS = {"real": "real motion", "codec": "codec reconstruction", "model": "model",
+              "null_text": "model, null text"}  # fmt: skip
+MODES = ("regenerate", "once")
+RECALL_KS = (1, 2, 3, 5)
+METRICS = ("FID", "R@1", "R@2", "R@3", "R@5", "MedR", "MM-Dist", "Align", "Diversity",
+           "FootSkate_m_s", "Jerk_m_s3")  # fmt: skip
+DIVERSITY_PAIRS = 300
+
+
+# --- per-clip records -----------------------------------------------------------------------
+
+
+@dataclass
+class MotionStats:
+    """What the metrics need of one motion: its evaluator embedding and its physics sums."""
+
+    embedding: Tensor  # [D], unit norm
+    skate_sum: float  # sum of horizontal foot speeds at contacts (m/s)
+    contacts: int
+    jerk_sum: float  # sum of jerk magnitudes (m/s^3)
+    jerk_terms: int
+
+
+@dataclass
+class EvalClip:
+    """One clip of the split: the corpus's captions and source, the cache's packets."""
+
+    key: str
+    source: str
+    captions: list[str]
+    codes: Tensor  # long [T, 16]
+    anchor: np.ndarray  # [465]
+    records: int
+    stats: dict[str, MotionStats] = field(default_factory=dict)  # "real", "codec"
+
+
+def _evaluator_features(joints: Tensor, fps: float, max_frames: int) -> Tensor:
+    """186-D features of the clip's first ``max_frames`` at 30 fps (exactly what retrieval evaluate embeds)."""
+    j30 = resample_positions(evaluator_joints(joints).float(), fps, FEATURE_FPS)
+    return motion_features(j30[:max_frames])
+
+
+def motion_stats(evaluator: RetrievalModel, clips: Sequence[Tensor], fps: float) -> list[MotionStats]:
+    """Embeddings and physics sums of world-space joint clips ``[N_i, 77, 3]`` (metres, ``fps``)."""
+    feats = [_evaluator_features(j, fps, evaluator.config.max_frames) for j in clips]
+    emb = evaluator.embed_features(feats).cpu()
+    out = []
+    for j, e in zip(clips, emb, strict=True):
+        skate = foot_skate_stats(j, fps)
+        terms = (j.shape[0] - 3) * j.shape[1]
+        out.append(MotionStats(e, skate.foot_skate_m_s * skate.num_contacts, skate.num_contacts,
+                               jerk_m_s3(j, fps) * terms, terms))  # fmt: skip
+    return out
+
+
+# --- inputs and their consistency -------------------------------------------------------------
+
+
+def check_inputs(
+    model_dir: str | Path,
+    model_meta: dict[str, Any],
+    codec_dir: str | Path,
+    codec_meta: dict[str, Any],
+    packets_dir: str | Path,
+    packet_meta: dict[str, Any],
+    evaluator: RetrievalModel,
+    evaluator_dir: str | Path,
+) -> None:
+    """Refuse inputs that do not belong together (module docstring); every message names both sides."""
+    check_pair(model_meta, codec_meta, model_dir, codec_dir)
+    codec_id = codec_meta["codec_id"]
+    packets_codec = str((packet_meta.get("codec") or {}).get("id"))
+    if packets_codec != codec_id:
+        raise MotionInputError(
+            f"{packets_dir}/meta.json: packets written by codec {packets_codec}, but {codec_dir} is codec "
+            f"{codec_id}"
+        )
+    if model_meta.get("task", "text-to-motion") != "text-to-motion" or not model_meta.get("canonical_anchor"):
+        raise MotionInputError(
+            f"{model_dir}: a {model_meta.get('task')!r} model (no text path); evaluate a text-to-motion model"
+        )
+    sizes = [int(k) for k in packet_meta.get("codebook_sizes", [])]
+    model_sizes = [int(k) for k in model_meta["architecture"]["codebook_sizes"]]
+    if sizes != model_sizes:
+        raise MotionInputError(
+            f"{packets_dir}/meta.json: codebook sizes {sizes}, the model {model_dir} has {model_sizes}"
+        )
+    teacher = codec_meta.get("teacher") or {}
+    if teacher.get("id") and teacher["id"] == evaluator.model_id:
+        raise MotionInputError(
+            f"evaluator {evaluator_dir} is the teacher the codec {codec_dir} was distilled from "
+            f"({evaluator.model_id}); evaluate in an independently trained evaluator's space"
+        )
+
+
+def read_clips(
+    corpus_dir: str | Path,
+    packets_dir: str | Path,
+    split: str,
+    codec_id: str,
+    codebook_sizes: Sequence[int],
+    max_clips: int | None = None,
+) -> tuple[list[EvalClip], dict[str, Tensor], list[dict[str, Any]]]:
+    """Join the split's packets with the corpus (captions, source, ground-truth joints).
+
+    Returns ``(clips, real joints by key, skipped)``: clips in packet order, the first
+    ``max_clips`` when given; corpus clips without packets (the cache skips clips
+    under two packets) are listed in ``skipped``.
+    """
+    corpus = {c["key"]: c for c in iter_clips(corpus_dir, split)}
+    clips: list[EvalClip] = []
+    joints: dict[str, Tensor] = {}
+    for sample in iter_packet_samples(packets_dir, split):
+        key, info = sample["key"], sample["meta"]
+        if info.get("codec_id") not in (None, codec_id):
+            raise MotionInputError(
+                f"{sample['shard']} member {key}: packets of codec {info.get('codec_id')}, expected {codec_id}"
+            )
+        if key not in corpus:
+            raise MotionInputError(
+                f"{sample['shard']} member {key}: no clip {key!r} in {corpus_dir}/{split}; "
+                "were these packets cached from another corpus?"
+            )
+        codes = torch.as_tensor(sample["codes"].astype(np.int64))
+        check_codes(codes, codebook_sizes, f"{sample['shard']} member {key}")
+        c = corpus[key]
+        records = int(info.get("records", 4 * codes.shape[0]))
+        if c["joints"].shape[0] != records + 1:
+            raise MotionInputError(
+                f"{sample['shard']} member {key}: {records} records, but the corpus clip has "
+                f"{c['joints'].shape[0]} frames"
+            )
+        clips.append(
+            EvalClip(key, c["source"] or "unknown", list(c["captions"]), codes, sample["anchor"], records)
+        )
+        joints[key] = torch.from_numpy(c["joints"])
+        if max_clips is not None and len(clips) >= max_clips:
+            break
+    cached = {c.key for c in clips}
+    skipped = (
+        [{"key": k, "reason": "no packets in the cache"} for k in corpus if k not in cached]
+        if max_clips is None
+        else []
+    )
+    return clips, joints, skipped
+
+
+# --- generation -------------------------------------------------------------------------------
+
+
+@dataclass
+class Job:
+    """One sample to generate: a clip, a caption (None = the null text) and where it goes."""
+
+    clip: int
+    caption: str | None
+    slot: tuple  # (row, repeat or None, caption index or None)
+
+
+class Generator:
+    """Batches sampling jobs, decodes them from the canonical anchor and measures them."""
+
+    def __init__(
+        self,
+        model: DualAxisLM,
+        codec: Any,
+        norm: Any,
+        anchor: np.ndarray,
+        store: TextFeatureStore,
+        evaluator: RetrievalModel,
+        settings: SamplingConfig,
+        batch_size: int,
+        seed: int,
+        bar: Any,
+    ) -> None:
+        self.model, self.codec, self.norm, self.anchor = model, codec, norm, anchor
+        self.store, self.evaluator, self.settings = store, evaluator, settings
+        self.batch_size, self.seed, self.bar = batch_size, seed, bar
+        self.fps = float(codec.config.fps)
+        self.batches = 0
+
+    def run(self, clips: list[EvalClip], jobs: list[Job]) -> dict[tuple, MotionStats]:
+        """Generate every job (batched by similar length, ground-truth length forced)."""
+        out: dict[tuple, MotionStats] = {}
+        order = sorted(range(len(jobs)), key=lambda i: clips[jobs[i].clip].codes.shape[0])
+        c = self.model.config
+        for start in range(0, len(order), self.batch_size):
+            batch = [jobs[i] for i in order[start : start + self.batch_size]]
+            drop = torch.tensor([j.caption is None for j in batch])
+            if bool(drop.all()):  # the null token replaces the text: one placeholder slot per row
+                text = torch.zeros(len(batch), 1, c.text_dim)
+                mask = torch.ones(len(batch), 1, dtype=torch.bool)
+            else:
+                fill = next(j.caption for j in batch if j.caption is not None)
+                text, mask = self.store.batch([j.caption if j.caption is not None else fill for j in batch])
+                text, mask = text[:, : c.max_text_tokens], mask[:, : c.max_text_tokens]
+            lengths = [int(clips[j.clip].codes.shape[0]) for j in batch]
+            # one generator per batch, seeded by (seed, batch number): reproducible for one job list
+            g = torch.Generator(device=self.model.eos_head.weight.device).manual_seed(
+                self.seed * 1_000_003 + self.batches
+            )
+            self.batches += 1
+            packets = sample_packets(self.model, text, mask, self.settings, lengths=lengths, generator=g,
+                                     drop_text=drop)  # fmt: skip
+            joints = [
+                packets_to_motion(self.codec, self.norm, p, self.anchor, clips[j.clip].records)
+                .joints()
+                .float()
+                for p, j in zip(packets, batch, strict=True)
+            ]
+            for j, s in zip(batch, motion_stats(self.evaluator, joints, self.fps), strict=True):
+                out[j.slot] = s
+            self.bar.update(len(batch))
+        return out
+
+
+# --- metrics of one draw ----------------------------------------------------------------------
+
+
+def _physics(stats: Sequence[MotionStats]) -> dict[str, float]:
+    contacts = sum(s.contacts for s in stats)
+    terms = sum(s.jerk_terms for s in stats)
+    return {
+        "FootSkate_m_s": sum(s.skate_sum for s in stats) / contacts if contacts else 0.0,
+        "Jerk_m_s3": sum(s.jerk_sum for s in stats) / terms if terms else float("nan"),
+    }
+
+
+def draw_metrics(
+    real: Sequence[MotionStats],
+    row: Sequence[MotionStats],
+    text: Tensor | None,
+    text_rows: Sequence[int],
+    gallery_size: int,
+    seed: int,
+    is_real: bool,
+) -> dict[str, float | None]:
+    """Every metric of one row on one draw.
+
+    ``row`` are the row's motions of some clips, ``real`` the real motions of the
+    same clips; ``text [M, D]`` the drawn captions' embeddings of the captioned
+    ones, ``text_rows`` their positions in ``row`` (None / empty: no text metrics).
+    """
+    emb = torch.stack([s.embedding for s in row])
+    out: dict[str, float | None] = dict.fromkeys(METRICS)
+    if emb.shape[0] >= 2:
+        out["FID"] = None if is_real else fid(torch.stack([s.embedding for s in real]), emb)
+        out["Diversity"] = diversity(emb, DIVERSITY_PAIRS, seed=seed)
+    if text is not None and len(text_rows) >= 2:
+        paired = emb[list(text_rows)]
+        size = min(gallery_size, len(text_rows))
+        res = gallery_retrieval(
+            text, paired, gallery_size=size, repeats=1, seed=seed, ks=RECALL_KS, full=False
+        )
+        for k in RECALL_KS:
+            out[f"R@{k}"] = res[f"t2m_g{size}_R@{k}"].mean
+        out["MedR"] = res[f"t2m_g{size}_MedR"].mean
+        out["MM-Dist"] = mm_dist(text, paired)
+        out["Align"] = align(text, paired)
+    out.update(_physics(row))
+    return out
+
+
+def _summarise(values: list[dict[str, float | None]]) -> dict[str, dict[str, float] | None]:
+    out: dict[str, dict[str, float] | None] = {}
+    for m in METRICS:
+        vals = [v[m] for v in values if v[m] is not None and not math.isnan(v[m])]
+        out[m] = mean_std(vals)._asdict() if vals else None
+    return out
+
+
+# --- the evaluation ---------------------------------------------------------------------------
+
+
+def evaluate_generator(
+    model: DualAxisLM,
+    model_meta: dict[str, Any],
+    model_dir: str | Path,
+    codec_dir: str | Path,
+    evaluator_dir: str | Path,
+    packets_dir: str | Path,
+    corpus_dir: str | Path,
+    text_store: str | Path,
+    split: str = "test",
+    out_path: str | Path = "report.json",
+    *,
+    repeats: int = 30,
+    mode: str = "regenerate",
+    max_clips: int | None = None,
+    gallery_size: int = 32,
+    batch_size: int = 32,
+    seed: int = 0,
+    evaluator_text_store: str | Path | None = None,
+    settings: SamplingConfig | None = None,
+    device: str = "cpu",
+    show_progress: bool = True,
+) -> dict[str, Any]:
+    """Evaluate ``model`` (loaded from ``model_dir`` with its export ``model_meta``); write
+    ``out_path`` (JSON) and the markdown table beside it (``.md``); return the report.
+
+    ``model_meta`` is the export's config.json (:func:`semoco_generator.export.load_generator`):
+    ``codec.id``, ``text_encoder.id``, ``canonical_anchor``, ``architecture``, ``model_id``, ``training``.
+    """
+    from semoco_generator.data import read_packet_meta
+
+    if mode not in MODES:
+        raise MotionInputError(f"--mode {mode!r}: expected one of {MODES}")
+    if repeats < 1:
+        raise MotionInputError(f"--repeats {repeats}: must be at least 1")
+    if gallery_size < 2:
+        raise MotionInputError(f"--gallery-size {gallery_size}: must be at least 2")
+    settings = settings or SamplingConfig.evaluation()
+    started = time.monotonic()
+    codec, norm, codec_meta = load_codec(codec_dir, device)
+    packet_meta = read_packet_meta(packets_dir)
+    teacher_dir = (codec_meta.get("teacher") or {}).get("dir")
+    teacher = teacher_dir if teacher_dir and Path(teacher_dir, "config.json").is_file() else None
+    evaluator = load_evaluator(evaluator_dir, device, teacher=teacher)
+    check_inputs(
+        model_dir, model_meta, codec_dir, codec_meta, packets_dir, packet_meta, evaluator, evaluator_dir
+    )
+    encoder_id = model_meta["text_encoder"]["id"]
+    store = TextFeatureStore(text_store, encoder_id, expected_by=f"the model {model_dir}")
+    eval_store = (
+        store
+        if evaluator_text_store is None and evaluator.config.text_encoder_id == store.encoder_id
+        else TextFeatureStore(
+            evaluator_text_store or text_store,
+            evaluator.config.text_encoder_id,
+            expected_by=f"the evaluator {evaluator_dir}",
+        )
+    )
+    anchor = anchor_tensor(model_meta).numpy()
+    model = model.to(device).eval()
+
+    clips, real_joints, skipped = read_clips(corpus_dir, packets_dir, split, codec_meta["codec_id"],
+                                             model.config.codebook_sizes, max_clips)  # fmt: skip
+    captioned = [i for i, c in enumerate(clips) if c.captions]
+    if not captioned:
+        raise MotionInputError(
+            f"{corpus_dir}/{split}: no captioned clip with packets in {packets_dir} (text-to-motion needs captions)"
+        )
+    missing = [cap for i in captioned for cap in clips[i].captions if cap not in store]
+    if missing:
+        raise MotionInputError(
+            f"text store {text_store}: {len(missing)} captions of {corpus_dir}/{split} are missing "
+            f"(first: {missing[0]!r}); run `semoco-motion text cache --corpus {corpus_dir} ...`"
+        )
+    fps = float(codec.config.fps)
+
+    # real and codec rows: once, they do not depend on the draw
+    for start in range(0, len(clips), batch_size):
+        part = clips[start : start + batch_size]
+        recon = [packets_to_motion(codec, norm, c.codes, c.anchor, c.records).joints().float() for c in part]
+        for kind, joints in (("real", [real_joints[c.key].float() for c in part]), ("codec", recon)):
+            for c, s in zip(part, motion_stats(evaluator, joints, fps), strict=True):
+                c.stats[kind] = s
+    del real_joints
+
+    captions = sorted({cap for i in captioned for cap in clips[i].captions})
+    text_emb = {}
+    for start in range(0, len(captions), 64):
+        chunk = captions[start : start + 64]
+        for cap, e in zip(chunk, evaluator.embed_text(*eval_store.batch(chunk)).cpu(), strict=True):
+            text_emb[cap] = e
+
+    rng = random.Random(seed)
+    draws = [{i: rng.randrange(len(clips[i].captions)) for i in captioned} for _ in range(repeats)]
+    if mode == "once":
+        jobs = [
+            Job(i, cap, ("model", None, i, k)) for i in captioned for k, cap in enumerate(clips[i].captions)
+        ]
+        jobs += [Job(i, None, ("null_text", None, i, None)) for i in range(len(clips))]
+    else:
+        jobs = [
+            Job(i, clips[i].captions[k], ("model", r, i, None))
+            for r, d in enumerate(draws)
+            for i, k in d.items()
+        ]
+        jobs += [Job(i, None, ("null_text", r, i, None)) for r in range(repeats) for i in range(len(clips))]
+    with progress(len(jobs), f"evaluate {split}: generate", "sample", enabled=show_progress) as bar:
+        gen = Generator(model, codec, norm, anchor, store, evaluator, settings, batch_size, seed, bar)
+        samples = gen.run(clips, jobs)
+
+    def stats_of(row: str, i: int, r: int) -> MotionStats:
+        if row in ("real", "codec"):
+            return clips[i].stats[row]
+        if mode == "once":
+            return samples[(row, None, i, draws[r][i] if row == "model" else None)]
+        return samples[(row, r, i, None)]
+
+    groups: dict[str, list[int]] = {"overall": captioned}
+    by_source: dict[str, list[int]] = defaultdict(list)
+    for i, c in enumerate(clips):
+        by_source[c.source].append(i)
+    groups.update({f"source:{s}": idx for s, idx in sorted(by_source.items())})
+    results: dict[str, Any] = {}
+    for name, idx in groups.items():
+        with_text = [i for i in idx if clips[i].captions]
+        block: dict[str, Any] = {"clips": len(idx), "captioned_clips": len(with_text),
+                                 "gallery_size": min(gallery_size, len(with_text)) if len(with_text) >= 2 else None,
+                                 "rows": {}}  # fmt: skip
+        for row in ROWS:
+            members = with_text if row == "model" else idx
+            if not members:
+                block["rows"][row] = None
+                continue
+            text_rows = [p for p, i in enumerate(members) if clips[i].captions]
+            values = []
+            for r in range(repeats):
+                text = (torch.stack([text_emb[clips[members[p]].captions[draws[r][members[p]]]] for p in text_rows])
+                        if text_rows else None)  # fmt: skip
+                values.append(draw_metrics([stats_of("real", i, r) for i in members],
+                                           [stats_of(row, i, r) for i in members],
+                                           text, text_rows, gallery_size, seed + r, row == "real"))  # fmt: skip
+            block["rows"][row] = _summarise(values)
+        results[name] = block
+
+    out_path = Path(out_path)
+    report: dict[str, Any] = {
+        "format": REPORT_FORMAT,
+        "mode": mode,
+        "mode_note": MODE_NOTES[mode],
+        "repeats": repeats,
+        "seed": seed,
+        "split": split,
+        "model": {
+            "dir": str(model_dir),
+            "model_id": model_meta.get("model_id"),
+            "training": model_meta.get("training"),
+            "checkpoint": (model_meta.get("training") or {}).get("checkpoint"),
+        },
+        "codec": {"dir": str(codec_dir), "codec_id": codec_meta["codec_id"]},
+        "evaluator": {
+            "dir": str(evaluator_dir),
+            "evaluator_id": evaluator.model_id,
+            "text_encoder_id": evaluator.config.text_encoder_id,
+            "max_frames_30fps": evaluator.config.max_frames,
+        },
+        "text_encoder_id": encoder_id,
+        "packets": str(packets_dir),
+        "corpus": str(corpus_dir),
+        "text_store": str(text_store),
+        "sampling": {
+            **settings.to_dict(),
+            "lengths": "ground truth (forced)",
+            "anchor": "the model's canonical anchor",
+            "batch_size": batch_size,
+        },
+        "counts": {
+            "clips": len(clips),
+            "captioned_clips": len(captioned),
+            "uncaptioned_clips": len(clips) - len(captioned),
+            "captions": sum(len(clips[i].captions) for i in captioned),
+            "generated_samples": len(jobs),
+            "skipped": skipped,
+        },
+        "uncaptioned": UNCAPTIONED_NOTE,
+        "results": results,
+        "definitions": DEFINITIONS,
+        "seconds": round(time.monotonic() - started, 1),
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
+    md = markdown_report(report)
+    atomic_write_text(out_path, json.dumps(report, indent=1) + "\n")
+    atomic_write_text(out_path.with_suffix(".md"), md)
+    report["files"] = {"report": str(out_path), "table": str(out_path.with_suffix(".md"))}
+    return report
+
+
+MODE_NOTES = {
+    "regenerate": "every repeat samples the model and null-text rows afresh (the paper's protocol)",
+    "once": "cheaper demo mode: each caption of each clip sampled once (and each clip once with the null "
+    "text) before the repeats; every repeat draws one caption per clip and takes its sample, so only the "
+    "caption draw and the galleries change between repeats",
+}
+UNCAPTIONED_NOTE = (
+    "the overall block holds the captioned clips only (text metrics and the model row need a caption); "
+    "uncaptioned clips appear in their source's block with FID, Diversity, FootSkate and Jerk for the real, "
+    "codec and null-text rows, and no model row"
+)
+DEFINITIONS = {
+    "FID": "Frechet distance to the real embeddings of the same clips (evaluator space); the real row is the reference",
+    "R@k, MedR": "text -> motion in galleries of gallery_size distinct clips (one caption each), a random "
+    "partition of the block's clips per repeat",
+    "MM-Dist": "mean Euclidean distance of (caption, motion) embedding pairs",
+    "Align": "mean cosine of (caption, motion) embedding pairs",
+    "Diversity": f"mean distance of {DIVERSITY_PAIRS} random pairs of the row's motion embeddings",
+    "FootSkate_m_s": "mean horizontal foot speed at contacts (speed < 0.15 m/s, height < 0.12 m), world space, 50 fps",
+    "Jerk_m_s3": "mean magnitude of the third finite difference of joint positions / dt^3, 50 fps",
+    "std": "population std over the repeats",
+}
+
+
+def _cell(v: dict[str, float] | None, digits: int) -> str:
+    if v is None:
+        return "-"
+    return f"{v['mean']:.{digits}f} ± {v['std']:.{digits}f}"
+
+
+def markdown_report(report: dict[str, Any]) -> str:
+    """The report's tables in markdown: one per block (overall first, then per source)."""
+    digits = {
+        "FID": 3,
+        "MedR": 1,
+        "MM-Dist": 3,
+        "Align": 3,
+        "Diversity": 3,
+        "FootSkate_m_s": 3,
+        "Jerk_m_s3": 0,
+    }
+    heads = ["FID", "R@1", "R@2", "R@3", "R@5", "MedR", "MM-Dist", "Align", "Diversity",
+             "FootSkate (m/s)", "Jerk (m/s^3)"]  # fmt: skip
+    lines = [
+        f"# Generator evaluation ({report['split']} split)",
+        "",
+        f"- mode: **{report['mode']}** ({report['mode_note']}); {report['repeats']} repeats, seed {report['seed']}",
+        f"- model {report['model']['model_id']} ({report['model']['dir']}), codec {report['codec']['codec_id']}, "
+        f"evaluator {report['evaluator']['evaluator_id']}",
+        f"- sampling: CFG {report['sampling']['cfg_scale']}, temperatures {report['sampling']['temperature']}, "
+        f"top-p {report['sampling']['top_p']}, top-k {report['sampling']['top_k']}, ground-truth lengths, "
+        "canonical anchor",
+        f"- uncaptioned clips: {report['uncaptioned']}",
+        "",
+    ]
+    for name, block in report["results"].items():
+        title = "Overall (captioned clips)" if name == "overall" else f"Source {name.split(':', 1)[1]}"
+        lines += [f"## {title}: {block['clips']} clips, {block['captioned_clips']} captioned, "
+                  f"galleries of {block['gallery_size']}", "",
+                  "| row | " + " | ".join(heads) + " |", "|---" * (len(heads) + 1) + "|"]  # fmt: skip
+        for row in ROWS:
+            metrics = block["rows"][row]
+            cells = (
+                ["-"] * len(METRICS)
+                if metrics is None
+                else [_cell(metrics[m], digits.get(m, 3)) for m in METRICS]
+            )
+            lines.append(f"| {ROW_LABELS[row]} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
