@@ -11,6 +11,8 @@ Commands (each has ``--help``)::
     prepare-prediction --codec codec/ --corpus corpus/ --out predpackets/   predictor training windows
     predict   --model predictor/ --codec codec/ --motion clip.npz|clip.bvh [--observe 0.5] [--seconds 2]
               [--num-samples K] [--seed N] [--start S] --out out/          continue an observed motion
+    evaluate  --model model/ --codec codec/ --evaluator evaluator/ --packets packets/ --corpus corpus/
+              --text-store textfeats/ --split test [--repeats 30] [--mode regenerate|once] --out report.json
     evaluate-prediction --model predictor/ --codec codec/ --corpus corpus/ --split test [--samples 50]
               --out report.json                            ADE/FDE, minADE/minFDE, APD, baselines, ceiling
 
@@ -259,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)  # fmt: skip
     add_export_command(sub)
     add_sample_command(sub)
+    add_evaluate_command(sub)
     add_prediction_commands(sub)
     return p
 
