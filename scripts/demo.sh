@@ -98,6 +98,36 @@ if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
         --max-frames 500 --out "$DEMO_DIR/cmu_01_01_codec.gif"
 fi
 
+echo "== 6. motion predictor: prediction windows, train (predictor_tiny.yaml), export, evaluate, predict GIFs"
+stage "6. predictor windows (prefix encoded alone)"
+if [ ! -f "$DEMO_DIR/predpackets/meta.json" ]; then
+    semoco-generator prepare-prediction --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/predpackets" \
+        --stride 2 --max-future 4 --max-clips "${DEMO_PREDICTOR_CLIPS:-300}"
+fi
+stage "6. predictor fit + export"
+if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
+    semoco-generator fit --config predictor_tiny --data.prediction_dir "$DEMO_DIR/predpackets" \
+        --trainer.default_root_dir "$DEMO_DIR/predictor_run" --trainer.logger.init_args.save_dir "$DEMO_DIR/predictor_run" \
+        ${DEMO_PREDICTOR_STEPS:+--trainer.max_steps "$DEMO_PREDICTOR_STEPS"}
+    best=$(ls -t "$DEMO_DIR"/predictor_run/predictor_tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
+    semoco-generator export "$best" --out "$DEMO_DIR/predictor"
+fi
+stage "6. predictor evaluate"
+# the demo evaluates the first clips of the test split with 20 samples (--max-clips, --samples; the paper: 50)
+semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
+    --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" --max-clips "${DEMO_PREDICTOR_EVAL_CLIPS:-30}" \
+    --out "$DEMO_DIR/reports/prediction.json"
+cat "$DEMO_DIR/reports/prediction.md"
+stage "6. predictor GIFs"
+# a real recording (CMU 01_01, retargeted in stage 1), observed from 0 s and from 4 s
+if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
+    for start in 0 4; do
+        semoco-generator predict --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" \
+            --motion "$DEMO_DIR/cmu_01_01.npz" --start "$start" --num-samples 3 --seed 7 \
+            --out "$DEMO_DIR/predictions/cmu_01_01_from_${start}s"
+    done
+fi
+
 stage ""
 {
     echo "| stage | seconds |"

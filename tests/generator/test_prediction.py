@@ -328,3 +328,28 @@ def test_bad_prediction_input_is_a_user_error_and_writes_nothing(predictor_expor
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "Traceback" not in err[0], err
         assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "count"), [("predictor_lite", 186_420_736), ("predictor_base", 389_043_456)]
+)
+def test_predictor_configs_follow_the_paper(name, count):
+    import yaml
+
+    from semoco_generator.lightning_cli import config_path
+    from semoco_generator.module import build_generator_config
+
+    cfg = yaml.safe_load(config_path(name).read_text())
+    m, t = cfg["model"], cfg["trainer"]
+    assert (m["lr"], m["weight_decay"], m["warmup_steps"], cfg["seed_everything"]) == (
+        2.5e-4,
+        0.1,
+        1000,
+        3407,
+    )
+    assert (t["precision"], t["max_steps"], t["gradient_clip_val"]) == ("bf16-mixed", 100_000, 1.0)
+    assert cfg["data"]["max_packets"] == 2048 and "prediction_dir" in cfg["data"]
+    config = build_generator_config(m["preset"], m["generator"], [1024] * 16)
+    assert not config.text_conditioned and config.max_packets == 2048
+    with torch.device("meta"):
+        assert DualAxisLM(config).count_parameters() == count
