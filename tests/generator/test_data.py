@@ -198,3 +198,13 @@ def test_validation_ranks_run_equal_steps_and_cover_the_split_once(packets, text
         counts.append(len(batches))
         keys += [k for b in batches if float(b["weight"]) == 1.0 for k in b["keys"]]
     assert counts == [2, 2] and sorted(keys) == sorted(k for k, _, _ in default_clips()["val"])
+
+
+def test_refuses_to_fit_without_validation_packets(text_store, tmp_path):
+    clips = default_clips()
+    no_val = write_packet_cache(tmp_path / "noval", {"train": clips["train"]})
+    dm = PacketDataModule(str(no_val), str(text_store))
+    with pytest.raises(MotionInputError, match="no 'val' packet shards.*allow_empty_val"):
+        dm.setup("fit")
+    PacketDataModule(str(no_val), str(text_store), allow_empty_val=True).setup("fit")
+    assert PacketDataModule(str(no_val), str(text_store), allow_empty_val=True).val_dataloader() == []

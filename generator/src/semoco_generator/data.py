@@ -425,6 +425,7 @@ class PacketDataModule(L.LightningDataModule):
         shuffle_buffer, bucket_batches: see :class:`PacketTextStream`.
         seed: seed of every choice of the readers.
         train_split, val_split: split names (never the test split).
+        allow_empty_val: train even when the packets have no validation shard (no best checkpoint).
 
     Attributes set here for the model: ``codebook_sizes`` (``meta.json``), ``text_dim``
     (the store's width), ``max_text_tokens``.
@@ -447,6 +448,7 @@ class PacketDataModule(L.LightningDataModule):
         seed: int = 3407,
         train_split: str = "train",
         val_split: str = "val",
+        allow_empty_val: bool = False,
     ) -> None:
         super().__init__()
         if "test" in (train_split, val_split):
@@ -477,6 +479,7 @@ class PacketDataModule(L.LightningDataModule):
         self.max_packets, self.uncaptioned = max_packets, uncaptioned
         self.shuffle_buffer, self.bucket_batches, self.seed = shuffle_buffer, bucket_batches, seed
         self.train_split, self.val_split = train_split, val_split
+        self.allow_empty_val = allow_empty_val
         split_packet_shards(packet_dir, train_split)  # refuse a cache without training packets now
         # this process's reader positions {worker: (epoch, batches, samples)}; resume positions
         self._positions: dict[int, tuple[int, int, int]] = {}
@@ -501,6 +504,16 @@ class PacketDataModule(L.LightningDataModule):
         )  # fmt: skip
 
     def setup(self, stage: str) -> None:
+        """Refuse a validation split without packets unless ``allow_empty_val`` (the best checkpoint is
+        chosen on validation), and a train split with fewer shards than readers."""
+        if stage not in ("fit", "validate"):
+            return
+        if not self.has_split(self.val_split) and (stage == "validate" or not self.allow_empty_val):
+            raise MotionInputError(
+                f"{self.packet_dir}: no {self.val_split!r} packet shards, so no validation loss and no best "
+                "checkpoint; cache the packets of a corpus with a validation split, or pass "
+                "--data.allow_empty_val true to train without validation"
+            )
         if stage != "fit":
             return
         _, world = node_rank_world()
