@@ -1,0 +1,263 @@
+"""Sampling speed of the dual-axis generator on the CPU: KV cache against recomputation, CFG against none.
+
+For the tiny config (``GeneratorConfig.tiny()``, 64-entry codebooks, 384-D
+text) and Lite (``GeneratorConfig.lite()``, 1,024-entry codebooks, 2,048-D
+text; random weights), at 125 packets (10 s of motion at 12.5 Hz) after a
+64-token caption:
+
+* temporal axis alone: prefill ``[text | BOS]``, then per packet the semantic
+  head (greedy q_sem) and one temporal step with a fixed random packet, with
+  the KV cache (``TemporalTransformer.step``) or recomputing the whole
+  sequence per packet (``TemporalTransformer.forward``, what
+  ``use_cache=False`` does), batch 1 and 8;
+* end to end: :func:`semoco_generator.sampling.sample_packets` with forced
+  length 125, the depth axis included, unguided (CFG 1) and guided (CFG 3,
+  conditional + null rows in one batch), batch 1 and 8; cached, and for the
+  tiny config also ``use_cache=False``.
+
+Figures: packets per second over the batch (positions per second for the
+temporal axis alone) and the real-time factor (packets/s / 12.5: 1.0 means a
+second of motion per second). Peer, measured in the same run: transformers'
+``GPT2LMHeadModel`` with random weights at Lite's temporal size (12 layers x
+768, 12 heads), 64 prompt tokens, 125 new tokens, greedy ``generate`` with
+and without ``use_cache``.
+
+Targets (issue 8, PASS/FAIL): Lite's temporal axis with its cache at least 5x
+faster than recomputation at 125 packets (batch 1); at least as many
+positions per second as the GPT-2 peer with its cache (batch 1); CFG at most
+1.3x the unguided end-to-end cost at batch 1 (batch 8 reported).
+
+Run: ``python -m benchmarks bench_sampling`` or
+``python -m benchmarks.bench_sampling [--threads 2 --packets 125 --skip-lite]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from functools import partial
+
+PACKET_RATE = 12.5
+TEXT_TOKENS = 64
+
+
+def _best(fn: Callable[[], None], repeats: int) -> float:
+    """Smallest wall time of ``repeats`` calls (seconds)."""
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def _inputs(config, rows: int, packets: int, seed: int = 0):
+    import torch
+
+    g = torch.Generator().manual_seed(seed)
+    text = torch.randn(rows, TEXT_TOKENS, config.text_dim, generator=g)
+    mask = torch.ones(rows, TEXT_TOKENS, dtype=torch.bool)
+    sizes = torch.tensor(config.codebook_sizes)
+    codes = (torch.rand(rows, packets, config.num_codes, generator=g) * sizes).long()
+    return text, mask, codes
+
+
+def temporal_cached(model, text, mask, codes) -> None:
+    """Prefill, then per packet: greedy q_sem from the state and one cached temporal step."""
+    t_axis = model.temporal
+    rows, packets = codes.shape[:2]
+    cache = t_axis.new_cache(rows, text.shape[1] + 1 + packets)
+    h = t_axis.prefill(cache, rows, text, mask)
+    for t in range(packets):
+        model.semantic_head(h).argmax(-1)
+        h = t_axis.step(cache, codes[:, t])
+
+
+def temporal_recompute(model, text, mask, codes) -> None:
+    """Per packet: the whole ``[text | BOS | packets so far]`` through the temporal axis again."""
+    import torch
+
+    rows, packets = codes.shape[:2]
+    for t in range(packets + 1):
+        valid = torch.ones(rows, t, dtype=torch.bool)
+        h = model.temporal(codes[:, :t], valid, text, mask)[:, -1]
+        model.semantic_head(h).argmax(-1)
+
+
+def end_to_end(model, text, mask, packets: int, cfg: float, use_cache: bool) -> None:
+    import torch
+
+    from semoco_generator.sampling import SamplingConfig, sample_packets
+
+    settings = SamplingConfig(cfg_scale=cfg, use_cache=use_cache)
+    sample_packets(model, text, mask, settings, lengths=[packets] * text.shape[0],
+                   generator=torch.Generator().manual_seed(0))  # fmt: skip
+
+
+def gpt2_peer(packets: int, repeats: int, slow_repeats: int) -> dict[str, float]:
+    """Tokens per second of a random-weight GPT-2 (12 x 768) generating ``packets`` tokens after 64."""
+    import torch
+
+    try:
+        from transformers import GPT2Config, GPT2LMHeadModel
+    except ImportError:
+        print("bench_sampling: GPT-2 peer skipped: transformers is not installed")
+        return {}
+    torch.manual_seed(0)
+    model = GPT2LMHeadModel(GPT2Config(n_layer=12, n_embd=768, n_head=12, n_positions=1024)).eval()
+    prompt = torch.randint(0, model.config.vocab_size, (1, TEXT_TOKENS))
+
+    def run(use_cache: bool, batch: int) -> None:
+        ids = prompt.expand(batch, -1)
+        model.generate(ids, attention_mask=torch.ones_like(ids), max_new_tokens=packets,
+                       min_new_tokens=packets, do_sample=False, use_cache=use_cache,
+                       pad_token_id=0)  # fmt: skip
+
+    out = {}
+    with torch.no_grad():
+        run(True, 1)  # warm-up
+        for key, use_cache, batch, times in (("cached_b1", True, 1, repeats), ("cached_b8", True, 8, 1),
+                                             ("recompute_b1", False, 1, slow_repeats)):  # fmt: skip
+            out[key] = batch * packets / _best(partial(run, use_cache, batch), times)
+            print(f"  [gpt2] {key}: {out[key]:.1f} tokens/s", flush=True)
+    out["cache_ratio_b1"] = out["cached_b1"] / out["recompute_b1"]
+    return out
+
+
+def bench_config(
+    name: str, config, packets: int, e2e_packets: int, repeats: int, slow_repeats: int, slow: bool
+) -> dict:
+    """Every case of one config; ``slow`` = this config's recomputation is cheap enough for batch 8 and
+    end to end."""
+    import torch
+
+    from semoco_generator.models import DualAxisLM
+
+    torch.manual_seed(0)
+    model = DualAxisLM(config).eval()
+    res: dict[str, float] = {}
+
+    def measure(key: str, fn: Callable[[], None], n: int, times: int) -> None:
+        res[key] = n / _best(fn, times)
+        print(f"  [{name}] {key}: {res[key]:.1f} packets/s", flush=True)
+
+    with torch.no_grad():
+        text, mask, codes = _inputs(config, 1, 4)
+        temporal_cached(model, text, mask, codes)  # warm-up
+        end_to_end(model, text, mask, 4, 3.0, True)
+        for b in (1, 8):
+            text, mask, codes = _inputs(config, b, packets)
+            measure(
+                f"temporal_cached_b{b}",
+                partial(temporal_cached, model, text, mask, codes),
+                b * packets,
+                repeats,
+            )
+            if b == 1 or slow:
+                measure(f"temporal_recompute_b{b}", partial(temporal_recompute, model, text, mask, codes),
+                        b * packets, slow_repeats)  # fmt: skip
+            for cfg in (1.0, 3.0):
+                measure(f"e2e_cached_cfg{cfg:g}_b{b}", partial(end_to_end, model, text, mask, e2e_packets, cfg, True),
+                        b * e2e_packets, slow_repeats)  # fmt: skip
+            if slow and b == 1:
+                measure("e2e_recompute_cfg3_b1", partial(end_to_end, model, text, mask, e2e_packets, 3.0, False),
+                        e2e_packets, slow_repeats)  # fmt: skip
+    return res
+
+
+def _row(label: str, pps: float | None) -> str:
+    if pps is None:
+        return f"  {label:<44}{'-':>12}{'-':>10}"
+    return f"  {label:<44}{pps:>12.1f}{pps / PACKET_RATE:>10.2f}"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(prog="bench_sampling", description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="intra-op threads (1: on a shared machine a second thread waits for a busy core)",
+    )
+    p.add_argument("--packets", type=int, default=125)
+    p.add_argument(
+        "--lite-e2e-packets",
+        type=int,
+        default=25,
+        help="packets of Lite's end-to-end runs (its depth axis costs the same at every packet)",
+    )
+    p.add_argument("--repeats", type=int, default=2, help="repeats of the cached temporal axis (best taken)")
+    p.add_argument(
+        "--slow-repeats", type=int, default=1, help="repeats of recomputation and of the end-to-end runs"
+    )
+    p.add_argument("--skip-lite", action="store_true")
+    args = p.parse_args(argv if argv is not None else [])
+    import torch
+
+    from semoco_generator.models import GeneratorConfig
+
+    torch.set_num_threads(args.threads)
+    n = args.packets
+    configs = {"tiny": GeneratorConfig.tiny(codebook_sizes=(64,) * 16, text_dim=384)}
+    if not args.skip_lite:
+        configs["lite"] = GeneratorConfig.lite(codebook_sizes=(1024,) * 16)
+    results: dict = {"threads": args.threads, "packets": n}
+    for name, config in configs.items():
+        t = time.perf_counter()
+        tiny = name == "tiny"
+        results[name] = bench_config(name, config, n, n if tiny else args.lite_e2e_packets,
+                                     args.repeats, args.slow_repeats, tiny)  # fmt: skip
+        results[name]["seconds"] = time.perf_counter() - t
+    t = time.perf_counter()
+    results["gpt2"] = gpt2_peer(n, args.repeats, args.slow_repeats)
+    results["gpt2"]["seconds"] = time.perf_counter() - t
+
+    print(f"{n} packets ({n / PACKET_RATE:g} s of motion) after {TEXT_TOKENS} text tokens, "
+          f"{args.threads} thread(s); packets/s over the batch, real-time factor = packets/s / {PACKET_RATE}")  # fmt: skip
+    print(f"  {'':<44}{'packets/s':>12}{'x real':>10}")
+    for name in configs:
+        r = results[name]
+        e2e_n = n if name == "tiny" else args.lite_e2e_packets
+        print(f"{name} ({r['seconds']:.0f} s; end to end at {e2e_n} packets)")
+        for b in (1, 8):
+            print(_row(f"temporal axis, KV cache, batch {b}", r.get(f"temporal_cached_b{b}")))
+            print(_row(f"temporal axis, recompute, batch {b}", r.get(f"temporal_recompute_b{b}")))
+            for cfg in (1, 3):
+                print(_row(f"end to end, KV cache, CFG {cfg}, batch {b}", r.get(f"e2e_cached_cfg{cfg}_b{b}")))
+        if "e2e_recompute_cfg3_b1" in r:
+            print(_row("end to end, recompute, CFG 3, batch 1", r["e2e_recompute_cfg3_b1"]))
+        print(
+            f"  cache / recompute (temporal, batch 1): {r['temporal_cached_b1'] / r['temporal_recompute_b1']:.1f}x"
+        )
+        for b in (1, 8):
+            ratio = r[f"e2e_cached_cfg1_b{b}"] / r[f"e2e_cached_cfg3_b{b}"]
+            results[name][f"cfg_cost_b{b}"] = ratio
+            print(f"  CFG 3 / CFG 1 cost, batch {b}: {ratio:.2f}x")
+    g = results["gpt2"]
+    if "cached_b1" in g:
+        print(f"GPT-2 peer, random weights, 12 x 768 ({g['seconds']:.0f} s)")
+        print(_row("generate, use_cache, batch 1", g["cached_b1"]))
+        print(_row("generate, use_cache, batch 8", g["cached_b8"]))
+        print(_row("generate, no cache, batch 1", g["recompute_b1"]))
+        print(f"  cache / recompute, batch 1: {g['cache_ratio_b1']:.1f}x")
+    if "lite" in results:
+        r = results["lite"]
+        checks = [("Lite temporal axis: KV cache >= 5x recomputation at 125 packets (batch 1)",
+                   r["temporal_cached_b1"] / r["temporal_recompute_b1"], 5.0, ">=")]  # fmt: skip
+        if "cached_b1" in g:
+            checks.append(("Lite temporal positions/s >= GPT-2 peer with its cache (batch 1)",
+                           r["temporal_cached_b1"] / g["cached_b1"], 1.0, ">="))  # fmt: skip
+        checks.append(("Lite CFG 3 cost <= 1.3x CFG 1 (end to end, batch 1)", r["cfg_cost_b1"], 1.3, "<="))
+        results["targets"] = {}
+        for label, value, bound, op in checks:
+            ok = value >= bound if op == ">=" else value <= bound
+            results["targets"][label] = ok
+            print(f"{'PASS' if ok else 'FAIL'}  {label}: {value:.2f} ({op} {bound:g})")
+    return results
+
+
+if __name__ == "__main__":
+    import sys
+
+    main(sys.argv[1:])
