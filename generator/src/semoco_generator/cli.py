@@ -15,6 +15,8 @@ Commands (each has ``--help``)::
               --text-store textfeats/ --split test [--repeats 30] [--mode regenerate|once] --out report.json
     evaluate-prediction --model predictor/ --codec codec/ --corpus corpus/ --split test [--samples 50]
               --out report.json                            ADE/FDE, minADE/minFDE, APD, baselines, ceiling
+    serve     --model model/ --codec codec/ [--host 127.0.0.1] [--port 8080]
+              a local web page: type a prompt, watch the motion stream in 3D as it is sampled
 
 User errors (missing or mismatched inputs) exit with status 2 and one line
 naming the file; nothing is written.
@@ -263,6 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_sample_command(sub)
     add_evaluate_command(sub)
     add_prediction_commands(sub)
+    from semoco_generator.serve_cli import add_serve_command
+
+    add_serve_command(sub)
     return p
 
 

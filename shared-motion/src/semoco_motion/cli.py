@@ -150,6 +150,17 @@ def _cmd_umr_decode(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    from semoco_motion.viewer.app import MotionViewer, serve_forever
+    from semoco_motion.viewer.clips import load_clip
+
+    clips = [load_clip(f) for f in args.files]
+    viewer = MotionViewer(clips, args.host, args.port)
+    print(f"semoco-motion view: {len(clips)} clip(s) at {viewer.url}  (Ctrl-C stops)", flush=True)
+    serve_forever(viewer)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="semoco-motion", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -195,6 +206,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("file")
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_umr_decode)
+
+    s = sub.add_parser(
+        "view",
+        help="play motion .npz / .bvh files side by side in 3D in the browser (needs the [viewer] extra)",
+        description="Serves a local web page (printed URL) that plays the clips side by side on a floor grid: "
+        "play/pause, speed, timeline, caption and source per clip, camera following the root or fixed.",
+    )
+    s.add_argument("files", nargs="+", help="motion .npz or .bvh files")
+    s.add_argument("--host", default="127.0.0.1", help="interface to listen on (default: loopback only)")
+    s.add_argument("--port", type=int, default=8080)
+    s.set_defaults(func=_cmd_view)
 
     _add_optional_commands(sub)
     return p

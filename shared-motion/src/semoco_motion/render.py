@@ -66,8 +66,8 @@ __all__ = [
     "GIF_MAX_FPS",
     "SIDE_COLORS",
     "RenderClip",
-    "render_frame",
     "joint_sides",
+    "render_frame",
     "render_motions",
     "save_still",
 ]

@@ -73,6 +73,10 @@ class TextEncoder:
     def _encode_batch(self, texts: list[str]) -> tuple[Tensor, Tensor]:
         raise NotImplementedError
 
+    def count_tokens(self, text: str) -> int:
+        """Tokens of ``text`` before truncation to ``max_tokens`` (so a caller can refuse a longer prompt)."""
+        raise NotImplementedError
+
     def encode(self, texts: list[str], batch_size: int = 64, progress: Any = None) -> tuple[Tensor, Tensor]:
         """Token features of ``texts``; ``progress.update(n)`` (a ``semoco_motion.progress`` counter) per batch.
 
@@ -231,6 +235,9 @@ class HFTextEncoder(TextEncoder):
         fingerprint = directory_fingerprint(directory, extra=f"{model_class}|{padding}|{self.max_tokens}")
         self.encoder_id = f"{family}:{label}@{fingerprint}"
 
+    def count_tokens(self, text: str) -> int:
+        return len(self.tokenizer(str(text), truncation=False)["input_ids"])
+
     @torch.inference_mode()
     def _encode_batch(self, texts: list[str]) -> tuple[Tensor, Tensor]:
         batch = self.tokenizer(
@@ -315,6 +322,9 @@ class HashTextEncoder(TextEncoder):
             vec = vec / vec.norm()
             self._cache[word] = vec
         return vec
+
+    def count_tokens(self, text: str) -> int:
+        return len(re.findall(r"\w+|[^\w\s]", str(text).lower()))
 
     def _encode_batch(self, texts: list[str]) -> tuple[Tensor, Tensor]:
         words = [re.findall(r"\w+|[^\w\s]", t.lower())[: self.max_tokens] or ["<empty>"] for t in texts]

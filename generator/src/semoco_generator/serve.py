@@ -1,0 +1,346 @@
+"""``semoco-generator serve``: the 3D viewer with a prompt box; motion streams to the page while it is sampled.
+
+Each browser tab gets the viewer's playback panel (:mod:`semoco_motion.viewer`)
+and a "Generate" panel: prompt, seconds (0 = until EOS), CFG scale, seed and
+number of samples. A request goes into one queue served by one worker thread
+(the model runs one request at a time; tabs wait their turn and see their
+place in the queue). The worker samples packets with
+:func:`semoco_generator.sampling.sample_packets`; its ``on_packet`` callback
+pushes every packet into one :class:`semoco_tokenizer.streaming.StreamingDecoder`
+per sample, and the frames each push makes final are appended to the tab's
+clips, which the tab's playback draws as they arrive (it waits at the last
+decoded frame, so playback never outruns generation). The tab's time line
+reads ``... · k of N packets sampled``; it is written by the playback
+thread right after it drew the frame it names, so a page that shows a frame
+with k < N received that frame before the last packet was sampled.
+
+Cancel stops a running request at its next packet (the callback raises) or
+drops a queued one. A prompt longer than the text encoder reads
+(``max_tokens``, 64) and a length outside what the model can produce are
+refused with a message on the page; the server keeps serving. Finished
+samples download as ``.npz`` (project motion), ``.bvh`` and ``.gif``: the
+same files ``semoco-generator sample`` writes, decoded offline from the
+packets (the streamed frames equal that decode, see the streaming module).
+"""
+
+from __future__ import annotations
+
+import queue
+import tempfile
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from semoco_generator.generate import (
+    check_pair,
+    encode_prompts,
+    packets_to_motion,
+    seconds_to_packets,
+    text_encoder_spec,
+)
+from semoco_generator.sampling import SamplingConfig, sample_packets
+from semoco_motion.errors import MotionInputError
+from semoco_motion.motion import Motion
+from semoco_motion.viewer.app import MotionViewer, Session
+from semoco_motion.viewer.clips import ViewClip
+
+MAX_SAMPLES = 4
+DEFAULT_PROMPT = "a person walks forward, then waves with the right hand"
+
+
+class Cancelled(Exception):
+    """Raised from the sampling callback when the user cancels."""
+
+
+@dataclass
+class Request:
+    """One Generate press: what to sample, for which tab."""
+
+    panel: Panel
+    prompt: str
+    packets: int | None  # forced length, or None = until EOS
+    cfg: float
+    seed: int
+    num_samples: int
+    cancel: threading.Event = field(default_factory=threading.Event)
+
+
+@dataclass
+class Result:
+    prompt: str
+    seed: int
+    codes: list[torch.Tensor]
+    motions: list[Motion]
+
+
+class Panel:
+    """The "Generate" and "Download" controls of one tab."""
+
+    def __init__(self, app: GeneratorApp, session: Session) -> None:
+        self.app, self.session = app, session
+        self.request: Request | None = None
+        self.result: Result | None = None
+        gui = session.client.gui
+        with gui.add_folder("Generate"):
+            self.prompt = gui.add_text("Prompt", initial_value=DEFAULT_PROMPT)
+            self.seconds = gui.add_number("Seconds (0: until EOS)", initial_value=4.0, min=0.0, step=0.08)
+            self.cfg = gui.add_number("CFG scale", initial_value=3.0, min=1.0, max=20.0, step=0.5)
+            self.seed = gui.add_number("Seed", initial_value=0, min=0, step=1)
+            self.samples = gui.add_number("Samples", initial_value=1, min=1, max=MAX_SAMPLES, step=1)
+            self.generate = gui.add_button("Generate")
+            self.cancel = gui.add_button("Cancel", disabled=True)
+            self.progress = gui.add_progress_bar(0.0)
+            self.status = gui.add_markdown("Type a prompt and press Generate.")
+        with gui.add_folder("Download"):
+            self.which = gui.add_dropdown("Sample", ("1",), initial_value="1")
+            self.downloads = {
+                ext: gui.add_button(f"Download .{ext}", disabled=True) for ext in ("npz", "bvh", "gif")
+            }
+        session.close_hooks.append(self.cancel_request)
+        self.generate.on_click(lambda _e: self.submit())
+        self.cancel.on_click(lambda _e: self.cancel_request())
+        for ext, button in self.downloads.items():
+            button.on_click(lambda _e, ext=ext: self.download(ext))
+
+    def say(self, text: str) -> None:
+        self.status.content = text
+
+    def submit(self) -> None:
+        """Check the inputs (refusing with a message on the page) and queue the request."""
+        if self.request is not None:
+            self.say("A request of this tab is still running; cancel it first.")
+            return
+        try:
+            request = self.app.make_request(self, self.prompt.value, float(self.seconds.value), float(self.cfg.value),
+                                            int(self.seed.value), int(self.samples.value))  # fmt: skip
+        except MotionInputError as e:
+            self.say(f"**Refused:** {e}")
+            return
+        self.request = request
+        self.cancel.disabled = False
+        ahead = self.app.enqueue(request)
+        self.say(f"Queued: {ahead} request(s) of other tabs ahead." if ahead else "Starting ...")
+
+    def cancel_request(self) -> None:
+        if self.request is not None:
+            self.request.cancel.set()
+            self.say("Cancelling ...")
+
+    def finished(self, message: str, result: Result | None) -> None:
+        self.request = None
+        self.cancel.disabled = True
+        self.say(message)
+        if result is not None:
+            self.result = result
+            self.which.options = tuple(str(i + 1) for i in range(len(result.motions)))
+            self.which.value = "1"
+            for button in self.downloads.values():
+                button.disabled = False
+
+    def download(self, ext: str) -> None:
+        """Send sample ``which`` as a file: ``.npz`` motion, ``.bvh`` or a ``.gif`` titled with the prompt."""
+        from semoco_motion.io.bvh import write_bvh
+        from semoco_motion.io.npz import save_motion
+        from semoco_motion.render import render_motions
+
+        if self.result is None:
+            return
+        i = int(self.which.value) - 1
+        motion = self.result.motions[i]
+        name = f"semoco-seed{self.result.seed}-sample{i + 1}.{ext}"
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / name
+            if ext == "npz":
+                save_motion(motion, path)
+            elif ext == "bvh":
+                write_bvh(motion, path)
+            else:
+                render_motions([motion], path, title=self.result.prompt)
+            data = path.read_bytes()
+        self.session.client.send_file_download(name, data, save_immediately=True)
+
+
+class GeneratorApp:
+    """The model, codec and text encoder behind ``serve``, the request queue and its worker.
+
+    Args:
+        model_dir, codec_dir: an exported text-to-motion model and the codec its packets came from.
+        host, port: where the page is served (loopback by default).
+    """
+
+    def __init__(
+        self,
+        model_dir: str | Path,
+        codec_dir: str | Path,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        device: str = "cpu",
+        text_encoder: str | None = None,
+    ) -> None:
+        from semoco_generator.export import anchor_tensor, load_generator
+        from semoco_motion.text.encoders import get_text_encoder
+        from semoco_tokenizer.inference import load_codec
+
+        self.model, self.meta = load_generator(model_dir, device)
+        if self.meta["task"] != "text-to-motion":
+            raise MotionInputError(
+                f"{model_dir}: a {self.meta['task']} model; `serve --model` needs text-to-motion"
+            )
+        if not Path(codec_dir).is_dir():
+            raise MotionInputError(f"{codec_dir}: no such codec directory")
+        self.codec, self.stats, codec_meta = load_codec(codec_dir, device)
+        check_pair(self.meta, codec_meta, model_dir, codec_dir)
+        want = self.meta["text_encoder"]["id"]
+        self.encoder = get_text_encoder(text_encoder_spec(want, text_encoder), device)
+        if self.encoder.encoder_id != want:
+            raise MotionInputError(
+                f"text encoder {self.encoder.encoder_id} is not the one {model_dir} trained with ({want})"
+            )
+        self.device = device
+        self.anchor = anchor_tensor(self.meta)
+        self.rate = float(self.codec.config.packet_rate)
+        self.max_packets = min(int(self.meta["training"].get("max_packets") or self.model.config.max_packets),
+                               self.model.config.max_packets)  # fmt: skip
+        self.max_tokens = min(self.encoder.max_tokens, self.model.config.max_text_tokens)
+        self._queue: queue.Queue[Request | None] = queue.Queue()
+        self._pending = 0
+        self._lock = threading.Lock()
+        self.viewer = MotionViewer([], host, port, extra_gui=self._add_panel, title="SeMoCo generator")
+        self._worker = threading.Thread(target=self._work, name="generator-worker", daemon=True)
+        self._worker.start()
+
+    @property
+    def url(self) -> str:
+        return self.viewer.url
+
+    def _add_panel(self, session: Session) -> None:
+        session.panel = Panel(self, session)
+
+    # --- requests ----------------------------------------------------------------------
+
+    def make_request(
+        self, panel: Panel, prompt: str, seconds: float, cfg: float, seed: int, samples: int
+    ) -> Request:
+        """A request from the panel's inputs, or a user error saying what the model cannot do."""
+        prompt = str(prompt).strip()
+        if not prompt:
+            raise MotionInputError("the prompt is empty")
+        tokens = self.encoder.count_tokens(prompt)
+        if tokens > self.max_tokens:
+            raise MotionInputError(
+                f"the prompt has {tokens} tokens; the text encoder reads at most {self.max_tokens} (shorten it)"
+            )
+        packets = None
+        if seconds > 0:
+            try:
+                packets = seconds_to_packets(seconds, self.rate, 2, self.max_packets)
+            except MotionInputError as e:
+                raise MotionInputError(str(e).replace("--seconds", "seconds")) from None
+        if not cfg >= 1.0:
+            raise MotionInputError(f"CFG scale {cfg:g}: needs at least 1 (1 = no guidance)")
+        if not 1 <= samples <= MAX_SAMPLES:
+            raise MotionInputError(f"{samples} samples: 1 to {MAX_SAMPLES}")
+        return Request(panel, prompt, packets, cfg, max(0, seed), samples)
+
+    def enqueue(self, request: Request) -> int:
+        """Queue ``request``; return how many requests are ahead of it."""
+        with self._lock:
+            ahead = self._pending
+            self._pending += 1
+        self._queue.put(request)
+        return ahead
+
+    def _work(self) -> None:
+        while True:
+            request = self._queue.get()
+            if request is None:
+                return
+            panel = request.panel
+            try:
+                if request.cancel.is_set() or not panel.session.alive:
+                    panel.finished("Cancelled before it started.", None)
+                    continue
+                result = self.generate(request)
+                panel.finished(
+                    f"Done: {len(result.motions)} sample(s) of {result.motions[0].seconds:.2f} s; downloads below.",
+                    result,
+                )
+            except Cancelled as e:
+                panel.finished(f"Cancelled after {e.args[0]} packets.", None)
+            except MotionInputError as e:
+                panel.finished(f"**Refused:** {e}", None)
+            except Exception as e:  # keep serving; the traceback goes to the terminal
+                traceback.print_exc()
+                panel.finished(f"**Internal error:** {type(e).__name__}: {e}", None)
+            finally:
+                with self._lock:
+                    self._pending -= 1
+
+    @torch.no_grad()
+    def generate(self, request: Request) -> Result:
+        """Sample ``request``, streaming every packet through the decoder to the tab's clips."""
+        from semoco_tokenizer.streaming import StreamingDecoder
+
+        panel, session, k = request.panel, request.panel.session, request.num_samples
+        text, mask = encode_prompts(self.encoder, [request.prompt], self.max_tokens)
+        text, mask = text.repeat(k, 1, 1), mask.repeat(k, 1)
+        total = request.packets or self.max_packets
+        streams = [StreamingDecoder(self.codec, self.stats, self.anchor) for _ in range(k)]
+        expected = 4 * request.packets + 1 if request.packets else None
+        clips = [
+            ViewClip(streams[0].skeleton, streams[0].fps, caption=request.prompt,
+                     source=f"sample {i + 1} (seed {request.seed})", finished=False, expected_frames=expected)
+            for i in range(k)
+        ]  # fmt: skip
+        session.set_clips(clips)
+        session.set_playing(True)
+        of = f"of {total}" if request.packets else f"of at most {total} (until EOS)"
+        panel.say("Generating ...")
+        session.set_status(f" · 0 {of} packets sampled")
+
+        def on_packet(t: int, packets: torch.Tensor, kept: torch.Tensor) -> None:
+            if request.cancel.is_set():
+                raise Cancelled(t)
+            for i in range(k):
+                if bool(kept[i]):
+                    motion = streams[i].push(packets[i])
+                    if motion.num_frames:
+                        clips[i].append(motion.joints().numpy())
+            panel.progress.value = min(100.0, 100.0 * (t + 1) / total)
+            session.set_status(f" · {t + 1} {of} packets sampled")
+            time.sleep(0)  # let the playback and websocket threads run between packets (the GIL)
+
+        lengths = [request.packets] * k if request.packets else None
+        settings = SamplingConfig(cfg_scale=request.cfg, max_packets=self.max_packets)
+        generator = torch.Generator(device=self.device).manual_seed(request.seed)
+        try:
+            samples = sample_packets(self.model, text.to(self.device), mask.to(self.device), settings,
+                                     lengths=lengths, generator=generator, on_packet=on_packet)  # fmt: skip
+        except Cancelled:
+            for clip in clips:
+                clip.finish()
+            raise
+        for stream, clip in zip(streams, clips, strict=True):
+            clip.append(stream.flush().joints().numpy())
+            clip.finish()
+        n = max(int(c.shape[0]) for c in samples)
+        session.set_status(f" · {n} of {n if not request.packets else total} packets sampled")
+        panel.progress.value = 100.0
+        motions = []
+        for i, codes in enumerate(samples):
+            motion = packets_to_motion(self.codec, self.stats, codes, self.anchor)
+            motion.captions = [request.prompt]
+            motion.source = (
+                f"semoco-generator serve ({self.meta['model_id']}, seed {request.seed}, sample {i + 1})"
+            )
+            motions.append(motion)
+        return Result(request.prompt, request.seed, samples, motions)
+
+    def stop(self) -> None:
+        self._queue.put(None)
+        self.viewer.stop()
