@@ -51,7 +51,7 @@ def _c(id: str, argv: str, names: tuple[str, ...] | str, out: str | None = "{tmp
 TINY_FIT = "--config tiny --trainer.max_steps 2 --data.batch_size 8 --trainer.default_root_dir {tmp}/run"
 NO_SEM = "--model.codec {no_sem}"
 
-#: The bad-input table: every command of semoco-motion and semoco-tokenizer.
+#: The bad-input table: every command of semoco-motion and semoco-tokenizer; semoco-generator's so far.
 BAD_INPUTS: list[Case] = [
     # --- semoco-motion
     _c("motion-import-missing", "semoco-motion import {nowhere}.bvh --out {tmp}/out.npz", "{nowhere}.bvh", "{tmp}/out.npz"),
@@ -61,6 +61,7 @@ BAD_INPUTS: list[Case] = [
     _c("motion-info-nan", "semoco-motion info {nan_motion}", "{nan_motion}", None),
     _c("motion-umr-encode-nan", "semoco-motion umr encode {nan_motion} --out {tmp}/out.npz", "{nan_motion}", "{tmp}/out.npz"),
     _c("motion-umr-decode-not-umr", "semoco-motion umr decode {motion} --out {tmp}/out.npz", ("{motion}", "semoco-umr/1"), "{tmp}/out.npz"),
+    _c("motion-view-missing", "semoco-motion view {nowhere}.npz", "{nowhere}.npz", None),
     _c("motion-corpus-build-no-dir", "semoco-motion corpus build --source bvh:{nowhere} --out {tmp}/out", "{nowhere}", "{tmp}/out"),
     _c("motion-corpus-info-no-dir", "semoco-motion corpus info {nowhere}", "{nowhere}", None),
     _c("motion-text-cache-no-corpus", "semoco-motion text cache --corpus {nowhere} --encoder hash:16 --out {tmp}/out", "{nowhere}", "{tmp}/out"),
@@ -106,7 +107,12 @@ BAD_INPUTS: list[Case] = [
        ("{truncated_shard}", "truncated"), "{tmp}/out.json"),
     _c("tok-evaluate-bad-member", "semoco-tokenizer evaluate --codec {codec} --corpus {damaged_corpus} --out {tmp}/out.json --no-gif",
        ("{damaged_shard}", "{damaged_member}", "does not decode"), "{tmp}/out.json"),
+    _c("tok-plot-no-run", "semoco-tokenizer plot {nowhere} --out {tmp}/out", "{nowhere}", "{tmp}/out"),
     _c("tok-ablation-no-corpus", "semoco-tokenizer ablation --corpus {nowhere} --out {tmp}/out --max-steps 2", "{nowhere}", "{tmp}/out/ablation.md"),
+    # --- semoco-generator
+    _c("gen-evaluate-no-model", "semoco-generator evaluate --model {nowhere} --codec {codec} --evaluator {nowhere} "
+       "--packets {nowhere} --corpus {corpus} --text-store {store} --mode once --out {tmp}/out.json",
+       ("{nowhere}", "model directory"), "{tmp}/out.json"),
 ]  # fmt: skip
 
 
