@@ -3,7 +3,7 @@
 For the paper and tiny codec configs on the CPU (random weights, random
 codes: the cost does not depend on what the codes mean), 125 packets (10 s)
 are pushed one at a time into :class:`semoco_tokenizer.streaming.StreamingDecoder`.
-Per push we time the call (decode of the window + root integration); the
+Per push we time the call (every decoder layer on its new positions + root integration); the
 latency of packet ``p`` is the time from its push to the push that emits
 its last frame, which is the ``lookahead_packets`` pushes after it: at the
 model's real-time rate of 12.5 packets/s that is ``lookahead / 12.5`` s of
@@ -14,7 +14,7 @@ sequence for comparison; the target is a push well under one packet period
 (80 ms), so that streaming keeps up with real time.
 
 Run: ``python -m benchmarks bench_streaming`` or
-``python -m benchmarks.bench_streaming [--threads 2] [--packets 125]``.
+``python -m benchmarks.bench_streaming [--threads 1] [--packets 125]``.
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def measure(name: str, packets: int) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=1)  # one stream is a small sequential job
     p.add_argument("--packets", type=int, default=125)
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)

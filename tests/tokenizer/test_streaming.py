@@ -136,3 +136,14 @@ def test_push_after_flush_and_bad_packets_are_refused(codec_and_stats) -> None:
     assert stream.flush().num_frames == 9
     with pytest.raises(RuntimeError):
         stream.push(_codes(codec, 1, 0))
+
+
+def test_streaming_with_fewer_levels_equals_offline(codec_and_stats) -> None:
+    codec, stats = codec_and_stats
+    codes = _codes(codec, 24, 9)
+    offline = decode_codes(codec, stats, codes, levels=2)
+    stream = StreamingDecoder(codec, stats, canonical_anchor(soma77()), levels=2)
+    parts = [stream.push(codes[i : i + 5]) for i in range(0, 24, 5)] + [stream.flush()]
+    root = torch.cat([m.root_translation for m in parts])
+    expected = materialize_motion(offline, canonical_anchor(soma77()), soma77(), codec.config.fps)
+    assert (root - expected.root_translation).abs().max() < 1e-5

@@ -14,16 +14,18 @@ so frame ``f`` needs packets ``floor((f - 3) / 4) - 14 .. floor((f + 3) / 4) + 1
 and the last frame of packet ``p`` (``f = 4p + 3``) is final once packet
 ``p + 15`` has arrived: 15 packets (1.2 s at 12.5 Hz) of look-ahead.
 
-:class:`StreamingDecoder` keeps the decoder inputs (quantized packet
-latents) and, when packets arrive, runs the offline decoder over the window
-of packets that the newly final frames depend on. Inside that window every
-intermediate activation a final frame reads is the one the offline decoder
-computes: at the start of the sequence both pad with zeros at the same
-place; everywhere else the window reaches as far as the receptive field.
-:meth:`StreamingDecoder.flush` ends the sequence, so the last frames see the
-zero padding after the last packet exactly as the offline decode of the whole
-sequence does. Hence the concatenated frames equal the offline decode (to
-float rounding, tested for every chunking) at a constant cost per packet.
+:class:`StreamingDecoder` runs the decoder layer by layer on what has
+arrived, each layer keeping its own state (:class:`_StreamingConv`): a
+layer of reach ``r`` computes output position ``i`` once its input
+positions up to ``i + r`` exist, from a buffer of its last ``2r`` inputs,
+with zeros before position 0 exactly where the offline decoder pads. Each
+position of each layer is computed once, so a packet costs what the
+offline decode spends per packet. :meth:`StreamingDecoder.flush` ends the
+sequence: every layer then pads with zeros after its last position, as the
+offline decode of the whole sequence does. Hence the concatenated frames
+equal the offline decode (to float rounding, tested for every chunking),
+and the frames come out as soon as the receptive field allows
+(:meth:`ReceptiveField.final_frames`, tested against what the layers emit).
 
 The UMR root trajectory is integrated incrementally from the anchor with
 :func:`semoco_motion.umr.materialize_root_and_rotations`: the first chunk
@@ -43,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from semoco_motion.motion import Motion
@@ -118,6 +121,77 @@ def receptive_field(decoder: Decoder) -> ReceptiveField:
     return ReceptiveField(packet_reach, frame_reach, upsample)
 
 
+class _StreamingConv:
+    """One stride-1 "same" ``Conv1d`` over a growing sequence: each output position computed once.
+
+    ``push(x [1, C, m])`` returns the outputs whose inputs have all arrived;
+    ``push(x, final=True)`` also the rest, with the right zero padding.
+    """
+
+    def __init__(self, conv: nn.Conv1d) -> None:
+        self.conv = conv
+        self.reach = conv.dilation[0] * (conv.kernel_size[0] - 1) // 2
+        self.buffer: Tensor | None = None  # inputs from position self.start to self.received
+        self.start = self.received = self.done = 0
+
+    def push(self, x: Tensor, final: bool = False) -> Tensor:
+        r = self.reach
+        self.buffer = x if self.buffer is None else torch.cat([self.buffer, x], dim=-1)
+        self.received += x.shape[-1]
+        upto = self.received if final else self.received - r
+        if upto <= self.done:
+            return x.new_zeros(1, self.conv.out_channels, 0)
+        lo, hi = self.done - r, upto + r  # inputs of outputs [done, upto)
+        window = self.buffer[..., max(lo, 0) - self.start : min(hi, self.received) - self.start]
+        window = F.pad(window, (max(0, -lo), max(0, hi - self.received)))  # the offline zero padding
+        y = F.conv1d(window, self.conv.weight, self.conv.bias, dilation=self.conv.dilation)
+        self.done = upto
+        keep = max(self.start, upto - r)  # the next outputs' first input
+        self.buffer, self.start = self.buffer[..., keep - self.start :], keep
+        return y
+
+
+class _StreamingResidual:
+    """``x + proj(ReLU(conv(ReLU(x))))`` of a :class:`~semoco_tokenizer.models.codec.ResidualBlock`, streamed."""
+
+    def __init__(self, block: nn.Module) -> None:
+        self.conv, self.proj = _StreamingConv(block.conv), block.proj
+        self.skip: Tensor | None = None  # inputs whose output is not out yet
+
+    def push(self, x: Tensor, final: bool = False) -> Tensor:
+        self.skip = x if self.skip is None else torch.cat([self.skip, x], dim=-1)
+        y = self.conv.push(F.relu(x), final)
+        if y.shape[-1] == 0:
+            return y
+        y = self.proj(F.relu(y))
+        out, self.skip = self.skip[..., : y.shape[-1]] + y, self.skip[..., y.shape[-1] :]
+        return out
+
+
+class _StreamingDecoderLayers:
+    """The decoder's forward pass (:class:`~semoco_tokenizer.models.codec.Decoder`), layer by layer on a
+    growing sequence: latents ``[1, latent, m]`` in, records ``[1, 499, m']`` out.
+
+    It mirrors ``Decoder.forward`` layer for layer; the exactness tests
+    (tests/tokenizer/test_streaming.py) keep the two from drifting apart.
+    """
+
+    def __init__(self, decoder: Decoder) -> None:
+        self.conv_in = _StreamingConv(decoder.conv_in)
+        self.blocks = [_StreamingResidual(b) for b in decoder.blocks]
+        self.scale = int(decoder.up.scale_factor)
+        self.conv_up, self.conv_mid = _StreamingConv(decoder.conv_up), _StreamingConv(decoder.conv_mid)
+        self.conv_out = _StreamingConv(decoder.conv_out)
+
+    def push(self, latents: Tensor, final: bool = False) -> Tensor:
+        x = F.relu(self.conv_in.push(latents, final))
+        for block in self.blocks:
+            x = block.push(x, final)
+        x = self.conv_up.push(x.repeat_interleave(self.scale, dim=-1), final)  # nearest upsampling
+        x = F.relu(self.conv_mid.push(x, final))
+        return self.conv_out.push(x, final)
+
+
 class StreamingDecoder:
     """Packets -> motion frames, emitted as soon as they equal the offline decode (see the module docstring).
 
@@ -144,8 +218,7 @@ class StreamingDecoder:
         self.fps = float(codec.config.fps)
         self.anchor = torch.as_tensor(np.asarray(anchor, dtype=np.float32))
         self._device = next(codec.parameters()).device
-        self._latents: list[Tensor] = []  # [k, latent] per pushed chunk, from packet self._base on
-        self._base = 0
+        self._layers = _StreamingDecoderLayers(codec.decoder)
         self._packets = 0
         self._records_out = 0
         self._last_root_xz: Tensor | None = None
@@ -175,39 +248,29 @@ class StreamingDecoder:
         if c.ndim == 1:
             c = c[None]
         if c.shape[0] == 0:
-            return self._emit(self._records_out)
+            return self._emit(None)
         check_packets(self.codec, c, self.levels, source=self.source)
         n = c.shape[-1] if self.levels is None else self.levels + 1
-        latents = self.codec.quantizer.decode(c[..., :n].long()[None].to(self._device))[0]
-        self._latents.append(latents)
+        latents = self.codec.quantizer.decode(c[..., :n].long()[None].to(self._device))
         self._packets += int(c.shape[0])
-        return self._emit(self.field.final_frames(self._packets))
+        return self._emit(self._layers.push(latents.transpose(1, 2)))
 
     @torch.no_grad()
     def flush(self) -> Motion:
         """End the sequence: return every frame not yet emitted (the zero padding after the last packet applies)."""
         if self._finished:
             raise RuntimeError("flush called twice")
-        out = self._emit(self.field.upsample * self._packets)
+        empty = torch.zeros(1, self.codec.config.latent_dim, 0, device=self._device)
+        out = self._emit(self._layers.push(empty, final=True)) if self._packets else self._emit(None)
         self._finished = True
         return out
 
-    def _emit(self, ready: int) -> Motion:
-        """Decode records ``[records_out, ready)`` over the window of packets they depend on."""
-        start = self._records_out
-        if ready <= start:
+    def _emit(self, records: Tensor | None) -> Motion:
+        """Normalised records ``[1, 499, m]`` from the layers -> the Motion of those frames."""
+        if records is None or records.shape[-1] == 0:
             return self._motion(torch.zeros(0, self.layout.dim))
-        s = self.field.upsample
-        first = max(0, self.field.packets_of_frame(start)[0])
-        latents = torch.cat(self._latents) if len(self._latents) > 1 else self._latents[0]
-        window = self.codec.decoder(latents[first - self._base :][None])[0]  # frames [s first, s packets)
-        records = denormalise(window[start - s * first : ready - s * first], self.stats).cpu()
-        self._records_out = ready
-        # keep only the latents that a frame not yet emitted can still depend on
-        keep = max(self._base, self.field.packets_of_frame(ready)[0])
-        self._latents = [latents[keep - self._base :]]
-        self._base = keep
-        return self._motion(records)
+        self._records_out += int(records.shape[-1])
+        return self._motion(denormalise(records[0].transpose(0, 1), self.stats).cpu())
 
     def _motion(self, records: Tensor) -> Motion:
         """Materialise records: the first chunk from the anchor, later chunks from the last root position."""
