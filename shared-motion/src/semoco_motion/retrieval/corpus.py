@@ -1,54 +1,22 @@
 """Reading corpus shards for the text cache and the retrieval model.
 
-The corpus package's ``iter_corpus_samples(corpus_dir, split)`` is used when
-it exists; until then (and for stripped-down test corpora) a small reader
-walks ``corpus_dir/split/*.tar`` in WebDataset layout: members named
-``<key>.<field>``, grouped by key, with ``joints.npy`` and ``json`` read.
-Either way the caller gets the same normalised dict.
+Clips come from the corpus package's ``iter_corpus_samples(corpus_dir, split)``
+(which names the shard and member of a damaged shard), normalised to one dict.
 """
 
 from __future__ import annotations
 
-import io
 import json
-import tarfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
+from semoco_motion.corpus.reader import iter_corpus_samples
 from semoco_motion.errors import MotionInputError
 
 #: The corpus's frame rate (architecture.md: every clip is resampled to 50 fps).
 CORPUS_FPS = 50.0
-
-
-def _tar_samples(corpus_dir: Path, split: str) -> Iterator[dict]:
-    shards = sorted((corpus_dir / split).glob("*.tar"))
-    if not shards:
-        raise MotionInputError(f"{corpus_dir / split}: no *.tar shards (is {corpus_dir} a corpus?)")
-    for shard in shards:
-        current: dict | None = None
-        with tarfile.open(shard) as tar:
-            for member in tar:
-                if not member.isfile():
-                    continue
-                base = member.name.rsplit("/", 1)[-1]
-                key, _, field = base.partition(".")
-                if field not in ("joints.npy", "json"):
-                    continue
-                if current is not None and current["__key__"] != key:
-                    yield current
-                    current = None
-                if current is None:
-                    current = {"__key__": key, "__url__": str(shard)}
-                data = tar.extractfile(member).read()
-                if field == "json":
-                    current["json"] = json.loads(data)
-                else:
-                    current["joints.npy"] = np.load(io.BytesIO(data), allow_pickle=False)
-        if current is not None:
-            yield current
 
 
 def _normalise(sample: dict) -> dict:
@@ -73,14 +41,7 @@ def _normalise(sample: dict) -> dict:
 def iter_clips(corpus_dir: str | Path, split: str) -> Iterator[dict]:
     """Clips of one split as dicts: ``key``, ``joints`` float32 ``[N, J, 3]`` (metres,
     canonical, y up), ``captions`` list[str], ``group``, ``source``, ``fps``."""
-    corpus_dir = Path(corpus_dir)
-    try:
-        from semoco_motion.corpus import iter_corpus_samples
-    except ImportError:
-        samples = _tar_samples(corpus_dir, split)
-    else:
-        samples = iter_corpus_samples(corpus_dir, split)
-    for sample in samples:
+    for sample in iter_corpus_samples(corpus_dir, split):
         yield _normalise(sample)
 
 
