@@ -7,6 +7,11 @@ gradient or object crosses a stage boundary).
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
 
 import pytest
 
@@ -95,3 +100,48 @@ def test_corpus_to_packets_to_generated_motion(tmp_path):
     # the packets file decodes with the tokenizer's own command
     assert tokenizer_main(["decode", str(samples / first["packets"]), "--codec", str(codec),
                            "--out", str(tmp_path / "decoded.npz")]) == 0  # fmt: skip
+
+    # the three packages installed non-editable (wheels built from the source folders) run `sample` on their own
+    venv = install_non_editable(tmp_path / "venv")
+    out = tmp_path / "samples_installed"
+    run = subprocess.run([str(venv / "bin" / "python"), "-m", "semoco_generator.cli", "sample", "--model", str(model), "--codec",
+                          str(codec), "--text", "a person walks forward", "--seconds", "2", "--seed", "5",
+                          "--out", str(out)], capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ""})  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    installed = json.loads((out / "index.json").read_text())
+    assert installed["samples"][0]["packets"] == 25
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def install_non_editable(venv: Path) -> Path:
+    """A fresh venv holding wheels built from the three source folders (not editable).
+
+    The wheels are built with ``pip wheel --no-deps`` (which installs nothing) and unpacked into the
+    new venv's site-packages; the third-party dependencies come from this interpreter's
+    site-packages through a ``.pth`` line (a plain folder on sys.path, so the editable finders of
+    the development install stay inactive and pip never touches the development venv). The full
+    install from the registries (``pip install torch==2.13.0 ./shared-motion ./tokenizer
+    ./generator``, README) takes minutes, too long for every test run.
+    """
+    import zipfile
+
+    wheels = venv.parent / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w",
+                    str(wheels), str(REPO / "shared-motion"), str(REPO / "tokenizer"), str(REPO / "generator")],
+                   check=True, cwd=venv.parent, capture_output=True)  # fmt: skip
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    site = Path(sysconfig.get_path("purelib", vars={"base": str(venv), "platbase": str(venv)}))
+    site.mkdir(parents=True, exist_ok=True)
+    built = sorted(wheels.glob("semoco_*.whl"))
+    assert len(built) == 3, built
+    for wheel in built:
+        with zipfile.ZipFile(wheel) as z:
+            z.extractall(site)
+    (site / "deps.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    where = subprocess.run([str(venv / "bin" / "python"), "-c", "import semoco_generator, semoco_tokenizer; "
+                            "print(semoco_generator.__file__, semoco_tokenizer.__file__)"],
+                           capture_output=True, text=True, check=True, env={**os.environ, "PYTHONPATH": ""})  # fmt: skip
+    assert str(REPO) not in where.stdout and str(venv) in where.stdout, where.stdout
+    return venv
