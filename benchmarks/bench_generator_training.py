@@ -20,7 +20,7 @@ attention score and value products are added (full ``S x S`` on both axes,
 as the kernels compute them); embedding look-ups are free.
 
 Run: ``python -m benchmarks bench_generator_training`` or
-``python -m benchmarks.bench_generator_training [--clips 2 --packets 300 --steps 2 --threads 1]``.
+``python -m benchmarks.bench_generator_training [--clips 2 --packets 300 --steps 1 --threads 1]``.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(prog="bench_generator_training", description=__doc__.splitlines()[0])
     p.add_argument("--clips", type=int, default=2, help="clips per micro-batch")
     p.add_argument("--packets", type=int, default=300, help="packets per clip (paper: at most 300)")
-    p.add_argument("--steps", type=int, default=2, help="timed steps after one warm-up step")
+    p.add_argument("--steps", type=int, default=1, help="timed steps after one warm-up step")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--matmul", type=int, default=2048, help="side of the square fp32 matmul of the peak")
     args = p.parse_args(argv if argv is not None else [])
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> dict:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
-        return float(loss)
+        return float(loss.detach())
 
     peak = matmul_flops_per_s(args.matmul)
     print(f"Lite ({model.count_parameters() / 1e6:.1f}M trainable), micro-batch {b} clips x {t} packets + "

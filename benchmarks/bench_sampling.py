@@ -24,8 +24,12 @@ and without ``use_cache``.
 
 Targets (issue 8, PASS/FAIL): Lite's temporal axis with its cache at least 5x
 faster than recomputation at 125 packets (batch 1); at least as many
-positions per second as the GPT-2 peer with its cache (batch 1); CFG at most
-1.3x the unguided end-to-end cost at batch 1 (batch 8 reported).
+positions per second as the GPT-2 peer with its cache (batch 1; the two timed
+alternately, best of each, so that a shared machine's load hits both alike);
+CFG at most 1.3x the unguided end-to-end cost at batch 1 (batch 8 reported).
+Lite's end-to-end runs default to 25 packets (``--lite-e2e-packets``): its
+depth axis, which dominates, costs the same at every packet, and 125 packets
+at batch 1 take minutes on one core.
 
 Run: ``python -m benchmarks bench_sampling`` or
 ``python -m benchmarks.bench_sampling [--threads 2 --packets 125 --skip-lite]``.
@@ -95,8 +99,13 @@ def end_to_end(model, text, mask, packets: int, cfg: float, use_cache: bool) -> 
                    generator=torch.Generator().manual_seed(0))  # fmt: skip
 
 
-def gpt2_peer(packets: int, repeats: int, slow_repeats: int) -> dict[str, float]:
-    """Tokens per second of a random-weight GPT-2 (12 x 768) generating ``packets`` tokens after 64."""
+def gpt2_peer(packets: int, repeats: int, slow_repeats: int, lite_config=None) -> dict[str, float]:
+    """Tokens per second of a random-weight GPT-2 (12 x 768) generating ``packets`` tokens after 64.
+
+    With ``lite_config``, the batch-1 cached figure is measured paired with Lite's cached temporal
+    axis (same prompt length and packet count), the two timed alternately ``repeats`` times and the
+    best of each kept, so that a shared machine's changing load hits both alike.
+    """
     import torch
 
     try:
@@ -117,8 +126,26 @@ def gpt2_peer(packets: int, repeats: int, slow_repeats: int) -> dict[str, float]
     out = {}
     with torch.no_grad():
         run(True, 1)  # warm-up
-        for key, use_cache, batch, times in (("cached_b1", True, 1, repeats), ("cached_b8", True, 8, 1),
-                                             ("recompute_b1", False, 1, slow_repeats)):  # fmt: skip
+        if lite_config is not None:
+            from semoco_generator.models import DualAxisLM
+
+            torch.manual_seed(0)
+            lite = DualAxisLM(lite_config).eval()
+            ours = partial(temporal_cached, lite, *_inputs(lite_config, 1, packets))
+            ours()  # warm-up
+            best_ours = best_peer = float("inf")
+            for _ in range(repeats):
+                best_ours = min(best_ours, _best(ours, 1))
+                best_peer = min(best_peer, _best(partial(run, True, 1), 1))
+            out["paired_lite_temporal_cached_b1"] = packets / best_ours
+            out["cached_b1"] = packets / best_peer
+            print(f"  [paired] lite temporal {out['paired_lite_temporal_cached_b1']:.1f} packets/s, "
+                  f"gpt2 {out['cached_b1']:.1f} tokens/s", flush=True)  # fmt: skip
+            del lite
+        cases = [("cached_b8", True, 8, 1), ("recompute_b1", False, 1, slow_repeats)]
+        if lite_config is None:
+            cases.insert(0, ("cached_b1", True, 1, repeats))
+        for key, use_cache, batch, times in cases:
             out[key] = batch * packets / _best(partial(run, use_cache, batch), times)
             print(f"  [gpt2] {key}: {out[key]:.1f} tokens/s", flush=True)
     out["cache_ratio_b1"] = out["cached_b1"] / out["recompute_b1"]
@@ -210,7 +237,7 @@ def main(argv: list[str] | None = None) -> dict:
                                      args.repeats, args.slow_repeats, tiny)  # fmt: skip
         results[name]["seconds"] = time.perf_counter() - t
     t = time.perf_counter()
-    results["gpt2"] = gpt2_peer(n, args.repeats, args.slow_repeats)
+    results["gpt2"] = gpt2_peer(n, args.repeats + 1, args.slow_repeats, configs.get("lite"))
     results["gpt2"]["seconds"] = time.perf_counter() - t
 
     print(f"{n} packets ({n / PACKET_RATE:g} s of motion) after {TEXT_TOKENS} text tokens, "
@@ -237,7 +264,8 @@ def main(argv: list[str] | None = None) -> dict:
     g = results["gpt2"]
     if "cached_b1" in g:
         print(f"GPT-2 peer, random weights, 12 x 768 ({g['seconds']:.0f} s)")
-        print(_row("generate, use_cache, batch 1", g["cached_b1"]))
+        print(_row("generate, use_cache, batch 1" + (" (paired)" if "paired_lite_temporal_cached_b1" in g else ""),
+                   g["cached_b1"]))  # fmt: skip
         print(_row("generate, use_cache, batch 8", g["cached_b8"]))
         print(_row("generate, no cache, batch 1", g["recompute_b1"]))
         print(f"  cache / recompute, batch 1: {g['cache_ratio_b1']:.1f}x")
@@ -246,8 +274,10 @@ def main(argv: list[str] | None = None) -> dict:
         checks = [("Lite temporal axis: KV cache >= 5x recomputation at 125 packets (batch 1)",
                    r["temporal_cached_b1"] / r["temporal_recompute_b1"], 5.0, ">=")]  # fmt: skip
         if "cached_b1" in g:
-            checks.append(("Lite temporal positions/s >= GPT-2 peer with its cache (batch 1)",
-                           r["temporal_cached_b1"] / g["cached_b1"], 1.0, ">="))  # fmt: skip
+            print(_row("Lite temporal axis, KV cache, batch 1 (paired with the peer)",
+                       g["paired_lite_temporal_cached_b1"]))  # fmt: skip
+            checks.append(("Lite temporal positions/s >= GPT-2 peer with its cache (batch 1, paired runs)",
+                           g["paired_lite_temporal_cached_b1"] / g["cached_b1"], 1.0, ">="))  # fmt: skip
         checks.append(("Lite CFG 3 cost <= 1.3x CFG 1 (end to end, batch 1)", r["cfg_cost_b1"], 1.3, "<="))
         results["targets"] = {}
         for label, value, bound, op in checks:
