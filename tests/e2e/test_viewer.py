@@ -28,7 +28,8 @@ import pytest
 
 from semoco_motion.io.bvh import read_bvh, write_bvh
 from semoco_motion.io.npz import save_motion
-from tests.conftest import random_motion
+from semoco_motion.motion import Motion
+from tests.conftest import ASSIMP_BVH, random_motion
 
 pytestmark = pytest.mark.slow
 
@@ -46,6 +47,7 @@ pytest.importorskip("viser", reason="viser is not installed (pip install './shar
 BROWSER_ARGS = ["--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox",
                 "--proxy-server=http://127.0.0.1:9", "--proxy-bypass-list=<-loopback>;127.0.0.1"]  # fmt: skip
 VIEWPORT = {"width": 960, "height": 600}
+CMU_SCALE = 0.056444  # CMU BVH units -> metres (as scripts/demo.sh imports 01_01)
 #: Records the time line's text each time the page changes: the order in which the page saw things.
 STATUS_OBSERVER = r"""
 window.__status = [];
@@ -194,19 +196,48 @@ def time_text(page) -> str:
 # --- semoco-motion view ------------------------------------------------------------------
 
 
+def view_clips(tmp_path: Path) -> tuple[Path, Path]:
+    """A SOMA77 ``.npz`` and a ``.bvh`` (in the recording's own skeleton when CMU 01_01 is installed)."""
+    cmu = ASSIMP_BVH / "01_01.bvh"
+    if cmu.exists():  # the real CMU 01_01 walk: retargeted to SOMA77, and in its own skeleton, in metres
+        from semoco_motion.canonical import standardize
+        from semoco_motion.retarget import get_joint_map, retarget_to_soma77
+
+        source = read_bvh(cmu, scale=CMU_SCALE).slice(0, 240)
+        walk, _ = standardize(retarget_to_soma77(source, get_joint_map("cmu"))[0])
+        root = source.root_translation.clone()
+        root[:, [0, 2]] -= root[0, [0, 2]].clone()  # start at the origin, like the canonical clip
+        other = Motion(source.skeleton, source.fps, root, source.local_rotations, source=source.source)
+        walk.captions, walk.source = (
+            ["retargeted to SOMA77 (beside it: the recording's own skeleton)"],
+            "CMU 01_01",
+        )
+        names = ("cmu_01_01_soma77.npz", "cmu_01_01.bvh")
+    else:
+        walk, other = random_motion(150, seed=1), random_motion(100, seed=2)
+        walk.captions, walk.source = ["a random smooth motion"], "random motion"
+        names = ("random.npz", "random.bvh")
+    save_motion(walk, tmp_path / names[0])
+    write_bvh(other, tmp_path / names[1])
+    return tmp_path / names[0], tmp_path / names[1]
+
+
 def test_view_plays_clips_side_by_side_and_scrubs(tmp_path, browser) -> None:
-    walk, other = random_motion(150, seed=1), random_motion(100, seed=2)
-    walk.captions, walk.source = ["a person walks in a circle"], "walk.npz"
-    save_motion(walk, tmp_path / "walk.npz")
-    write_bvh(other, tmp_path / "other.bvh")
-    server = Server(["semoco_motion.cli", "view", str(tmp_path / "walk.npz"), str(tmp_path / "other.bvh"),
-                     "--port", str(free_port())])  # fmt: skip
+    npz, bvh = view_clips(tmp_path)
+    server = Server(["semoco_motion.cli", "view", str(npz), str(bvh), "--port", str(free_port())])
     try:
         context, page = new_page(browser)
         page.goto(server.url)
         page.get_by_role("button", name="Pause").wait_for(timeout=60_000)
-        page.get_by_text("a person walks in a circle").wait_for()  # caption and source of each clip
-        page.get_by_text("other.bvh").first.wait_for()
+        page.get_by_text(
+            re.compile("retargeted to SOMA77|a random smooth motion")
+        ).wait_for()  # caption, source
+        close = page.locator(
+            ".mantine-Notification-closeButton"
+        )  # "software WebGL" notice: not part of the view
+        if close.count():
+            close.first.click()
+        page.get_by_text(bvh.name).first.wait_for()
         page.get_by_role("button", name="Pause").click()
         page.get_by_role("button", name="Play").wait_for()
         page.wait_for_timeout(500)
@@ -243,10 +274,12 @@ def test_view_plays_clips_side_by_side_and_scrubs(tmp_path, browser) -> None:
     assert browser[1] == [], browser[1]
 
 
-def test_view_refuses_a_missing_file(tmp_path) -> None:
-    run = subprocess.run([sys.executable, "-m", "semoco_motion.cli", "view", str(tmp_path / "nope.npz")],
-                         capture_output=True, text=True)  # fmt: skip
-    assert run.returncode == 2 and "nope.npz: no such file" in run.stderr and "Traceback" not in run.stderr
+def test_view_refuses_a_missing_file(tmp_path, capsys) -> None:
+    from semoco_motion.cli import main
+
+    assert main(["view", str(tmp_path / "nope.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "nope.npz: no such file" in err and "Traceback" not in err
 
 
 # --- semoco-generator serve ----------------------------------------------------------------
@@ -261,7 +294,8 @@ def tiny_generator(tmp_path_factory) -> dict[str, Path]:
 
 def test_serve_streams_generation_to_the_page(tmp_path, browser, tiny_generator) -> None:
     server = Server(["semoco_generator.cli", "serve", "--model", str(tiny_generator["model"]), "--codec",
-                     str(tiny_generator["codec"]), "--port", str(free_port())])  # fmt: skip
+                     str(tiny_generator["codec"]), "--predictor", str(tiny_generator["predictor"]),
+                     "--corpus", str(tiny_generator["corpus"]), "--port", str(free_port())])  # fmt: skip
     try:
         context, page = new_page(browser, observe=True)
         page.goto(server.url)
@@ -286,14 +320,14 @@ def test_serve_streams_generation_to_the_page(tmp_path, browser, tiny_generator)
             re.compile(r"Refused: seconds 100 is 1250 packets; the model produces 2 to \d+")
         ).wait_for()
 
-        # 100 packets (8 s): frames reach the page while sampling goes on
-        seconds.fill("8")
+        # 60 packets (4.8 s): frames reach the page while sampling goes on
+        seconds.fill("4.8")
         generate.click()
         page.get_by_text("Done:").wait_for(timeout=120_000)
         seen = [tuple(int(x) for x in re.findall(r"\d+", s)) for s in page.evaluate("window.__status")]
         assert seen, "the time line never showed sampling progress"
         assert any(frame > 0 and k < n for frame, _, k, n in seen), seen
-        assert seen[-1][2] == seen[-1][3] == 100
+        assert seen[-1][2] == seen[-1][3] == 60
         # playback never ran ahead of what was decoded: after k packets frames 0 .. 4 (k - 15) + 1 are final
         # (one packet of slack: the text may be written just before the next packet's frames are drawn)
         for frame, _, k, n in seen:
@@ -302,12 +336,12 @@ def test_serve_streams_generation_to_the_page(tmp_path, browser, tiny_generator)
         px = figure_pixels(shot, panel_left(page))
         assert len(px["left"]) > 20 and len(px["right"]) > 20, {k: len(v) for k, v in px.items()}
 
-        # the download is a BVH our reader parses: 100 packets = 400 records = 401 frames
+        # the download is a BVH our reader parses: 60 packets = 240 records = 241 frames
         with page.expect_download() as info:
             page.get_by_role("button", name="Download .bvh").click()
         path = tmp_path / info.value.suggested_filename
         info.value.save_as(path)
-        assert path.suffix == ".bvh" and read_bvh(path).num_frames == 401
+        assert path.suffix == ".bvh" and read_bvh(path).num_frames == 241
 
         # a second tab queues behind the first; cancel stops a running request
         context2, page2 = new_page(browser)
@@ -323,6 +357,27 @@ def test_serve_streams_generation_to_the_page(tmp_path, browser, tiny_generator)
         page.get_by_text(re.compile(r"Cancelled after \d+ packets")).wait_for(timeout=60_000)
         page2.get_by_text("Done:").wait_for(timeout=60_000)
         context2.close()
+
+        # the predictor continues a corpus clip, then an uploaded BVH (observed 0.5 s, predicted 2 s)
+        page.get_by_role("button", name="Continue").click()
+        page.get_by_text(
+            re.compile(r"Done: 1 sample\(s\) of 2\.50 s \(continuation of corpus test")
+        ).wait_for(timeout=60_000)
+        write_bvh(random_motion(150, seed=4), tmp_path / "upload.bvh")
+        page.get_by_label("BVH joint map").click()
+        page.get_by_role("option", name="none", exact=True).click()
+        page.locator("input[type=file]").set_input_files(tmp_path / "upload.bvh")
+        page.get_by_text("Read upload.bvh: 150 frames at 50 fps").wait_for(timeout=30_000)
+        page.get_by_role("button", name="Continue").click()
+        page.get_by_text(re.compile(r"continuation of upload upload\.bvh\); downloads below")).wait_for(
+            timeout=60_000
+        )
+        page.get_by_text("1. input — observed, then what came next").wait_for()
+        with page.expect_download() as info:
+            page.get_by_role("button", name="Download .bvh").click()
+        path = tmp_path / ("continuation-" + info.value.suggested_filename)
+        info.value.save_as(path)
+        assert read_bvh(path).num_frames == 1 + 4 * (6 + 25)  # observed prefix + continuation
         context.close()
     finally:
         server.stop()

@@ -20,7 +20,7 @@ def _logger(root: Path) -> str:
 
 
 def build_tiny_generator(root: Path) -> dict[str, Path]:
-    """``{"corpus", "codec", "model", "motion"}`` under ``root`` (``motion``: one corpus clip as .npz)."""
+    """``{"corpus", "codec", "model", "predictor"}`` under ``root``."""
     from semoco_generator.cli import main as generator_main
     from semoco_motion.cli import main as motion_main
     from semoco_motion.retrieval.model import RetrievalConfig, RetrievalModel
@@ -58,4 +58,14 @@ def build_tiny_generator(root: Path) -> dict[str, Path]:
     model = root / "model"
     assert generator_main(["export", str(sorted(gen.glob("tiny/version_*/checkpoints/best-*.ckpt"))[-1]),
                            "--out", str(model)]) == 0  # fmt: skip
-    return {"corpus": corpus, "codec": codec, "model": model}
+    predpackets, pred = root / "predpackets", root / "pred"
+    assert generator_main(["prepare-prediction", "--codec", str(codec), "--corpus", str(corpus), "--out",
+                           str(predpackets), "--max-future", "2", "--max-clips", "8"]) == 0  # fmt: skip
+    assert generator_main(["fit", "--config", "predictor_tiny", "--data.prediction_dir", str(predpackets),
+                           "--model.generator", json.dumps({**TINY_GENERATOR, "text_conditioned": False}),
+                           "--data.batch_size", "4", "--trainer.max_steps", "2", "--trainer.val_check_interval", "2",
+                           "--trainer.default_root_dir", str(pred), "--trainer.logger", _logger(pred)]) == 0  # fmt: skip
+    predictor = root / "predictor"
+    assert generator_main(["export", str(sorted(pred.glob("tiny/version_*/checkpoints/best-*.ckpt"))[-1]),
+                           "--out", str(predictor)]) == 0  # fmt: skip
+    return {"corpus": corpus, "codec": codec, "model": model, "predictor": predictor}

@@ -15,7 +15,7 @@ Commands (each has ``--help``)::
               --text-store textfeats/ --split test [--repeats 30] [--mode regenerate|once] --out report.json
     evaluate-prediction --model predictor/ --codec codec/ --corpus corpus/ --split test [--samples 50]
               --out report.json                            ADE/FDE, minADE/minFDE, APD, baselines, ceiling
-    serve     --model model/ --codec codec/ [--host 127.0.0.1] [--port 8080]
+    serve     --model model/ --codec codec/ [--predictor predictor/ --corpus corpus/] [--host H] [--port P]
               a local web page: type a prompt, watch the motion stream in 3D as it is sampled
 
 User errors (missing or mismatched inputs) exit with status 2 and one line

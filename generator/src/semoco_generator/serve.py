@@ -30,6 +30,7 @@ import tempfile
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,14 +59,16 @@ class Cancelled(Exception):
 
 @dataclass
 class Request:
-    """One Generate press: what to sample, for which tab."""
+    """One Generate (or Continue) press: what to sample, for which tab; ``job(request)`` does it."""
 
     panel: Panel
-    prompt: str
+    prompt: str  # the prompt, or what is continued (titles the GIF)
     packets: int | None  # forced length, or None = until EOS
     cfg: float
     seed: int
     num_samples: int
+    job: Callable[[Request], Result] | None = None
+    options: dict = field(default_factory=dict)
     cancel: threading.Event = field(default_factory=threading.Event)
 
 
@@ -73,7 +76,6 @@ class Request:
 class Result:
     prompt: str
     seed: int
-    codes: list[torch.Tensor]
     motions: list[Motion]
 
 
@@ -92,9 +94,11 @@ class Panel:
             self.seed = gui.add_number("Seed", initial_value=0, min=0, step=1)
             self.samples = gui.add_number("Samples", initial_value=1, min=1, max=MAX_SAMPLES, step=1)
             self.generate = gui.add_button("Generate")
-            self.cancel = gui.add_button("Cancel", disabled=True)
-            self.progress = gui.add_progress_bar(0.0)
-            self.status = gui.add_markdown("Type a prompt and press Generate.")
+        if app.prediction is not None:
+            app.prediction.add_controls(self)
+        self.progress = gui.add_progress_bar(0.0)
+        self.status = gui.add_markdown("Type a prompt and press Generate.")
+        self.cancel = gui.add_button("Cancel", disabled=True)
         with gui.add_folder("Download"):
             self.which = gui.add_dropdown("Sample", ("1",), initial_value="1")
             self.downloads = {
@@ -109,14 +113,15 @@ class Panel:
     def say(self, text: str) -> None:
         self.status.content = text
 
-    def submit(self) -> None:
+    def submit(self, make: Callable[[], Request] | None = None) -> None:
         """Check the inputs (refusing with a message on the page) and queue the request."""
         if self.request is not None:
             self.say("A request of this tab is still running; cancel it first.")
             return
         try:
-            request = self.app.make_request(self, self.prompt.value, float(self.seconds.value), float(self.cfg.value),
-                                            int(self.seed.value), int(self.samples.value))  # fmt: skip
+            request = make() if make is not None else self.app.make_request(
+                self, self.prompt.value, float(self.seconds.value), float(self.cfg.value), int(self.seed.value),
+                int(self.samples.value))  # fmt: skip
         except MotionInputError as e:
             self.say(f"**Refused:** {e}")
             return
@@ -181,6 +186,9 @@ class GeneratorApp:
         port: int = 8080,
         device: str = "cpu",
         text_encoder: str | None = None,
+        predictor_dir: str | Path | None = None,
+        corpus_dir: str | Path | None = None,
+        corpus_split: str = "test",
     ) -> None:
         from semoco_generator.export import anchor_tensor, load_generator
         from semoco_motion.text.encoders import get_text_encoder
@@ -207,6 +215,13 @@ class GeneratorApp:
         self.max_packets = min(int(self.meta["training"].get("max_packets") or self.model.config.max_packets),
                                self.model.config.max_packets)  # fmt: skip
         self.max_tokens = min(self.encoder.max_tokens, self.model.config.max_text_tokens)
+        self.prediction = None
+        if predictor_dir is not None:
+            from semoco_generator.serve_prediction import PredictionControls
+
+            self.prediction = PredictionControls(
+                self, predictor_dir, codec_dir, device, corpus_dir, corpus_split
+            )
         self._queue: queue.Queue[Request | None] = queue.Queue()
         self._pending = 0
         self._lock = threading.Lock()
@@ -245,7 +260,7 @@ class GeneratorApp:
             raise MotionInputError(f"CFG scale {cfg:g}: needs at least 1 (1 = no guidance)")
         if not 1 <= samples <= MAX_SAMPLES:
             raise MotionInputError(f"{samples} samples: 1 to {MAX_SAMPLES}")
-        return Request(panel, prompt, packets, cfg, max(0, seed), samples)
+        return Request(panel, prompt, packets, cfg, max(0, seed), samples, job=self.generate)
 
     def enqueue(self, request: Request) -> int:
         """Queue ``request``; return how many requests are ahead of it."""
@@ -265,9 +280,10 @@ class GeneratorApp:
                 if request.cancel.is_set() or not panel.session.alive:
                     panel.finished("Cancelled before it started.", None)
                     continue
-                result = self.generate(request)
+                result = request.job(request)
                 panel.finished(
-                    f"Done: {len(result.motions)} sample(s) of {result.motions[0].seconds:.2f} s; downloads below.",
+                    f"Done: {len(result.motions)} sample(s) of {result.motions[0].seconds:.2f} s ({request.prompt}); "
+                    "downloads below.",
                     result,
                 )
             except Cancelled as e:
@@ -286,10 +302,9 @@ class GeneratorApp:
         """Sample ``request``, streaming every packet through the decoder to the tab's clips."""
         from semoco_tokenizer.streaming import StreamingDecoder
 
-        panel, session, k = request.panel, request.panel.session, request.num_samples
+        k = request.num_samples
         text, mask = encode_prompts(self.encoder, [request.prompt], self.max_tokens)
-        text, mask = text.repeat(k, 1, 1), mask.repeat(k, 1)
-        total = request.packets or self.max_packets
+        text, mask = text.repeat(k, 1, 1).to(self.device), mask.repeat(k, 1).to(self.device)
         streams = [StreamingDecoder(self.codec, self.stats, self.anchor) for _ in range(k)]
         expected = 4 * request.packets + 1 if request.packets else None
         clips = [
@@ -297,40 +312,14 @@ class GeneratorApp:
                      source=f"sample {i + 1} (seed {request.seed})", finished=False, expected_frames=expected)
             for i in range(k)
         ]  # fmt: skip
-        session.set_clips(clips)
-        session.set_playing(True)
-        of = f"of {total}" if request.packets else f"of at most {total} (until EOS)"
-        panel.say("Generating ...")
-        session.set_status(f" · 0 {of} packets sampled")
-
-        def on_packet(t: int, packets: torch.Tensor, kept: torch.Tensor) -> None:
-            if request.cancel.is_set():
-                raise Cancelled(t)
-            for i in range(k):
-                if bool(kept[i]):
-                    motion = streams[i].push(packets[i])
-                    if motion.num_frames:
-                        clips[i].append(motion.joints().numpy())
-            panel.progress.value = min(100.0, 100.0 * (t + 1) / total)
-            session.set_status(f" · {t + 1} {of} packets sampled")
-            time.sleep(0)  # let the playback and websocket threads run between packets (the GIL)
-
         lengths = [request.packets] * k if request.packets else None
         settings = SamplingConfig(cfg_scale=request.cfg, max_packets=self.max_packets)
         generator = torch.Generator(device=self.device).manual_seed(request.seed)
-        try:
-            samples = sample_packets(self.model, text.to(self.device), mask.to(self.device), settings,
-                                     lengths=lengths, generator=generator, on_packet=on_packet)  # fmt: skip
-        except Cancelled:
-            for clip in clips:
-                clip.finish()
-            raise
-        for stream, clip in zip(streams, clips, strict=True):
-            clip.append(stream.flush().joints().numpy())
-            clip.finish()
-        n = max(int(c.shape[0]) for c in samples)
-        session.set_status(f" · {n} of {n if not request.packets else total} packets sampled")
-        panel.progress.value = 100.0
+        samples = stream_samples(
+            request, streams, clips, clips, request.packets or self.max_packets,
+            lambda on_packet: sample_packets(self.model, text, mask, settings, lengths=lengths, generator=generator,
+                                             on_packet=on_packet),
+        )  # fmt: skip
         motions = []
         for i, codes in enumerate(samples):
             motion = packets_to_motion(self.codec, self.stats, codes, self.anchor)
@@ -339,8 +328,63 @@ class GeneratorApp:
                 f"semoco-generator serve ({self.meta['model_id']}, seed {request.seed}, sample {i + 1})"
             )
             motions.append(motion)
-        return Result(request.prompt, request.seed, samples, motions)
+        return Result(request.prompt, request.seed, motions)
 
     def stop(self) -> None:
         self._queue.put(None)
         self.viewer.stop()
+
+
+def stream_samples(
+    request: Request,
+    streams: list,
+    clips: list[ViewClip],
+    shown: list[ViewClip],
+    total: int,
+    run: Callable[[Callable], list[torch.Tensor]],
+    to_world: Callable[[torch.Tensor], torch.Tensor] | None = None,
+) -> list[torch.Tensor]:
+    """Show ``shown`` in the request's tab and run the sampler ``run(on_packet)``, pushing every kept packet of
+    row ``i`` into ``streams[i]`` and the frames that become final into ``clips[i]`` (``to_world`` maps joint
+    positions ``[n, J, 3]`` first); flush at the end. Returns what the sampler returns.
+
+    Raises:
+        Cancelled: the user cancelled (the clips shown so far stay, finished).
+    """
+    panel, session = request.panel, request.panel.session
+    session.set_clips(shown)
+    session.set_playing(True)
+    of = f"of {total}" if request.packets else f"of at most {total} (until EOS)"
+    panel.say("Generating ...")
+    session.set_status(f" · 0 {of} packets sampled")
+
+    def show(i: int, motion: Motion) -> None:
+        if motion.num_frames:
+            joints = motion.joints()
+            clips[i].append((to_world(joints) if to_world is not None else joints).numpy())
+
+    def on_packet(t: int, packets: torch.Tensor, kept: torch.Tensor) -> None:
+        if request.cancel.is_set():
+            raise Cancelled(t)
+        for i, stream in enumerate(streams):
+            if bool(kept[i]):
+                show(i, stream.push(packets[i]))
+        panel.progress.value = min(100.0, 100.0 * (t + 1) / total)
+        session.set_status(f" · {t + 1} {of} packets sampled")
+        time.sleep(0)  # let the playback and websocket threads run between packets (the GIL)
+
+    try:
+        samples = run(on_packet)
+    except BaseException:
+        for clip in shown:
+            clip.finish()  # a cancelled request keeps what it showed
+        raise
+    for i, stream in enumerate(streams):
+        show(i, stream.flush())
+        clips[i].finish()
+    for clip in shown:
+        clip.finish()
+    n = max(int(c.shape[0]) for c in samples)
+    session.set_status(f" · {n} of {total if request.packets else n} packets sampled")
+    panel.progress.value = 100.0
+    return samples

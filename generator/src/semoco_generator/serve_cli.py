@@ -10,9 +10,8 @@ def _serve(a: argparse.Namespace) -> int:
     from semoco_motion.viewer.app import import_viser, serve_forever
 
     import_viser()  # the user error about the optional extra comes before the model loads
-    app = GeneratorApp(
-        a.model, a.codec, host=a.host, port=a.port, device=a.device, text_encoder=a.text_encoder
-    )
+    app = GeneratorApp(a.model, a.codec, host=a.host, port=a.port, device=a.device, text_encoder=a.text_encoder,
+                       predictor_dir=a.predictor, corpus_dir=a.corpus, corpus_split=a.split)  # fmt: skip
     print(f"semoco-generator serve: {app.url}  (model {app.meta['model_id']}; Ctrl-C stops)", flush=True)
     serve_forever(app.viewer)
     return 0
@@ -28,6 +27,13 @@ def add_serve_command(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("--model", required=True, help="exported text-to-motion model (semoco-generator export)")
     s.add_argument("--codec", required=True, help="exported codec the model's packets came from")
+    s.add_argument(
+        "--predictor",
+        default=None,
+        help="exported motion predictor: adds 'Continue a motion' (a corpus clip or an uploaded BVH)",
+    )
+    s.add_argument("--corpus", default=None, help="corpus whose clips the predictor panel offers")
+    s.add_argument("--split", default="test", help="split of --corpus to offer (default: test)")
     s.add_argument("--host", default="127.0.0.1", help="interface to listen on (default: loopback only)")
     s.add_argument("--port", type=int, default=8080)
     s.add_argument(

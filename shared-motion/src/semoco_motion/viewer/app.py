@@ -64,7 +64,7 @@ class Session:
         self._nodes: list[tuple] = []
         self._lock = threading.RLock()
         self.playing = True
-        self.clock = 0.0  # seconds into the timeline
+        self.clock = 0.0  # position in the timeline, in frames (a float: speeds below 1)
         self.shown_frame = -1
         self.status_suffix = ""
         self.close_hooks: list[Callable[[], None]] = []
@@ -123,9 +123,8 @@ class Session:
     def _scrubbed(self, event) -> None:
         if event.client is None:  # our own update of the slider
             return
-        fps = self.fps
         with self._lock:
-            self.clock = float(self.timeline.value) / fps
+            self.clock = float(self.timeline.value)
             self._dirty = True
 
     @property
@@ -165,16 +164,15 @@ class Session:
             playable = self.playable_frames()
             if playable == 0:
                 return
-            fps = self.fps
             if self.playing:
-                self.clock += dt * float(self.speed.value)
-            frame = int(self.clock * fps)
+                self.clock += dt * float(self.speed.value) * self.fps
+            frame = int(self.clock)
             if frame >= playable:
                 if all(c.finished for c in self.clips):
                     self.clock, frame = 0.0, 0  # loop
                 else:
                     frame = playable - 1  # wait for generation
-                    self.clock = frame / fps
+                    self.clock = float(frame)
             if frame == self.shown_frame and not self._dirty:
                 return
             self._draw(frame)

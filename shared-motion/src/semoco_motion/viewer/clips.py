@@ -124,5 +124,7 @@ def load_clip(path: str | Path) -> ViewClip:
     suffix = path.suffix.lower()
     if suffix not in VIEW_SUFFIXES:
         raise MotionInputError(f"{path}: the viewer reads {', '.join(VIEW_SUFFIXES)} files")
-    motion = load_motion(path) if suffix == ".npz" else read_bvh(path)
-    return ViewClip.from_motion(motion, source=motion.source or path.name)
+    if suffix == ".npz":  # its recorded source (the file it was imported from, the generator, ...)
+        motion = load_motion(path)
+        return ViewClip.from_motion(motion, source=motion.source or path.name)
+    return ViewClip.from_motion(read_bvh(path), source=path.name)
