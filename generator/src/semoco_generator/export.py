@@ -40,7 +40,7 @@ from semoco_generator.exported import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, 
 from semoco_generator.models import DualAxisLM, GeneratorConfig
 from semoco_motion.atomic import atomic_write_bytes, atomic_write_text, read_json
 from semoco_motion.errors import MotionInputError
-from semoco_tokenizer.exported import file_sha256
+from semoco_motion.exports import file_sha256
 
 ANCHOR_RULE = (
     "mean of the clip anchors of the train split of the packets (paper Sec. 3.1: a fixed canonical anchor)"
