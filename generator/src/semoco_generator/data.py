@@ -79,6 +79,7 @@ from semoco_motion.corpus.reader import node_rank_world, split_shards
 from semoco_motion.corpus.shards import iter_shard
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text.store import TextFeatureStore
+from semoco_motion.training import data_position_state, restore_data_position, stream_position
 from semoco_tokenizer.cache import META_FORMAT, packet_shards
 
 #: Version of the data-position entry in a checkpoint.
@@ -158,16 +159,6 @@ def eos_targets(lengths: Tensor, truncated: Tensor, steps: int) -> tuple[Tensor,
     mask &= ~((idx == lengths[:, None]) & truncated[:, None])
     target = target * (~truncated[:, None]).float()
     return target, mask
-
-
-def gather_objects(obj: Any) -> list[Any]:
-    """``obj`` of every rank (a one-element list outside distributed runs); collective under DDP."""
-    _, world = node_rank_world()
-    if world == 1:
-        return [obj]
-    out: list[Any] = [None] * world
-    torch.distributed.all_gather_object(out, obj)
-    return out
 
 
 # --- the stream -----------------------------------------------------------------------------
@@ -539,34 +530,19 @@ class PacketDataModule(L.LightningDataModule):
     # --- data position ---------------------------------------------------------------------
 
     def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
-        trainer = getattr(self, "trainer", None)
-        if (
-            isinstance(batch, dict)
-            and "stream" in batch
-            and trainer is not None
-            and trainer.training
-            and not trainer.sanity_checking
-        ):
-            worker, epoch, batches, samples = (int(v) for v in batch["stream"].tolist())
+        tag = stream_position(batch, getattr(self, "trainer", None))
+        if tag is not None:
+            worker, (epoch, batches, samples) = tag
             self._positions[worker] = (epoch, batches, samples)
             self._batches += 1
         return batch
 
     def state_dict(self) -> dict[str, Any]:
         """The reader positions of every rank and worker (collective under DDP: all ranks call it)."""
-        rank, world = node_rank_world()
-        local = {"rank": rank, "positions": {str(w): list(p) for w, p in self._positions.items()}}
-        ranks = gather_objects(local)
-        return {
-            "format": POSITION_FORMAT,
-            "batch_size": self.batch_size,
-            "num_workers": self.num_workers,
-            "world_size": world,
-            "batches": self._batches,
-            "codec_id": self.codec_id,
-            "text_encoder_id": self.text_encoder_id,
-            "positions": {str(r["rank"]): r["positions"] for r in ranks},
-        }
+        return data_position_state(
+            POSITION_FORMAT, self._positions, self._batches, self.batch_size, self.num_workers,
+            codec_id=self.codec_id, text_encoder_id=self.text_encoder_id,
+        )  # fmt: skip
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         if state_dict.get("format") != POSITION_FORMAT:
@@ -579,29 +555,7 @@ class PacketDataModule(L.LightningDataModule):
                     f"the checkpoint was trained with {what} {theirs!r}, but {self.packet_dir if what == 'codec' else self.text_store} "
                     f"holds {what} {mine!r}: resume on the data it was trained on"
                 )
-        rank, world = node_rank_world()
-        self._batches = int(state_dict.get("batches", 0))
-        mine_pos = {
-            int(w): tuple(int(v) for v in p) for w, p in state_dict["positions"].get(str(rank), {}).items()
-        }
-        same = (
-            int(state_dict["world_size"]) == world
-            and int(state_dict["num_workers"]) == self.num_workers
-            and int(state_dict["batch_size"]) == self.batch_size
-        )
-        if same:
-            self._positions = {w: (p[0], p[1], p[2]) for w, p in mine_pos.items()}
-            self._resume = {w: (p[0], p[1]) for w, p in mine_pos.items()}
-            return
-        # another layout of readers: no exact continuation exists; start every reader at a fresh epoch
-        last = max(
-            (int(p[0]) for ranks in state_dict["positions"].values() for p in ranks.values()), default=-1
-        )
-        warnings.warn(
-            f"resuming with world size {world}, {self.num_workers} workers, batch {self.batch_size} "
-            f"(checkpoint: {state_dict['world_size']}, {state_dict['num_workers']}, {state_dict['batch_size']}): "
-            f"the data stream restarts at epoch {last + 1}, not at the exact position",
-            stacklevel=2,
-        )
-        self._resume = {w: (last + 1, 0) for w in range(max(1, self.num_workers))}
-        self._positions = {w: (last + 1, 0, 0) for w in self._resume}
+        # another layout of readers restarts every reader at a fresh epoch (with a warning)
+        self._batches, mine = restore_data_position(state_dict, self.batch_size, self.num_workers, width=3)
+        self._positions = {w: (p[0], p[1], p[2]) for w, p in mine.items()}
+        self._resume = {w: (p[0], p[1]) for w, p in mine.items()}

@@ -37,19 +37,18 @@ and the data module adds the data position.
 
 from __future__ import annotations
 
-import random
 from typing import Any
 
 import lightning as L
 import torch
 from torch import Tensor
 
-from semoco_generator.data import gather_objects
 from semoco_generator.losses import GeneratorLossWeights, generator_loss
 from semoco_generator.models import DualAxisLM, DualAxisOutput, GeneratorConfig
 from semoco_motion.corpus.reader import node_rank_world
 from semoco_motion.errors import MotionInputError
 from semoco_motion.schedules import warmup_cosine
+from semoco_motion.training import gather_objects, rng_state, set_rng_state
 
 #: Version of the ``checkpoint["semoco_generator"]`` entry.
 CHECKPOINT_FORMAT = "semoco-generator-checkpoint/1"
@@ -79,20 +78,6 @@ def build_generator_config(
     overrides = {**(generator or {}), **{k: v for k, v in data.items() if v is not None}}
     base = getattr(GeneratorConfig, preset)().to_dict()
     return GeneratorConfig.from_dict({**base, **overrides})
-
-
-def _rng_state() -> dict[str, Any]:
-    state: dict[str, Any] = {"torch": torch.get_rng_state(), "python": random.getstate()}
-    if torch.cuda.is_available() and torch.cuda.is_initialized():
-        state["cuda"] = torch.cuda.get_rng_state()
-    return state
-
-
-def _set_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    random.setstate(state["python"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state(state["cuda"])
 
 
 class GeneratorModule(L.LightningModule):
@@ -277,7 +262,7 @@ class GeneratorModule(L.LightningModule):
             "generator_config": self.config.to_dict(),
             "loss_weights": self.loss_weights.to_dict(),
             "data": dict(self.data_info),
-            "rng": gather_objects(_rng_state()),  # collective under DDP: every rank saves
+            "rng": gather_objects(rng_state()),  # collective under DDP: every rank saves
         }
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
@@ -293,5 +278,5 @@ class GeneratorModule(L.LightningModule):
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
         if self._pending_rng is not None:
-            _set_rng_state(self._pending_rng)
+            set_rng_state(self._pending_rng)
             self._pending_rng = None

@@ -45,13 +45,13 @@ from typing import Any
 
 import lightning as L
 import torch
-import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from semoco_motion.corpus.reader import CorpusDataset, collate, load_manifest
 from semoco_motion.errors import MotionInputError
 from semoco_motion.stats import NormStats
+from semoco_motion.training import data_position_state, restore_data_position, stream_position
 
 #: Version of the data-position entry in a checkpoint.
 POSITION_FORMAT = "semoco-codec-data-position/1"
@@ -142,21 +142,6 @@ class WindowStream(IterableDataset):
                     "DataLoader workers or rebuild the corpus with smaller shards"
                 )
             epoch, skip = epoch + 1, 0
-
-
-def gather_objects(obj: Any) -> list[Any]:
-    """``obj`` of every rank (a one-element list outside distributed runs)."""
-    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
-        out: list[Any] = [None] * dist.get_world_size()
-        dist.all_gather_object(out, obj)
-        return out
-    return [obj]
-
-
-def _rank_world() -> tuple[int, int]:
-    if dist.is_available() and dist.is_initialized():
-        return dist.get_rank(), dist.get_world_size()
-    return 0, 1
 
 
 class CodecDataModule(L.LightningDataModule):
@@ -273,32 +258,18 @@ class CodecDataModule(L.LightningDataModule):
     # --- data position ------------------------------------------------------------------
 
     def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
-        trainer = getattr(self, "trainer", None)
-        if (
-            isinstance(batch, dict)
-            and "stream" in batch
-            and trainer is not None
-            and trainer.training
-            and not trainer.sanity_checking
-        ):
-            worker, epoch, seen = (int(v) for v in batch["stream"].tolist())
+        tag = stream_position(batch, getattr(self, "trainer", None))
+        if tag is not None:
+            worker, (epoch, seen) = tag
             self._positions[worker] = (epoch, seen)
             self._batches += 1
         return batch
 
     def state_dict(self) -> dict[str, Any]:
         """The reader positions of every rank and worker (collective under DDP: all ranks call it)."""
-        rank, world = _rank_world()
-        local = {"rank": rank, "positions": {str(w): list(p) for w, p in self._positions.items()}}
-        ranks = gather_objects(local)
-        return {
-            "format": POSITION_FORMAT,
-            "batch_size": self.batch_size,
-            "num_workers": self.num_workers,
-            "world_size": world,
-            "batches": self._batches,
-            "positions": {str(r["rank"]): r["positions"] for r in ranks},
-        }
+        return data_position_state(
+            POSITION_FORMAT, self._positions, self._batches, self.batch_size, self.num_workers
+        )
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         if state_dict.get("format") != POSITION_FORMAT:
@@ -306,28 +277,7 @@ class CodecDataModule(L.LightningDataModule):
                 "checkpoint has no codec data position; training restarts the data stream", stacklevel=2
             )
             return
-        rank, world = _rank_world()
-        self._batches = int(state_dict.get("batches", 0))
-        mine = {int(w): (int(e), int(s)) for w, (e, s) in state_dict["positions"].get(str(rank), {}).items()}
-        same = (
-            int(state_dict["world_size"]) == world
-            and int(state_dict["num_workers"]) == self.num_workers
-            and int(state_dict["batch_size"]) == self.batch_size
-        )
-        if same:
-            self._resume = dict(mine)
-            self._positions = dict(mine)
-            return
-        # another layout of readers: no exact continuation exists; start every reader at a fresh epoch
-        last = max(
-            (int(e) for ranks in state_dict["positions"].values() for e, _ in ranks.values()), default=-1
-        )
-        warnings.warn(
-            f"resuming with world size {world}, {self.num_workers} workers, batch {self.batch_size} "
-            f"(checkpoint: {state_dict['world_size']}, {state_dict['num_workers']}, "
-            f"{state_dict['batch_size']}): the data stream restarts at epoch {last + 1}, not at the exact "
-            "position",
-            stacklevel=2,
-        )
-        self._resume = {w: (last + 1, 0) for w in range(max(1, self.num_workers))}
-        self._positions = dict(self._resume)
+        # another layout of readers restarts every reader at a fresh epoch (with a warning)
+        self._batches, mine = restore_data_position(state_dict, self.batch_size, self.num_workers, width=2)
+        self._positions = {w: (p[0], p[1]) for w, p in mine.items()}
+        self._resume = dict(self._positions)

@@ -31,20 +31,20 @@ after the restore, and the data module adds the data position.
 
 from __future__ import annotations
 
-import random
 from typing import Any
 
 import lightning as L
 import torch
-import torch.distributed as dist
 from torch import Tensor
 
+from semoco_motion.corpus.reader import node_rank_world
 from semoco_motion.errors import MotionInputError
 from semoco_motion.retrieval.roles import load_teacher
 from semoco_motion.schedules import warmup_cosine
 from semoco_motion.skeleton import SMPL22_IN_SOMA77
 from semoco_motion.stats import NormStats
-from semoco_tokenizer.data import gather_objects, teacher_inputs
+from semoco_motion.training import gather_objects, rng_state, set_rng_state
+from semoco_tokenizer.data import teacher_inputs
 from semoco_tokenizer.export import packet_codebooks
 from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss
 from semoco_tokenizer.models import CodecConfig, CodecOutput, SeMoCo, semantic_loss
@@ -72,20 +72,6 @@ def build_codec_config(preset: str = "paper", codec: dict[str, Any] | None = Non
     if isinstance(overrides.get("loss"), dict):
         overrides["loss"] = {**base["loss"], **overrides["loss"]}
     return CodecConfig.from_dict({**base, **overrides})
-
-
-def _rng_state() -> dict[str, Any]:
-    state: dict[str, Any] = {"torch": torch.get_rng_state(), "python": random.getstate()}
-    if torch.cuda.is_available() and torch.cuda.is_initialized():
-        state["cuda"] = torch.cuda.get_rng_state()
-    return state
-
-
-def _set_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    random.setstate(state["python"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state(state["cuda"])
 
 
 class SeMoCoModule(L.LightningModule):
@@ -312,7 +298,7 @@ class SeMoCoModule(L.LightningModule):
     # --- checkpoints ------------------------------------------------------------------------
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        rng = gather_objects(_rng_state())  # collective under DDP: every rank saves
+        rng = gather_objects(rng_state())  # collective under DDP: every rank saves
         teacher = self.teacher
         checkpoint["semoco"] = {
             "format": CHECKPOINT_FORMAT,
@@ -340,12 +326,12 @@ class SeMoCoModule(L.LightningModule):
             self.corpus = dict(entry["corpus"])
         rng = entry.get("rng")
         if rng:
-            rank = dist.get_rank() if dist.is_available() and dist.is_initialized() else 0
+            rank, _ = node_rank_world()
             # restored at the first training batch: Lightning draws from the generator in between
             # (DataLoader worker seeds), which the uninterrupted run did before step 0
             self._pending_rng = rng[rank] if rank < len(rng) else None
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
         if self._pending_rng is not None:
-            _set_rng_state(self._pending_rng)
+            set_rng_state(self._pending_rng)
             self._pending_rng = None

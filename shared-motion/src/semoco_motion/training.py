@@ -1,0 +1,258 @@
+"""What the Lightning trainings of the codec and the generator share: exact resume and the CLI plumbing.
+
+Exact resume: the Lightning checkpoint holds the
+weights, optimiser and schedule; a module adds every rank's random-number
+state (:func:`rng_state`, gathered with :func:`gather_objects`) and a data
+module the position of every reader (:func:`data_position_state`,
+:func:`restore_data_position`). The checkpoint keys written here are part of
+the checkpoint formats of both packages: changing them breaks resuming older
+runs.
+
+The CLI plumbing: built-in YAML configs named by stem (:func:`builtin_config_path`,
+:func:`resolve_config_args`), one :class:`lightning.pytorch.cli.LightningCLI`
+run with a ``--threads`` option (:func:`run_lightning_cli`), and the console
+script that sends ``fit`` / ``validate`` to it and every other command to
+argparse (:func:`run_console`).
+
+This module imports neither package: the arrows run shared <- tokenizer <- generator.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import warnings
+from collections.abc import Callable, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from semoco_motion.corpus.reader import node_rank_world
+from semoco_motion.errors import run_cli
+
+#: The subcommands that go through the Lightning CLI.
+LIGHTNING_COMMANDS = ("fit", "validate")
+
+
+# --- exact resume --------------------------------------------------------------------------
+
+
+def rng_state() -> dict[str, Any]:
+    """This process's random-number state: torch (CPU, and CUDA once initialised) and Python's."""
+    state: dict[str, Any] = {"torch": torch.get_rng_state(), "python": random.getstate()}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    """Restore a :func:`rng_state` (its CUDA part only where CUDA is available)."""
+    torch.set_rng_state(state["torch"])
+    random.setstate(state["python"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state(state["cuda"])
+
+
+def gather_objects(obj: Any) -> list[Any]:
+    """``obj`` of every rank (a one-element list outside distributed runs); collective under DDP."""
+    _, world = node_rank_world()
+    if world == 1:
+        return [obj]
+    out: list[Any] = [None] * world
+    torch.distributed.all_gather_object(out, obj)
+    return out
+
+
+def stream_position(batch: Any, trainer: Any) -> tuple[int, tuple[int, ...]] | None:
+    """``(worker, position)`` from the ``stream`` tag of a training batch, None for any other batch.
+
+    A resumable stream tags each batch ``stream = [worker, *position]``; validation
+    and sanity-check batches do not move the training position.
+    """
+    if (
+        isinstance(batch, dict)
+        and "stream" in batch
+        and trainer is not None
+        and trainer.training
+        and not trainer.sanity_checking
+    ):
+        worker, *position = (int(v) for v in batch["stream"].tolist())
+        return worker, tuple(position)
+    return None
+
+
+def data_position_state(
+    fmt: str,
+    positions: dict[int, tuple[int, ...]],
+    batches: int,
+    batch_size: int,
+    num_workers: int,
+    **extra: Any,
+) -> dict[str, Any]:
+    """A data module's ``state_dict``: the reader positions of every rank and worker.
+
+    Collective under DDP (all ranks call it). ``positions`` is this process's
+    ``{worker: position}``; ``extra`` entries (e.g. the ids of the data's codec)
+    are stored beside them for :meth:`load_state_dict` to check.
+    """
+    rank, world = node_rank_world()
+    local = {"rank": rank, "positions": {str(w): list(p) for w, p in positions.items()}}
+    ranks = gather_objects(local)
+    return {
+        "format": fmt,
+        "batch_size": batch_size,
+        "num_workers": num_workers,
+        "world_size": world,
+        "batches": batches,
+        **extra,
+        "positions": {str(r["rank"]): r["positions"] for r in ranks},
+    }
+
+
+def restore_data_position(
+    state_dict: dict[str, Any], batch_size: int, num_workers: int, width: int
+) -> tuple[int, dict[int, tuple[int, ...]]]:
+    """``(batches, {worker: position})`` of this rank from a :func:`data_position_state`.
+
+    The same layout of readers (world size, workers, batch size) continues
+    exactly where the checkpoint stopped. Any other layout has no exact
+    continuation: every reader starts a fresh epoch after the last one any
+    reader was in (positions ``(epoch, 0, ...)`` of ``width`` fields), with a warning.
+    """
+    rank, world = node_rank_world()
+    batches = int(state_dict.get("batches", 0))
+    mine = {int(w): tuple(int(v) for v in p) for w, p in state_dict["positions"].get(str(rank), {}).items()}
+    same = (
+        int(state_dict["world_size"]) == world
+        and int(state_dict["num_workers"]) == num_workers
+        and int(state_dict["batch_size"]) == batch_size
+    )
+    if same:
+        return batches, mine
+    last = max((int(p[0]) for ranks in state_dict["positions"].values() for p in ranks.values()), default=-1)
+    warnings.warn(
+        f"resuming with world size {world}, {num_workers} workers, batch {batch_size} "
+        f"(checkpoint: {state_dict['world_size']}, {state_dict['num_workers']}, {state_dict['batch_size']}): "
+        f"the data stream restarts at epoch {last + 1}, not at the exact position",
+        stacklevel=3,
+    )
+    return batches, {w: (last + 1,) + (0,) * (width - 1) for w in range(max(1, num_workers))}
+
+
+# --- the Lightning CLI ---------------------------------------------------------------------
+
+
+def builtin_config_path(package: str, builtin: Sequence[str], name_or_path: str | Path) -> Path:
+    """``package``'s built-in config by name (``tiny`` or ``tiny.yaml``) unless ``name_or_path`` is a file."""
+    p = Path(name_or_path)
+    stem = p.name.removesuffix(".yaml")
+    if not p.is_file() and p.parent == Path(".") and stem in builtin:
+        return Path(str(resources.files(package) / "configs" / f"{stem}.yaml"))
+    return p
+
+
+def resolve_config_args(args: list[str], config_path: Callable[[str], Path]) -> list[str]:
+    """``args`` with every ``--config NAME`` replaced by ``config_path(NAME)``."""
+    out = list(args)
+    for i, a in enumerate(out):
+        if a == "--config" and i + 1 < len(out):
+            out[i + 1] = str(config_path(out[i + 1]))
+        elif a.startswith("--config="):
+            out[i] = "--config=" + str(config_path(a.split("=", 1)[1]))
+    return out
+
+
+def run_lightning_cli(
+    model_class: type,
+    datamodule_class: type,
+    command: str,
+    args: list[str],
+    log_dir: str,
+    log_name: str,
+    links: Sequence[tuple[str, str]] = (),
+) -> Any:
+    """Run ``command`` (``fit`` / ``validate``) through :class:`lightning.pytorch.cli.LightningCLI`.
+
+    Adds ``--threads`` (torch CPU threads; null keeps torch's default) and links
+    ``(source, target)`` arguments at instantiation; seed 3407, the config saved
+    beside the run, a CSV logger under ``log_dir/log_name``. ``args`` are passed
+    as given (resolve built-in config names first). Returns the CLI object.
+    """
+    from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
+
+    class SeMoCoCLI(LightningCLI):
+        def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
+            parser.add_argument(
+                "--threads", type=int | None, default=None, help="torch CPU threads (null: torch's default)"
+            )
+            for source, target in links:
+                parser.link_arguments(source, target, apply_on="instantiate")
+
+        def before_instantiate_classes(self) -> None:
+            threads = self.config[self.subcommand].get("threads")
+            if threads:
+                torch.set_num_threads(int(threads))
+
+    # the console script passes its own argv on as `args`; LightningCLI warns about exactly that
+    warnings.filterwarnings(
+        "ignore", message=".*LightningCLI's args parameter is intended to run from within Python"
+    )
+    return SeMoCoCLI(
+        model_class,
+        datamodule_class,
+        args=[command, *args],
+        seed_everything_default=3407,
+        save_config_kwargs={"overwrite": True},
+        trainer_defaults={
+            "logger": {
+                "class_path": "lightning.pytorch.loggers.CSVLogger",
+                "init_args": {"save_dir": log_dir, "name": log_name},
+            }
+        },
+    )
+
+
+def run_console(
+    prog: str,
+    argv: list[str],
+    build_parser: Callable[[], Any],
+    run_lightning: Callable[[str, list[str]], Any],
+) -> int:
+    """A package's console script under the error contract (:func:`semoco_motion.errors.run_cli`).
+
+    ``fit`` / ``validate`` go to ``run_lightning(command, rest)`` (the Lightning
+    CLI parses its own arguments); any other command to the argparse parser's
+    ``func``; no command prints the help. Nothing reaches a hub: ``HF_HUB_OFFLINE``
+    defaults to 1.
+    """
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+    def run(argv: list[str]) -> int:
+        if argv and argv[0] in LIGHTNING_COMMANDS:
+            run_lightning(argv[0], argv[1:])
+            return 0
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if getattr(args, "func", None) is None:
+            parser.print_help()
+            return 0
+        return int(args.func(args))
+
+    return run_cli(prog, run, argv)
+
+
+__all__ = [
+    "LIGHTNING_COMMANDS",
+    "builtin_config_path",
+    "data_position_state",
+    "gather_objects",
+    "resolve_config_args",
+    "restore_data_position",
+    "rng_state",
+    "run_console",
+    "run_lightning_cli",
+    "set_rng_state",
+    "stream_position",
+]

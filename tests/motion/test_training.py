@@ -1,0 +1,54 @@
+"""The shared exact-resume helpers (semoco_motion.training), used by the codec's and the generator's training."""
+
+from __future__ import annotations
+
+import random
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from semoco_motion.training import (
+    data_position_state,
+    gather_objects,
+    restore_data_position,
+    rng_state,
+    set_rng_state,
+    stream_position,
+)
+
+
+def test_rng_state_round_trip():
+    state = rng_state()
+    expect = (torch.rand(3), random.random())
+    set_rng_state(state)
+    again = (torch.rand(3), random.random())
+    assert torch.equal(expect[0], again[0]) and expect[1] == again[1]
+
+
+def test_gather_objects_outside_distributed_is_one_element():
+    assert gather_objects({"a": 1}) == [{"a": 1}]
+
+
+def test_stream_position_counts_training_batches_only():
+    batch = {"stream": torch.tensor([1, 2, 5, 7])}
+    train = SimpleNamespace(training=True, sanity_checking=False)
+    assert stream_position(batch, train) == (1, (2, 5, 7))
+    assert stream_position(batch, SimpleNamespace(training=False, sanity_checking=False)) is None
+    assert stream_position(batch, SimpleNamespace(training=True, sanity_checking=True)) is None
+    assert stream_position({"x": 1}, train) is None
+    assert stream_position(batch, None) is None
+
+
+def test_data_position_same_layout_continues_exactly():
+    state = data_position_state("fmt/1", {0: (3, 40), 1: (2, 10)}, 9, 8, 2, codec_id="c")
+    assert state["format"] == "fmt/1" and state["codec_id"] == "c" and state["world_size"] == 1
+    assert state["positions"] == {"0": {"0": [3, 40], "1": [2, 10]}}
+    assert restore_data_position(state, 8, 2, width=2) == (9, {0: (3, 40), 1: (2, 10)})
+
+
+def test_data_position_other_layout_restarts_after_the_last_epoch():
+    state = data_position_state("fmt/1", {0: (3, 4, 40), 1: (2, 1, 10)}, 9, 8, 2)
+    with pytest.warns(UserWarning, match="restarts at epoch 4"):
+        batches, mine = restore_data_position(state, 8, 3, width=3)
+    assert batches == 9 and mine == {w: (4, 0, 0) for w in range(3)}
