@@ -113,16 +113,17 @@ if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
     semoco-generator export "$best" --out "$DEMO_DIR/predictor"
 fi
 stage "6. predictor evaluate"
-# the demo evaluates the first clips of the test split with 20 samples (--max-clips, --samples; the paper: 50)
-semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
-    --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" --max-clips "${DEMO_PREDICTOR_EVAL_CLIPS:-30}" \
+# the demo evaluates the first clips of the test split with 20 samples (--max-clips, --samples; the paper: 50);
+# one intra-op thread: a model this small only loses time to thread hand-offs on a shared CPU
+OMP_NUM_THREADS=1 semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
+    --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" --max-clips "${DEMO_PREDICTOR_EVAL_CLIPS:-20}" \
     --out "$DEMO_DIR/reports/prediction.json"
 cat "$DEMO_DIR/reports/prediction.md"
 stage "6. predictor GIFs"
 # a real recording (CMU 01_01, retargeted in stage 1), observed from 0 s and from 4 s
 if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
     for start in 0 4; do
-        semoco-generator predict --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" \
+        OMP_NUM_THREADS=1 semoco-generator predict --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" \
             --motion "$DEMO_DIR/cmu_01_01.npz" --start "$start" --num-samples 3 --seed 7 \
             --out "$DEMO_DIR/predictions/cmu_01_01_from_${start}s"
     done

@@ -26,12 +26,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 
 from semoco_generator import __version__
-from semoco_generator.lightning_cli import LIGHTNING_COMMANDS
-from semoco_motion.errors import run_cli
+from semoco_generator.lightning_cli import LIGHTNING_COMMANDS, run_lightning
+from semoco_motion.training import run_console
 
 
 def _print(obj: dict) -> None:
@@ -271,24 +270,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv: list[str]) -> int:
-    if argv and argv[0] in LIGHTNING_COMMANDS:
-        from semoco_generator.lightning_cli import run_lightning
-
-        run_lightning(argv[0], argv[1:])
-        return 0
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if getattr(args, "func", None) is None:
-        parser.print_help()
-        return 0
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    return int(args.func(args))
-
-
 def main(argv: list[str] | None = None) -> int:
-    """The console script: user errors exit 2 with one line (:func:`semoco_motion.errors.run_cli`)."""
-    return run_cli("semoco-generator", _main, list(sys.argv[1:] if argv is None else argv))
+    """The console script (:func:`semoco_motion.training.run_console`): user errors exit 2 with one line."""
+    return run_console(
+        "semoco-generator", list(sys.argv[1:] if argv is None else argv), build_parser, run_lightning
+    )
 
 
 if __name__ == "__main__":

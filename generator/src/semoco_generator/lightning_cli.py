@@ -11,17 +11,18 @@ a config whose ``data`` section names a ``prediction_dir`` (or a command line
 with ``--data.prediction_dir``) gets
 :class:`semoco_generator.prediction_data.PredictionDataModule` instead of
 the packet + text data module; model, optimiser, checkpoints and resume are
-the same.
+the same. The CLI class (with ``--threads``) and the config-name resolution
+are :mod:`semoco_motion.training`'s, shared with the tokenizer.
 """
 
 from __future__ import annotations
 
-import warnings
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
-LIGHTNING_COMMANDS = ("fit", "validate")
+from semoco_motion import training
+from semoco_motion.training import LIGHTNING_COMMANDS, builtin_config_path, run_lightning_cli
+
 BUILTIN_CONFIGS = ("lite", "base", "tiny", "predictor_lite", "predictor_base", "predictor_tiny")
 #: Data-module attributes that size the model (source, target).
 DATA_TO_MODEL = (
@@ -33,22 +34,12 @@ DATA_TO_MODEL = (
 
 def config_path(name_or_path: str | Path) -> Path:
     """A built-in config's path by name (``tiny`` or ``tiny.yaml``) unless ``name_or_path`` is a file."""
-    p = Path(name_or_path)
-    stem = p.name.removesuffix(".yaml")
-    if not p.is_file() and p.parent == Path(".") and stem in BUILTIN_CONFIGS:
-        return Path(str(resources.files("semoco_generator") / "configs" / f"{stem}.yaml"))
-    return p
+    return builtin_config_path("semoco_generator", BUILTIN_CONFIGS, name_or_path)
 
 
 def resolve_config_args(args: list[str]) -> list[str]:
     """``args`` with every ``--config NAME`` of a built-in config replaced by its path."""
-    out = list(args)
-    for i, a in enumerate(out):
-        if a == "--config" and i + 1 < len(out):
-            out[i + 1] = str(config_path(out[i + 1]))
-        elif a.startswith("--config="):
-            out[i] = "--config=" + str(config_path(a.split("=", 1)[1]))
-    return out
+    return training.resolve_config_args(args, config_path)
 
 
 def is_prediction_run(args: list[str]) -> bool:
@@ -75,48 +66,18 @@ def is_prediction_run(args: list[str]) -> bool:
 
 def run_lightning(command: str, args: list[str]) -> Any:
     """Run ``fit`` or ``validate`` through :class:`lightning.pytorch.cli.LightningCLI`; return the CLI object."""
-    import torch
-    from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
-
     from semoco_generator.data import PacketDataModule
     from semoco_generator.module import GeneratorModule
     from semoco_motion.progress import quiet_lightning
 
-    class GeneratorCLI(LightningCLI):
-        def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
-            parser.add_argument(
-                "--threads", type=int | None, default=None, help="torch CPU threads (null: torch's default)"
-            )
-            for source, target in DATA_TO_MODEL:
-                parser.link_arguments(source, target, apply_on="instantiate")
-
-        def before_instantiate_classes(self) -> None:
-            threads = self.config[self.subcommand].get("threads")
-            if threads:
-                torch.set_num_threads(int(threads))
-
     quiet_lightning()
-    # the console script passes its own argv on as `args`; LightningCLI warns about exactly that
-    warnings.filterwarnings(
-        "ignore", message=".*LightningCLI's args parameter is intended to run from within Python"
-    )
     args = resolve_config_args(args)
     if is_prediction_run(args):
         from semoco_generator.prediction_data import PredictionDataModule as datamodule
     else:
         datamodule = PacketDataModule
-    return GeneratorCLI(
-        GeneratorModule,
-        datamodule,
-        args=[command, *args],
-        seed_everything_default=3407,
-        save_config_kwargs={"overwrite": True},
-        trainer_defaults={
-            "logger": {
-                "class_path": "lightning.pytorch.loggers.CSVLogger",
-                "init_args": {"save_dir": "runs/generator", "name": "lite"},
-            }
-        },
+    return run_lightning_cli(
+        GeneratorModule, datamodule, command, args, "runs/generator", "lite", links=DATA_TO_MODEL
     )
 
 

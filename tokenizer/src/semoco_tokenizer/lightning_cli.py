@@ -2,17 +2,22 @@
 
 One home for it, imported by the command line (:mod:`semoco_tokenizer.cli`) and
 the ablation runner (:mod:`semoco_tokenizer.ablation`), so that neither imports
-the other.
+the other. The CLI class and the config-name resolution are
+:mod:`semoco_motion.training`'s, shared with the generator.
 """
 
 from __future__ import annotations
 
-import warnings
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
-LIGHTNING_COMMANDS = ("fit", "validate")
+from semoco_motion.training import (
+    LIGHTNING_COMMANDS,
+    builtin_config_path,
+    resolve_config_args,
+    run_lightning_cli,
+)
+
 BUILTIN_CONFIGS = (
     "semoco",
     "tiny",
@@ -25,61 +30,16 @@ BUILTIN_CONFIGS = (
 
 def config_path(name_or_path: str | Path) -> Path:
     """A built-in config's path by name (``tiny`` or ``tiny.yaml``) unless ``name_or_path`` is a file."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    stem = p.name[: -len(".yaml")] if p.name.endswith(".yaml") else p.name
-    if p.parent == Path(".") and stem in BUILTIN_CONFIGS:
-        return Path(str(resources.files("semoco_tokenizer") / "configs" / f"{stem}.yaml"))
-    return p
-
-
-def _resolve_configs(args: list[str]) -> list[str]:
-    out = list(args)
-    for i, a in enumerate(out):
-        if a == "--config" and i + 1 < len(out):
-            out[i + 1] = str(config_path(out[i + 1]))
-        elif a.startswith("--config="):
-            out[i] = "--config=" + str(config_path(a.split("=", 1)[1]))
-    return out
+    return builtin_config_path("semoco_tokenizer", BUILTIN_CONFIGS, name_or_path)
 
 
 def run_lightning(command: str, args: list[str]) -> Any:
     """Run ``fit`` or ``validate`` through :class:`lightning.pytorch.cli.LightningCLI`; return the CLI object."""
-    import torch
-    from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
-
     from semoco_tokenizer.data import CodecDataModule
     from semoco_tokenizer.module import SeMoCoModule
 
-    class CodecCLI(LightningCLI):
-        def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
-            parser.add_argument(
-                "--threads", type=int | None, default=None, help="torch CPU threads (null: torch's default)"
-            )
-
-        def before_instantiate_classes(self) -> None:
-            threads = self.config[self.subcommand].get("threads")
-            if threads:
-                torch.set_num_threads(int(threads))
-
-    # the console script passes its own argv on as `args`; LightningCLI warns about exactly that
-    warnings.filterwarnings(
-        "ignore", message=".*LightningCLI's args parameter is intended to run from within Python"
-    )
-    return CodecCLI(
-        SeMoCoModule,
-        CodecDataModule,
-        args=[command, *_resolve_configs(args)],
-        seed_everything_default=3407,
-        save_config_kwargs={"overwrite": True},
-        trainer_defaults={
-            "logger": {
-                "class_path": "lightning.pytorch.loggers.CSVLogger",
-                "init_args": {"save_dir": "runs/tokenizer", "name": "semoco"},
-            }
-        },
-    )
+    args = resolve_config_args(args, config_path)
+    return run_lightning_cli(SeMoCoModule, CodecDataModule, command, args, "runs/tokenizer", "semoco")
 
 
 __all__ = ["BUILTIN_CONFIGS", "LIGHTNING_COMMANDS", "config_path", "run_lightning"]
