@@ -240,7 +240,11 @@ def test_view_plays_clips_side_by_side_and_scrubs(tmp_path, browser) -> None:
         page.get_by_text(bvh.name).first.wait_for()
         page.get_by_role("button", name="Pause").click()
         page.get_by_role("button", name="Play").wait_for()
-        page.wait_for_timeout(500)
+        slider = page.get_by_role("slider")  # the frame slider: back to the start
+        slider.focus()
+        slider.press("Home")
+        page.get_by_text(re.compile(r"\(frame 0 of 240\)|\(frame 0 of 150\)")).wait_for()
+        page.wait_for_timeout(700)
         before_text = time_text(page)
         shot = page.screenshot()
         px = figure_pixels(shot, panel_left(page))
@@ -250,12 +254,10 @@ def test_view_plays_clips_side_by_side_and_scrubs(tmp_path, browser) -> None:
         assert VIEWPORT["width"] * 0.15 < both[:, 0].mean() < panel_left(page) - 80
         assert VIEWPORT["height"] * 0.2 < both[:, 1].mean() < VIEWPORT["height"] * 0.8
         assert both[:, 0].max() - both[:, 0].min() > 80
-        # scrub: the time line jumps, the pose changes
-        slider = page.get_by_role("slider")
-        slider.focus()
+        # scrub: the time line moves 40 frames on, the pose changes
         for _ in range(40):
             slider.press("ArrowRight")
-        page.wait_for_function(f"() => !document.body.innerText.includes({before_text!r})")
+        page.get_by_text(re.compile(r"\(frame 40 of \d+\)")).wait_for()
         page.wait_for_timeout(700)
         after = page.screenshot()
         moved = figure_pixels(after, panel_left(page))

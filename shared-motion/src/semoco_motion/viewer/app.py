@@ -26,6 +26,7 @@ from semoco_motion.errors import MotionInputError
 from semoco_motion.viewer.clips import ViewClip
 
 SPACING = 1.2  # metres between clips standing side by side
+VIEW_SHIFT = 0.7  # metres the camera looks to the clips' left on screen, away from the control panel
 TICK_S = 1.0 / 30.0
 SPEEDS = ("0.25", "0.5", "1", "1.5", "2")
 
@@ -71,6 +72,7 @@ class Session:
         self.panel = None  # what ``extra_gui`` attaches (the generator's panel)
         self._alive = True
         self._dirty = True
+        self._camera_placed = False
         gui = client.gui
         if viewer.extra_gui is not None:
             viewer.extra_gui(self)
@@ -173,8 +175,8 @@ class Session:
                 else:
                     frame = playable - 1  # wait for generation
                     self.clock = float(frame)
-            if frame == self.shown_frame and not self._dirty:
-                return
+            if frame == self.shown_frame and not self._dirty and self._camera_placed:
+                return  # (until the camera is placed, every tick tries again)
             self._draw(frame)
 
     def _draw(self, frame: int) -> None:
@@ -203,10 +205,23 @@ class Session:
                 self.timeline.max = max(1, frames - 1)
             self.timeline.value = min(frame, self.timeline.max)
             self.time_text.content = f"{frame / self.fps:.2f} s / {frames / self.fps:.2f} s (frame {frame} of {frames}){self.status_suffix}"
-            if roots and self.follow.value:
+            if roots and not self._camera_placed:
+                self._place_camera(np.mean(roots, axis=0))
+            elif roots and self.follow.value:
                 self._follow(np.mean(roots, axis=0))
         self.shown_frame, self._dirty = frame, False
         self.viewer.notify_drawn(self, frame)
+
+    def _place_camera(self, root: np.ndarray) -> None:
+        """Start 4.2 m in front of the clips (which start facing the camera), eyes at 1.5 m; looking 0.7 m to
+        their left on screen so that the control panel (top right) does not cover them."""
+        camera = self.client.camera
+        try:
+            camera.position = (root[0] + VIEW_SHIFT, root[1] - 4.2, 1.5)
+            camera.look_at = (root[0] + VIEW_SHIFT, root[1], 0.9)
+        except AssertionError:  # the browser has not reported its camera yet: next frame
+            return
+        self._camera_placed = True
 
     def _follow(self, root: np.ndarray) -> None:
         camera = self.client.camera
@@ -214,7 +229,7 @@ class Session:
             look_at = np.asarray(camera.look_at)
         except AssertionError:  # the browser has not reported its camera yet
             return
-        target = np.array([root[0], root[1], 0.9])
+        target = np.array([root[0] + VIEW_SHIFT, root[1], 0.9])
         if np.abs(target - look_at).max() > 1e-3:
             camera.position = np.asarray(camera.position) + (target - look_at)
 
@@ -264,8 +279,9 @@ class MotionViewer:
         self.server.gui.configure_theme(
             control_width="large", dark_mode=False, show_logo=False, show_share_button=False
         )
-        self.server.initial_camera.position = (0.0, -3.4, 1.5)
+        self.server.initial_camera.position = (0.0, -2.8, 1.4)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.9)
+        self.server.initial_camera.fov = np.radians(45.0)  # viser's 75 degrees makes a figure small
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
 
