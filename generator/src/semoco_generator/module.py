@@ -47,8 +47,7 @@ from semoco_generator.losses import GeneratorLossWeights, generator_loss
 from semoco_generator.models import DualAxisLM, DualAxisOutput, GeneratorConfig
 from semoco_motion.corpus.reader import node_rank_world
 from semoco_motion.errors import MotionInputError
-from semoco_motion.schedules import warmup_cosine
-from semoco_motion.training import gather_objects, rng_state, set_rng_state
+from semoco_motion.training import adamw_warmup_cosine, gather_objects, rng_state, set_rng_state
 
 #: Version of the ``checkpoint["semoco_generator"]`` entry.
 CHECKPOINT_FORMAT = "semoco-generator-checkpoint/1"
@@ -240,19 +239,10 @@ class GeneratorModule(L.LightningModule):
     # --- optimiser -----------------------------------------------------------------------------
 
     def configure_optimizers(self) -> dict[str, Any]:
-        optimizer = torch.optim.AdamW(
-            self.model.parameters(), lr=self.lr, betas=self.betas, weight_decay=self.weight_decay
-        )
-        total = int(self.trainer.max_steps)
-        if total <= 0:
-            raise ValueError("set trainer.max_steps: the cosine schedule needs the step budget")
-        warmup, min_ratio = self.warmup_steps, self.min_lr_ratio
-
-        def factor(step: int) -> float:
-            return warmup_cosine(step, warmup, total, min_ratio)
-
-        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+        return adamw_warmup_cosine(
+            self.model.parameters(), self.lr, self.betas, self.weight_decay, self.warmup_steps,
+            self.min_lr_ratio, self.trainer.max_steps,
+        )  # fmt: skip
 
     # --- checkpoints ---------------------------------------------------------------------------
 

@@ -30,10 +30,43 @@ from typing import Any
 import torch
 
 from semoco_motion.corpus.reader import node_rank_world
-from semoco_motion.errors import run_cli
+from semoco_motion.errors import MotionInputError, run_cli
+from semoco_motion.schedules import warmup_cosine
 
 #: The subcommands that go through the Lightning CLI.
 LIGHTNING_COMMANDS = ("fit", "validate")
+
+
+# --- optimiser -----------------------------------------------------------------------------
+
+
+def adamw_warmup_cosine(
+    parameters: Any,
+    lr: float,
+    betas: tuple[float, float],
+    weight_decay: float,
+    warmup_steps: int,
+    min_lr_ratio: float,
+    max_steps: int,
+) -> dict[str, Any]:
+    """A LightningModule's ``configure_optimizers`` result: AdamW, stepped by a warm-up + cosine factor.
+
+    The factor is :func:`semoco_motion.schedules.warmup_cosine` over ``max_steps``
+    (the Trainer's; both papers' schedules are per step).
+
+    Raises:
+        MotionInputError: ``max_steps`` unset (the cosine needs the step budget).
+    """
+    optimizer = torch.optim.AdamW(parameters, lr=lr, betas=betas, weight_decay=weight_decay)
+    total = int(max_steps)
+    if total <= 0:
+        raise MotionInputError("set trainer.max_steps: the cosine schedule needs the step budget")
+
+    def factor(step: int) -> float:
+        return warmup_cosine(step, warmup_steps, total, min_lr_ratio)
+
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+    return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
 
 
 # --- exact resume --------------------------------------------------------------------------
@@ -245,6 +278,7 @@ def run_console(
 
 __all__ = [
     "LIGHTNING_COMMANDS",
+    "adamw_warmup_cosine",
     "builtin_config_path",
     "data_position_state",
     "gather_objects",

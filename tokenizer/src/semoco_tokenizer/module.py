@@ -40,10 +40,9 @@ from torch import Tensor
 from semoco_motion.corpus.reader import node_rank_world
 from semoco_motion.errors import MotionInputError
 from semoco_motion.retrieval.roles import load_teacher
-from semoco_motion.schedules import warmup_cosine
 from semoco_motion.skeleton import SMPL22_IN_SOMA77
 from semoco_motion.stats import NormStats
-from semoco_motion.training import gather_objects, rng_state, set_rng_state
+from semoco_motion.training import adamw_warmup_cosine, gather_objects, rng_state, set_rng_state
 from semoco_tokenizer.data import teacher_inputs
 from semoco_tokenizer.export import packet_codebooks
 from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss
@@ -281,19 +280,10 @@ class SeMoCoModule(L.LightningModule):
     # --- optimiser -----------------------------------------------------------------------
 
     def configure_optimizers(self) -> dict[str, Any]:
-        optimizer = torch.optim.AdamW(
-            self.codec.parameters(), lr=self.lr, betas=self.betas, weight_decay=self.weight_decay
-        )
-        total = int(self.trainer.max_steps)
-        if total <= 0:
-            raise MotionInputError("set trainer.max_steps: the cosine schedule needs the step budget")
-        warmup, min_ratio = self.warmup_steps, self.min_lr_ratio
-
-        def factor(step: int) -> float:
-            return warmup_cosine(step, warmup, total, min_ratio)
-
-        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+        return adamw_warmup_cosine(
+            self.codec.parameters(), self.lr, self.betas, self.weight_decay, self.warmup_steps,
+            self.min_lr_ratio, self.trainer.max_steps,
+        )  # fmt: skip
 
     # --- checkpoints ------------------------------------------------------------------------
 
