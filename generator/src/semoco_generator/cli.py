@@ -29,8 +29,8 @@ import json
 import sys
 
 from semoco_generator import __version__
-from semoco_generator.lightning_cli import LIGHTNING_COMMANDS, run_lightning
-from semoco_motion.training import run_console
+from semoco_generator.lightning_cli import run_lightning
+from semoco_motion.training import console_parser, run_console
 
 
 def _print(obj: dict) -> None:
@@ -252,14 +252,7 @@ def add_evaluate_command(sub: argparse._SubParsersAction) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="semoco-generator", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--version", action="version", version=f"semoco-generator {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    for name in LIGHTNING_COMMANDS:
-        sub.add_parser(name, help=f"{name} through the Lightning CLI (see `semoco-generator {name} --help`)",
-                       add_help=False)  # fmt: skip
+    p, sub = console_parser("semoco-generator", __version__, __doc__)
     add_export_command(sub)
     add_sample_command(sub)
     add_evaluate_command(sub)

@@ -19,6 +19,7 @@ This module imports neither package: the arrows run shared <- tokenizer <- gener
 
 from __future__ import annotations
 
+import argparse
 import os
 import random
 import warnings
@@ -247,6 +248,24 @@ def run_lightning_cli(
     )
 
 
+def console_parser(prog: str, version: str, description: str | None) -> tuple[argparse.ArgumentParser, Any]:
+    """A console script's parser and its subcommands, ``fit`` / ``validate`` listed for the help.
+
+    Their arguments are the Lightning CLI's (:func:`run_console` hands them over
+    before argparse parses), so they are listed without options or ``--help``.
+    """
+    p = argparse.ArgumentParser(
+        prog=prog, description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--version", action="version", version=f"{prog} {version}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name in LIGHTNING_COMMANDS:
+        sub.add_parser(
+            name, help=f"{name} through the Lightning CLI (see `{prog} {name} --help`)", add_help=False
+        )
+    return p, sub
+
+
 def run_console(
     prog: str,
     argv: list[str],
@@ -280,6 +299,7 @@ __all__ = [
     "LIGHTNING_COMMANDS",
     "adamw_warmup_cosine",
     "builtin_config_path",
+    "console_parser",
     "data_position_state",
     "gather_objects",
     "resolve_config_args",

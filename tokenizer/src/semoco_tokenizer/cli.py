@@ -26,9 +26,9 @@ import json
 import sys
 
 from semoco_motion.errors import MotionInputError
-from semoco_motion.training import run_console
+from semoco_motion.training import console_parser, run_console
 from semoco_tokenizer import __version__
-from semoco_tokenizer.lightning_cli import LIGHTNING_COMMANDS, run_lightning
+from semoco_tokenizer.lightning_cli import run_lightning
 
 # --- argparse commands ------------------------------------------------------------------
 
@@ -122,14 +122,7 @@ def _plot(a: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="semoco-tokenizer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--version", action="version", version=f"semoco-tokenizer {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    for name in LIGHTNING_COMMANDS:
-        sub.add_parser(name, help=f"{name} through the Lightning CLI (see `semoco-tokenizer {name} --help`)",
-                       add_help=False)  # fmt: skip
+    p, sub = console_parser("semoco-tokenizer", __version__, __doc__)
 
     e = sub.add_parser("export", help="training checkpoint -> codec/ (model.safetensors + config.json)")
     e.add_argument("checkpoint", help="Lightning checkpoint of `semoco-tokenizer fit` (reads)")
