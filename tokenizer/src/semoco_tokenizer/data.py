@@ -50,8 +50,11 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from semoco_motion.corpus.reader import CorpusDataset, collate, load_manifest
 from semoco_motion.errors import MotionInputError
+from semoco_motion.heading import heading_symmetric_stats
+from semoco_motion.mirror import mirror_mixed_stats
 from semoco_motion.stats import NormStats
 from semoco_motion.training import data_position_state, restore_data_position, stream_position
+from semoco_motion.umr import SOMA77_LAYOUT
 
 #: Version of the data-position entry in a checkpoint.
 POSITION_FORMAT = "semoco-codec-data-position/1"
@@ -161,6 +164,18 @@ class CodecDataModule(L.LightningDataModule):
         train_split, val_split: split names.
         allow_empty_val: train even when the corpus has no validation shard (no
             validation loss, no ``best-*.ckpt``); off, ``fit`` refuses such a corpus.
+        heading_augment: turn every training window by a random yaw about +y
+            (:mod:`semoco_motion.heading`; not in the paper, whose corpus covers
+            every heading: issue 9). The statistics (:attr:`stats`, saved with the
+            codec) are then the corpus's made heading-symmetric, so that they
+            describe the augmented data; validation windows are not turned.
+        mirror_augment: mirror every training window left/right with probability
+            1/2 (:mod:`semoco_motion.mirror`; doubles every source); the
+            statistics become those of the mixture.
+        oversample: ``{source: n}``: training clips of that source give ``n``
+            windows per epoch at any start (overlapping) instead of
+            ``max_windows`` at the stride (e.g. ``{"mocap": 48}``: a few real
+            recordings beside hundreds of synthetic clips).
 
     Batches: ``records [B, 64, 499]`` normalised with the corpus's training
     statistics, ``mask [B, 64]``, ``lengths [B]``, ``anchor [B, 465]``,
@@ -183,6 +198,9 @@ class CodecDataModule(L.LightningDataModule):
         train_split: str = "train",
         val_split: str = "val",
         allow_empty_val: bool = False,
+        heading_augment: bool = False,
+        mirror_augment: bool = False,
+        oversample: dict[str, int] | None = None,
     ) -> None:
         super().__init__()
         if window % 4:
@@ -202,7 +220,14 @@ class CodecDataModule(L.LightningDataModule):
                 f"{corpus_dir}: no such corpus directory (make one with `semoco-motion corpus build`)"
             )
         self.manifest = load_manifest(corpus_dir)
+        self.heading_augment, self.mirror_augment = heading_augment, mirror_augment
+        self.oversample = dict(oversample or {})
         self.stats = NormStats.load(Path(corpus_dir) / "stats.json")
+        # the yaw is applied after the mirror, so its symmetrisation comes last
+        if mirror_augment:
+            self.stats = mirror_mixed_stats(self.stats, SOMA77_LAYOUT)
+        if heading_augment:
+            self.stats = heading_symmetric_stats(self.stats)
         self.corpus_manifest_sha256 = manifest_sha256(corpus_dir)
         # this process's reader positions {worker: (epoch, windows consumed)}; resume positions
         self._positions: dict[int, tuple[int, int]] = {}
@@ -243,6 +268,9 @@ class CodecDataModule(L.LightningDataModule):
             shuffle_buffer=self.shuffle_buffer,
             batch_size=None if train else self.val_batch_size,
             with_joints=bool(self.with_joints),
+            heading_augment=train and self.heading_augment,
+            mirror_augment=train and self.mirror_augment,
+            oversample=self.oversample if train else None,
         )
 
     def train_dataloader(self) -> DataLoader:

@@ -49,6 +49,8 @@ from torch.utils.data import IterableDataset, get_worker_info
 from semoco_motion.atomic import read_json
 from semoco_motion.corpus.shards import DamagedShardError, DamageLog, handle_damage, iter_shard
 from semoco_motion.errors import MotionInputError
+from semoco_motion.heading import rotate_anchor, rotate_points, rotate_records
+from semoco_motion.mirror import mirror_anchor, mirror_points, mirror_records
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout
 
@@ -256,6 +258,18 @@ def window_starts(
     return starts
 
 
+def dense_window_starts(
+    num_records: int, count: int, window: int = WINDOW, seed: int = 0, epoch: int = 0, key: str = ""
+) -> list[int]:
+    """``count`` window starts at any record (overlapping, drawn from a hash of
+    ``(seed, epoch, key, i)``): every window of a clip is reachable, not only
+    multiples of the stride. A clip no longer than one window gives ``[0]``."""
+    if num_records <= window:
+        return [0]
+    span = num_records - window + 1
+    return sorted(int(_unit(seed, epoch, key, "dense", i) * span) for i in range(count))
+
+
 def window_anchor(
     records: np.ndarray, anchor: np.ndarray, start: int, layout: UMRLayout = SOMA77_LAYOUT
 ) -> np.ndarray:
@@ -353,6 +367,19 @@ class CorpusDataset(IterableDataset):
             window chosen per epoch), ``None`` keeps them whole.
         min_records: shorter clips are skipped.
         with_joints: also yield joint positions (``[records + 1, 77, 3]``, metres).
+        heading_augment: windows mode: turn every window by its own random yaw
+            about +y (uniform, from a hash of ``(seed, epoch, key, start)``;
+            :mod:`semoco_motion.heading`): records, anchor and joints. Give
+            ``stats`` that describe the augmented data
+            (:func:`semoco_motion.heading.heading_symmetric_stats`).
+        mirror_augment: windows mode: mirror every window left/right with
+            probability 1/2 (from the same hash; :mod:`semoco_motion.mirror`),
+            before the yaw. Give ``stats`` that describe it
+            (:func:`semoco_motion.mirror.mirror_mixed_stats`).
+        oversample: windows mode: ``{source: n}`` gives each clip whose
+            ``meta["source"]`` is ``source`` ``n`` windows per epoch at any start
+            (:func:`dense_window_starts`) instead of ``max_windows`` at the stride,
+            so that a few real recordings weigh beside many synthetic clips.
         repeat: loop over epochs forever (epoch advances at every pass).
         rank, world_size: override torch.distributed's.
 
@@ -384,6 +411,9 @@ class CorpusDataset(IterableDataset):
         max_records: int | None = None,
         min_records: int = MIN_RECORDS,
         with_joints: bool = False,
+        heading_augment: bool = False,
+        mirror_augment: bool = False,
+        oversample: dict[str, int] | None = None,
         repeat: bool = False,
         rank: int | None = None,
         world_size: int | None = None,
@@ -409,6 +439,11 @@ class CorpusDataset(IterableDataset):
         self.max_records = max_records
         self.min_records = min_records
         self.with_joints = with_joints
+        self.heading_augment = heading_augment
+        self.mirror_augment = mirror_augment
+        self.oversample = dict(oversample or {})
+        if any(int(n) < 1 for n in self.oversample.values()):
+            raise ValueError(f"oversample counts must be positive, got {self.oversample}")
         self.repeat = repeat
         self.epoch = 0
         self._rank, self._world = rank, world_size
@@ -458,32 +493,57 @@ class CorpusDataset(IterableDataset):
     def _windows(self, s: dict, epoch: int) -> Iterator[dict]:
         rec = s["records"]
         n = rec.shape[0]
-        norm = self._normalise(rec)
-        for start in window_starts(
-            n, self.window, self.stride, self.max_windows, self.seed, epoch, s["key"], self.min_records
-        ):
+        augment = self.heading_augment or self.mirror_augment
+        norm = None if augment else self._normalise(rec)
+        dense = self.oversample.get(str(s["meta"].get("source", "")))
+        if dense is not None and n >= self.min_records:
+            starts = dense_window_starts(n, dense, self.window, self.seed, epoch, s["key"])
+        else:
+            starts = window_starts(
+                n, self.window, self.stride, self.max_windows, self.seed, epoch, s["key"], self.min_records
+            )
+        for start in starts:
             length = min(self.window, n - start)
+            anchor = window_anchor(rec, s["anchor"], start)
+            yaw, mirrored = 0.0, False
+            if norm is None:
+                part = rec[start : start + length]
+                if self.mirror_augment and _unit(self.seed, epoch, s["key"], start, "mirror") < 0.5:
+                    mirrored = True
+                    part, anchor = mirror_records(part, SOMA77_LAYOUT), mirror_anchor(anchor)
+                if self.heading_augment:
+                    yaw = 2.0 * np.pi * _unit(self.seed, epoch, s["key"], start, "yaw")
+                    part, anchor = rotate_records(part, yaw), rotate_anchor(anchor, yaw)
+                part, anchor = self._normalise(part), anchor.astype(np.float32)
+            else:
+                part = norm[start : start + length]
             r = np.zeros((self.window, rec.shape[1]), np.float32)
-            r[:length] = norm[start : start + length]
+            r[:length] = part
             mask = np.zeros(self.window, bool)
             mask[:length] = True
             out = {
                 "records": torch.from_numpy(r),
                 "mask": torch.from_numpy(mask),
                 "length": length,
-                "anchor": torch.from_numpy(window_anchor(rec, s["anchor"], start)),
+                "anchor": torch.from_numpy(anchor),
                 "key": s["key"],
                 "start": start,
             }
             if self.with_joints:
-                out["joints"] = self._window_joints(s["joints"], start, length)
+                out["joints"] = self._window_joints(s["joints"], start, length, yaw, mirrored)
             yield out
 
-    def _window_joints(self, joints: np.ndarray, start: int, length: int) -> Tensor:
+    def _window_joints(
+        self, joints: np.ndarray, start: int, length: int, yaw: float = 0.0, mirrored: bool = False
+    ) -> Tensor:
         j = np.zeros((self.window + 1, joints.shape[1], 3), np.float32)
         part = joints[start : start + length + 1].copy()
         part[..., 0] -= part[0, 0, 0]  # same origin as window_anchor: root x, z of the start frame at 0
         part[..., 2] -= part[0, 0, 2]
+        if mirrored:
+            part = mirror_points(part)
+        if yaw:
+            part = rotate_points(part, yaw)
         j[: part.shape[0]] = part
         return torch.from_numpy(j)
 
@@ -592,6 +652,7 @@ __all__ = [
     "collate",
     "corpus_shards",
     "decode_sample",
+    "dense_window_starts",
     "iter_corpus_samples",
     "iter_samples",
     "load_manifest",

@@ -1,0 +1,32 @@
+"""CodecDataModule's heading/mirror augmentation and oversampling: statistics and which split is touched."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from semoco_motion.heading import heading_symmetric_stats
+from semoco_motion.mirror import mirror_mixed_stats
+from semoco_motion.stats import NormStats
+from semoco_motion.umr import SOMA77_LAYOUT
+from semoco_tokenizer.data import CodecDataModule
+
+
+def test_augmented_module_describes_the_augmented_data(tiny_corpus):
+    corpus_stats = NormStats.load(tiny_corpus / "stats.json")
+    plain = CodecDataModule(str(tiny_corpus), batch_size=4)
+    assert np.array_equal(plain.stats.std, corpus_stats.std)
+    dm = CodecDataModule(str(tiny_corpus), batch_size=4, heading_augment=True, mirror_augment=True,
+                         oversample={"synthetic": 6})  # fmt: skip
+    want = heading_symmetric_stats(mirror_mixed_stats(corpus_stats, SOMA77_LAYOUT))
+    assert np.array_equal(dm.stats.mean, want.mean) and np.array_equal(dm.stats.std, want.std)
+    train, val = dm._dataset("train", True), dm._dataset("val", False)
+    assert train.heading_augment and train.mirror_augment and train.oversample == {"synthetic": 6}
+    assert not val.heading_augment and not val.mirror_augment and not val.oversample
+    # the validation windows are the corpus's own, normalised with the module's statistics
+    first = next(iter(val))
+    n = int(first["lengths"][0])
+    assert np.isfinite(first["records"][0, :n].numpy()).all()
+    per_clip: dict[str, int] = {}
+    for w in train:
+        per_clip[w["key"]] = per_clip.get(w["key"], 0) + 1
+    assert set(per_clip.values()) == {6}
