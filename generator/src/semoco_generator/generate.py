@@ -9,8 +9,6 @@ starts from a fixed canonical anchor; the export stores which one).
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -142,18 +140,14 @@ def write_samples(
 ) -> dict:
     """Write per sample ``packets.npz`` (readable by ``semoco-tokenizer decode``), ``.npz`` motion, ``.bvh``,
     ``.gif``, and ``index.json``, into a staging folder renamed into place when complete."""
-    from semoco_motion.atomic import atomic_write_text
+    from semoco_motion.atomic import atomic_write_text, staged_dir
     from semoco_motion.io.bvh import write_bvh
     from semoco_motion.io.npz import save_motion
     from semoco_motion.render import render_motions
     from semoco_tokenizer.cache import NPZ_FORMAT
 
-    out = Path(out_dir)
-    staging = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
     entries = []
-    try:
+    with staged_dir(out_dir) as staging:
         for i, (codes, motion) in enumerate(zip(samples, motions, strict=True)):
             prompt = prompts[i // num_samples]
             stem = f"sample-{i // num_samples:03d}-{i % num_samples:02d}"
@@ -181,11 +175,6 @@ def write_samples(
         index = {"format": "semoco-samples/1", "model_id": model_id, "codec_id": codec_id,
                  "sampling": settings, "samples": entries}  # fmt: skip
         atomic_write_text(staging / "index.json", json.dumps(index, indent=1) + "\n")
-        out.mkdir(parents=True, exist_ok=True)
-        for f in sorted(staging.iterdir()):
-            os.replace(f, out / f.name)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return index
 
 

@@ -15,8 +15,6 @@ the observed window plus at least one packet from ``--start``.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -194,7 +192,7 @@ def predict_to_dir(
     device: str = "cpu",
 ) -> dict[str, Any]:
     """``semoco-generator predict``: write ``sample-KK.npz``, ``.bvh``, ``.gif``, ``samples.gif``, ``index.json``."""
-    from semoco_motion.atomic import atomic_write_text
+    from semoco_motion.atomic import atomic_write_text, staged_dir
     from semoco_motion.io.bvh import write_bvh
     from semoco_motion.io.npz import save_motion
 
@@ -220,12 +218,8 @@ def predict_to_dir(
     end = first + observed + predictor.downsample * packets
     truth = motion.slice(first, min(end, motion.num_frames)) if motion.num_frames > first + observed else None
 
-    out = Path(out_dir)
-    staging = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
     entries = []
-    try:
+    with staged_dir(out_dir) as staging:
         for i, m in enumerate(motions):
             stem = f"sample-{i:02d}"
             m.source = f"semoco-generator predict ({predictor.meta['model_id']}, {Path(motion_path).name}, seed {seed}, row {i})"
@@ -247,11 +241,6 @@ def predict_to_dir(
                                 "the prediction; world frame of the input file", "samples": entries,
                  "gif": "samples.gif"}  # fmt: skip
         atomic_write_text(staging / "index.json", json.dumps(index, indent=1) + "\n")
-        out.mkdir(parents=True, exist_ok=True)
-        for f in sorted(staging.iterdir()):
-            os.replace(f, out / f.name)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return index
 
 
