@@ -75,7 +75,7 @@ from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from semoco_motion.atomic import read_json
-from semoco_motion.corpus.reader import node_rank_world, split_shards
+from semoco_motion.corpus.reader import buffer_shuffle, node_rank_world, split_shards
 from semoco_motion.corpus.shards import iter_shard
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text.store import TextFeatureStore
@@ -282,24 +282,12 @@ class PacketTextStream(IterableDataset):
                 if ex is not None:
                     yield ex
 
-    def _shuffled(self, items: Iterator[dict], rng: random.Random) -> Iterator[dict]:
-        buf: list[dict] = []
-        for item in items:
-            if len(buf) < self.shuffle_buffer:
-                buf.append(item)
-                continue
-            i = rng.randrange(len(buf))
-            buf[i], item = item, buf[i]
-            yield item
-        rng.shuffle(buf)
-        yield from buf
-
     def plan_epoch(self, epoch: int, worker: int = 0, num_workers: int = 1) -> Iterator[list[dict]]:
         """The epoch's batches of examples for one reader, in order (before collation)."""
         items = self._examples(epoch, worker, num_workers)
         rng = _rng(self.seed, "buffer", epoch, self.rank, worker)
         if self.train:
-            items = self._shuffled(items, rng)
+            items = buffer_shuffle(items, self.shuffle_buffer, rng)
         pool_size = self.batch_size * self.bucket_batches
         pool: list[dict] = []
 

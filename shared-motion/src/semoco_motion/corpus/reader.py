@@ -107,6 +107,25 @@ def split_shards(shards: list[str], rank: int, world_size: int, worker: int, num
     return [s for i, s in enumerate(shards) if i % readers == me]
 
 
+def buffer_shuffle(items: Iterable[Any], size: int, rng: random.Random) -> Iterator[Any]:
+    """``items`` in a shuffled order, holding at most ``size`` of them (a streaming shuffle buffer).
+
+    Each item past the first ``size`` swaps with a random held one, which is
+    yielded; the held ones come last, shuffled. The order depends only on
+    ``items`` and ``rng``'s state, so a reader that re-seeds ``rng`` replays it.
+    """
+    buf: list[Any] = []
+    for item in items:
+        if len(buf) < size:
+            buf.append(item)
+            continue
+        i = rng.randrange(len(buf))
+        buf[i], item = item, buf[i]
+        yield item
+    rng.shuffle(buf)
+    yield from buf
+
+
 def _unit(*parts: object) -> float:
     """A uniform number in [0, 1) from a hash of ``parts`` (version-independent randomness)."""
     h = hashlib.blake2b(":".join(map(str, parts)).encode(), digest_size=8).digest()
@@ -575,16 +594,7 @@ class CorpusDataset(IterableDataset):
         if not self.shuffle or self.shuffle_buffer <= 1:
             yield from items
             return
-        buf: list[dict] = []
-        for item in items:
-            if len(buf) < self.shuffle_buffer:
-                buf.append(item)
-                continue
-            i = rng.randrange(len(buf))
-            buf[i], item = item, buf[i]
-            yield item
-        rng.shuffle(buf)
-        yield from buf
+        yield from buffer_shuffle(items, self.shuffle_buffer, rng)
 
     def _batched(self, items: Iterable[dict], rng: random.Random) -> Iterator[dict]:
         B = self.batch_size
@@ -649,6 +659,7 @@ __all__ = [
     "STRIDE",
     "WINDOW",
     "CorpusDataset",
+    "buffer_shuffle",
     "collate",
     "corpus_shards",
     "decode_sample",
