@@ -36,7 +36,6 @@ any importable function can be a loader (tests and plugins use
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import math
 from dataclasses import dataclass, field
@@ -46,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from semoco_motion.errors import MotionInputError
+from semoco_motion.exports import file_sha256
 from semoco_motion.io.humanml3d import (
     caption_segments,
     find_split_dir,
@@ -142,14 +142,6 @@ class Source:
         """A custom source: ``loader`` (``"module:function"``) is called once per argument tuple."""
         work = [WorkItem(label, loader, tuple(a), f"{label}[{i}]") for i, a in enumerate(args)]
         return cls("custom", label, f"custom:{label}", work, dict(split_overrides or {}))
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def display_path(path: Path, *bases: Path | None) -> str:

@@ -20,7 +20,6 @@ training code.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import math
 from collections.abc import Iterator, Sequence
@@ -35,6 +34,7 @@ from torch import Tensor, nn
 
 from semoco_motion.atomic import atomic_path, atomic_write_text
 from semoco_motion.errors import MotionInputError
+from semoco_motion.exports import file_sha256
 from semoco_motion.retrieval.features import (
     CONTACT_SLICE,
     FEATURE_DIM,
@@ -366,8 +366,4 @@ class RetrievalModel(nn.Module):
 
 def file_model_id(weights: str | Path) -> str:
     """``tmr-`` + the first 16 hex digits of the SHA-256 of a ``model.safetensors``."""
-    h = hashlib.sha256()
-    with Path(weights).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return "tmr-" + h.hexdigest()[:16]
+    return "tmr-" + file_sha256(weights)[:16]
