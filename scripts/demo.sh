@@ -98,6 +98,24 @@ if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
         --max-frames 500 --out "$DEMO_DIR/cmu_01_01_codec.gif"
 fi
 
+echo "== 5. dual-axis generator: train (tiny.yaml), export, sample prompts, evaluate text-to-motion"
+stage "5. generator fit + export"
+if [ ! -f "$DEMO_DIR/model/model.safetensors" ]; then
+    semoco-generator fit --config tiny --data.packet_dir "$DEMO_DIR/packets" --data.text_store "$DEMO_DIR/textfeats" \
+        --trainer.default_root_dir "$DEMO_DIR/generator" --trainer.logger.init_args.save_dir "$DEMO_DIR/generator" \
+        ${DEMO_GENERATOR_STEPS:+--trainer.max_steps "$DEMO_GENERATOR_STEPS"}
+    best=$(ls -t "$DEMO_DIR"/generator/tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
+    semoco-generator export "$best" --out "$DEMO_DIR/model"
+fi
+stage "5. generator sample"
+semoco-generator sample --threads 1 --model "$DEMO_DIR/model" --codec "$DEMO_DIR/codec" --prompts scripts/demo_prompts.txt \
+    --seconds 6 --seed 7 --out "$DEMO_DIR/samples"
+stage "5. generator evaluate"
+semoco-generator evaluate --threads 1 --model "$DEMO_DIR/model" --codec "$DEMO_DIR/codec" --evaluator "$DEMO_DIR/evaluator" \
+    --packets "$DEMO_DIR/packets" --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" --split test \
+    --mode once --captions-per-clip 1 --batch-size 64 --repeats 30 --out "$DEMO_DIR/reports/generator.json"
+cat "$DEMO_DIR/reports/generator.md"
+
 echo "== 6. motion predictor: prediction windows, train (predictor_tiny.yaml), export, evaluate, predict GIFs"
 stage "6. predictor windows (prefix encoded alone)"
 if [ ! -f "$DEMO_DIR/predpackets/meta.json" ]; then

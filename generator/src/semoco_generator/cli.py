@@ -30,6 +30,7 @@ import sys
 
 from semoco_generator import __version__
 from semoco_generator.lightning_cli import run_lightning
+from semoco_motion.errors import MotionInputError
 from semoco_motion.training import console_parser, run_console
 
 
@@ -210,7 +211,7 @@ def _evaluate(a: argparse.Namespace) -> int:
     model, meta = load_generator(a.model, a.device)
     report = evaluate_generator(model, meta, a.model, a.codec, a.evaluator, a.packets, a.corpus, a.text_store,
                                 a.split, a.out, repeats=a.repeats, mode=a.mode, max_clips=a.max_clips,
-                                gallery_size=a.gallery_size, batch_size=a.batch_size, seed=a.seed,
+                                captions_per_clip=a.captions_per_clip, gallery_size=a.gallery_size, batch_size=a.batch_size, seed=a.seed,
                                 evaluator_text_store=a.evaluator_text_store, device=a.device)  # fmt: skip
     rows = report["results"]["overall"]["rows"]
     _print({"out": str(a.out), "table": report["files"]["table"], "mode": report["mode"],
@@ -242,6 +243,8 @@ def add_evaluate_command(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--repeats", type=int, default=30, help="repeats (mean and std over them)")
     e.add_argument("--mode", choices=("regenerate", "once"), default="regenerate",
                    help="regenerate per repeat (the paper's protocol) or sample each caption once (cheaper)")  # fmt: skip
+    e.add_argument("--captions-per-clip", type=int, default=None,
+                   help="--mode once: sample only the first K captions of a clip (galleries draw among them)")  # fmt: skip
     e.add_argument("--max-clips", type=int, default=None, help="evaluate the first N clips only")
     e.add_argument("--gallery-size", type=int, default=32, help="R-precision gallery (1 true + N-1 others)")
     e.add_argument("--batch-size", type=int, default=32, help="prompts per sampling call")
@@ -260,7 +263,32 @@ def build_parser() -> argparse.ArgumentParser:
     from semoco_generator.serve_cli import add_serve_command
 
     add_serve_command(sub)
+    for name in INFERENCE_COMMANDS:
+        add_threads_option(sub.choices[name])
     return p
+
+
+#: Commands that sample: their many small matrix products run fastest on one thread for the tiny
+#: models (measured: 8x faster than two threads of a busy two-core machine); big models want more.
+INFERENCE_COMMANDS = ("sample", "evaluate", "predict", "evaluate-prediction", "serve")
+
+
+def add_threads_option(parser: argparse.ArgumentParser) -> None:
+    """``--threads N``: torch's CPU threads for this command (default: torch's own choice)."""
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch CPU threads (default: torch's; 1 is fastest for the tiny demo models)")  # fmt: skip
+    func = parser.get_default("func")
+
+    def with_threads(a: argparse.Namespace) -> int:
+        if a.threads is not None:
+            if a.threads < 1:
+                raise MotionInputError(f"--threads {a.threads}: must be at least 1")
+            import torch
+
+            torch.set_num_threads(a.threads)
+        return func(a)
+
+    parser.set_defaults(func=with_threads)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -384,6 +384,7 @@ def evaluate_generator(
     repeats: int = 30,
     mode: str = "regenerate",
     max_clips: int | None = None,
+    captions_per_clip: int | None = None,
     gallery_size: int = 32,
     batch_size: int = 32,
     seed: int = 0,
@@ -404,6 +405,8 @@ def evaluate_generator(
         raise MotionInputError(f"--mode {mode!r}: expected one of {MODES}")
     if repeats < 1:
         raise MotionInputError(f"--repeats {repeats}: must be at least 1")
+    if captions_per_clip is not None and (captions_per_clip < 1 or mode != "once"):
+        raise MotionInputError(f"--captions-per-clip {captions_per_clip}: a positive count, with --mode once")
     if gallery_size < 2:
         raise MotionInputError(f"--gallery-size {gallery_size}: must be at least 2")
     settings = settings or SamplingConfig.evaluation()
@@ -462,10 +465,16 @@ def evaluate_generator(
             text_emb[cap] = e
 
     rng = random.Random(seed)
-    draws = [{i: rng.randrange(len(clips[i].captions)) for i in captioned} for _ in range(repeats)]
+    # once mode with captions_per_clip = k samples the first k captions of a clip, and every repeat
+    # (all rows alike, so they stay comparable) draws among those k
+    usable = {i: len(clips[i].captions) if captions_per_clip is None else min(captions_per_clip,
+              len(clips[i].captions)) for i in captioned}  # fmt: skip
+    draws = [{i: rng.randrange(usable[i]) for i in captioned} for _ in range(repeats)]
     if mode == "once":
         jobs = [
-            Job(i, cap, ("model", None, i, k)) for i in captioned for k, cap in enumerate(clips[i].captions)
+            Job(i, cap, ("model", None, i, k))
+            for i in captioned
+            for k, cap in enumerate(clips[i].captions[: usable[i]])
         ]
         jobs += [Job(i, None, ("null_text", None, i, None)) for i in range(len(clips))]
     else:
@@ -517,6 +526,7 @@ def evaluate_generator(
     report: dict[str, Any] = {
         "format": REPORT_FORMAT,
         "mode": mode,
+        "captions_per_clip": captions_per_clip,
         "mode_note": MODE_NOTES[mode],
         "repeats": repeats,
         "seed": seed,
@@ -567,9 +577,10 @@ def evaluate_generator(
 
 MODE_NOTES = {
     "regenerate": "every repeat samples the model and null-text rows afresh (the paper's protocol)",
-    "once": "cheaper demo mode: each caption of each clip sampled once (and each clip once with the null "
-    "text) before the repeats; every repeat draws one caption per clip and takes its sample, so only the "
-    "caption draw and the galleries change between repeats",
+    "once": "cheaper demo mode: each caption of each clip (or its first captions_per_clip) sampled once "
+    "(and each clip once with the null text) before the repeats; every repeat draws one of those captions "
+    "per clip for every row and takes its sample, so only the caption draw and the galleries change between "
+    "repeats",
 }
 UNCAPTIONED_NOTE = (
     "the overall block holds the captioned clips only (text metrics and the model row need a caption); "
