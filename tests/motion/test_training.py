@@ -15,6 +15,7 @@ from semoco_motion.training import (
     rng_state,
     set_rng_state,
     stream_position,
+    this_rank_rng,
 )
 
 
@@ -24,6 +25,11 @@ def test_rng_state_round_trip():
     set_rng_state(state)
     again = (torch.rand(3), random.random())
     assert torch.equal(expect[0], again[0]) and expect[1] == again[1]
+
+
+def test_this_rank_rng_picks_rank_0_outside_distributed():
+    assert this_rank_rng([{"r": 0}, {"r": 1}]) == {"r": 0}
+    assert this_rank_rng([]) is None and this_rank_rng(None) is None
 
 
 def test_gather_objects_outside_distributed_is_one_element():

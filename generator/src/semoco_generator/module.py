@@ -45,9 +45,14 @@ from torch import Tensor
 
 from semoco_generator.losses import GeneratorLossWeights, generator_loss
 from semoco_generator.models import DualAxisLM, DualAxisOutput, GeneratorConfig
-from semoco_motion.corpus.reader import node_rank_world
 from semoco_motion.errors import MotionInputError
-from semoco_motion.training import adamw_warmup_cosine, gather_objects, rng_state, set_rng_state
+from semoco_motion.training import (
+    adamw_warmup_cosine,
+    gather_objects,
+    rng_state,
+    set_rng_state,
+    this_rank_rng,
+)
 
 #: Version of the ``checkpoint["semoco_generator"]`` entry.
 CHECKPOINT_FORMAT = "semoco-generator-checkpoint/1"
@@ -259,12 +264,9 @@ class GeneratorModule(L.LightningModule):
         entry = checkpoint.get("semoco_generator") or {}
         if entry.get("data") and not self.data_info:
             self.data_info = dict(entry["data"])
-        rng = entry.get("rng")
-        if rng:
-            rank, _ = node_rank_world()
-            # restored at the first training batch: Lightning draws from the generator in between
-            # (DataLoader worker seeds), which the uninterrupted run did before step 0
-            self._pending_rng = rng[rank] if rank < len(rng) else None
+        # restored at the first training batch: Lightning draws from the generator in between
+        # (DataLoader worker seeds), which the uninterrupted run did before step 0
+        self._pending_rng = this_rank_rng(entry.get("rng"))
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
         if self._pending_rng is not None:

@@ -89,6 +89,14 @@ def set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state(state["cuda"])
 
 
+def this_rank_rng(states: list[dict[str, Any]] | None) -> dict[str, Any] | None:
+    """This rank's entry of a checkpoint's gathered :func:`rng_state` list (None where it has none)."""
+    if not states:
+        return None
+    rank, _ = node_rank_world()
+    return states[rank] if rank < len(states) else None
+
+
 def gather_objects(obj: Any) -> list[Any]:
     """``obj`` of every rank (a one-element list outside distributed runs); collective under DDP."""
     _, world = node_rank_world()
@@ -309,4 +317,5 @@ __all__ = [
     "run_lightning_cli",
     "set_rng_state",
     "stream_position",
+    "this_rank_rng",
 ]

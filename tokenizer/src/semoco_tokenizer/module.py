@@ -37,12 +37,17 @@ import lightning as L
 import torch
 from torch import Tensor
 
-from semoco_motion.corpus.reader import node_rank_world
 from semoco_motion.errors import MotionInputError
 from semoco_motion.retrieval.roles import load_teacher
 from semoco_motion.skeleton import SMPL22_IN_SOMA77
 from semoco_motion.stats import NormStats
-from semoco_motion.training import adamw_warmup_cosine, gather_objects, rng_state, set_rng_state
+from semoco_motion.training import (
+    adamw_warmup_cosine,
+    gather_objects,
+    rng_state,
+    set_rng_state,
+    this_rank_rng,
+)
 from semoco_tokenizer.data import teacher_inputs
 from semoco_tokenizer.export import packet_codebooks
 from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss
@@ -314,12 +319,9 @@ class SeMoCoModule(L.LightningModule):
             self.set_stats(NormStats(stats["mean"].numpy(), stats["std"].numpy(), int(stats["count"])))
         if entry.get("corpus") and not self.corpus:
             self.corpus = dict(entry["corpus"])
-        rng = entry.get("rng")
-        if rng:
-            rank, _ = node_rank_world()
-            # restored at the first training batch: Lightning draws from the generator in between
-            # (DataLoader worker seeds), which the uninterrupted run did before step 0
-            self._pending_rng = rng[rank] if rank < len(rng) else None
+        # restored at the first training batch: Lightning draws from the generator in between
+        # (DataLoader worker seeds), which the uninterrupted run did before step 0
+        self._pending_rng = this_rank_rng(entry.get("rng"))
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
         if self._pending_rng is not None:
