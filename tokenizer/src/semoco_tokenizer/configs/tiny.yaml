@@ -6,6 +6,11 @@
 # On the demo corpus (two CPU cores, one thread) 1,000 steps took about 4 min and
 # reached 43 mm MPJPE-22 on the synthetic test clips, still falling; the demo
 # trains 2,000 (README, "What make demo does", has the measured figures).
+# A step (batch 32, one thread) under load: 59% backward, 39% forward, under 10%
+# reading windows (Lightning's simple profiler, 20 steps, heading + mirror augmentation on).
+# Augmentation (issue 9) measured at 600 steps, MPJPE-22 synthetic / real held out:
+# none 55.4 / 221.3 mm, mirror + real oversampled 57.4 / 222.4, heading + real
+# oversampled 149.8 / 239.0 (README, "Commands"): off here.
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
