@@ -105,9 +105,8 @@ def read_packet_meta(packet_dir: str | Path) -> dict[str, Any]:
         path,
         missing=f"{packet_dir}: no meta.json (make packets with `semoco-tokenizer cache --codec DIR "
         "--corpus DIR --out DIR`)",
+        fmt=META_FORMAT,
     )
-    if meta.get("format") != META_FORMAT:
-        raise MotionInputError(f"{path}: format {meta.get('format')!r}, expected {META_FORMAT!r}")
     return meta
 
 

@@ -101,9 +101,8 @@ def read_prediction_meta(directory: str | Path) -> dict[str, Any]:
         path,
         missing=f"{directory}: no meta.json (make it with `semoco-generator prepare-prediction --codec DIR "
         "--corpus DIR --out DIR`)",
+        fmt=PREDICTION_META_FORMAT,
     )
-    if meta.get("format") != PREDICTION_META_FORMAT:
-        raise MotionInputError(f"{path}: format {meta.get('format')!r}, expected {PREDICTION_META_FORMAT!r}")
     return meta
 
 

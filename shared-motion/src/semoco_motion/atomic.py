@@ -72,18 +72,23 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def read_json(path: str | Path, missing: str | None = None) -> Any:
+def read_json(path: str | Path, missing: str | None = None, fmt: str | None = None) -> Any:
     """Parse a JSON file; a missing file or bad JSON raises MotionInputError naming the file.
 
     ``missing`` replaces the default "file not found" message (e.g. to say how
-    to make the file).
+    to make the file). ``fmt``: the file must be an object whose ``format`` is
+    ``fmt`` (the version string of a project file), else MotionInputError.
     """
     from semoco_motion.errors import MotionInputError
 
     path = Path(path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise MotionInputError(missing or f"{path}: file not found") from None
     except json.JSONDecodeError as e:
         raise MotionInputError(f"{path}: invalid JSON at line {e.lineno}: {e.msg}") from None
+    if fmt is not None and (not isinstance(data, dict) or data.get("format") != fmt):
+        got = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise MotionInputError(f"{path}: format {got!r}, expected {fmt!r}")
+    return data

@@ -63,10 +63,7 @@ def read_export_folder(
     for f in (config_file, weights_file):
         if not f.is_file():
             raise MotionInputError(f"{f}: file not found; {directory} is not an exported {kind}")
-    meta = read_json(config_file)
-    if not isinstance(meta, dict) or meta.get("format") != export_format:
-        got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise MotionInputError(f"{config_file}: format {got!r}, expected {export_format!r}")
+    meta = read_json(config_file, fmt=export_format)
     for field in (*required, *(() if "weights_sha256" in required else ("weights_sha256",))):
         if field not in meta:
             raise MotionInputError(f"{config_file}: no {field!r} entry")

@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 
-from semoco_motion.atomic import atomic_path, atomic_write_text
+from semoco_motion.atomic import atomic_path, atomic_write_text, read_json
 from semoco_motion.errors import MotionInputError
 from semoco_motion.exports import file_sha256
 from semoco_motion.retrieval.features import (
@@ -343,16 +343,11 @@ class RetrievalModel(nn.Module):
     def from_pretrained(cls, directory: str | Path, device: str | torch.device = "cpu") -> RetrievalModel:
         """Load an exported model (frozen, eval mode) from ``directory``."""
         directory = Path(directory)
-        try:
-            meta = json.loads((directory / CONFIG_NAME).read_text())
-        except FileNotFoundError:
-            raise MotionInputError(
-                f"{directory}: no {CONFIG_NAME}; not an exported retrieval model"
-            ) from None
-        if meta.get("format") != MODEL_FORMAT:
-            raise MotionInputError(
-                f"{directory / CONFIG_NAME}: format {meta.get('format')!r}, expected {MODEL_FORMAT!r}"
-            )
+        meta = read_json(
+            directory / CONFIG_NAME,
+            missing=f"{directory}: no {CONFIG_NAME}; not an exported retrieval model",
+            fmt=MODEL_FORMAT,
+        )
         model = cls(RetrievalConfig.from_dict(meta["config"]))
         weights = directory / WEIGHTS_NAME
         if not weights.is_file():

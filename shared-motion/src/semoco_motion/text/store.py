@@ -65,9 +65,8 @@ class TextFeatureStore:
             index_path,
             missing=f"{self.path}: not a text feature store (no {INDEX_NAME}); make one with "
             "`semoco-motion text cache --corpus DIR --encoder minilm --out DIR`",
+            fmt=STORE_FORMAT,
         )
-        if index.get("format") != STORE_FORMAT:
-            raise MotionInputError(f"{index_path}: format {index.get('format')!r}, expected {STORE_FORMAT!r}")
         self.encoder_id: str = index["encoder_id"]
         self.width: int = int(index["width"])
         self.max_tokens: int = int(index["max_tokens"])
