@@ -10,6 +10,7 @@ from semoco_motion.stats import RunningStats
 from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion
 from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss, records_to_joints
 from semoco_tokenizer.models import CodecConfig, SemanticHead, SeMoCo, semantic_loss
+from semoco_tokenizer.models.config import LossWeights
 
 
 @pytest.fixture
@@ -159,3 +160,28 @@ def test_semantic_loss_is_one_minus_cosine_with_a_frozen_teacher():
     loss.backward()
     assert teacher.grad is None and a.grad is not None
     assert torch.allclose(semantic_loss(a, teacher, weight=torch.tensor([1.0, 0.0])), torch.tensor(0.0))
+
+
+def test_root_rotation_term_sees_a_turn(clip):
+    """The optional root-rotation L1 (issue 9): zero on the target, grows with a turn of the heading."""
+    import dataclasses
+
+    from semoco_motion.heading import rotate_records
+
+    canon, umr = clip
+    plain = make_loss(umr.records, canon.skeleton)
+    stats = RunningStats(499)
+    stats.update(umr.records)
+    weights = dataclasses.replace(LossWeights(), root_rotation=1.0)
+    loss_fn = CodecLoss(stats.finalize(binary_channels=SOMA77_LAYOUT.contacts), canon.skeleton, weights)
+    target = (umr.records[None, :64] - loss_fn.mean) / loss_fn.std
+    assert "root_rotation" not in plain(target, target)
+    assert loss_fn(target, target)["root_rotation"] < 1e-6
+    turned = [
+        loss_fn((torch.from_numpy(rotate_records(umr.records[None, :64].numpy(), a)) - loss_fn.mean) / loss_fn.std,
+                target)["root_rotation"].item()
+        for a in (0.2, 1.0, 3.0)
+    ]  # fmt: skip
+    assert 0 < turned[0] < turned[1] < turned[2]
+    t = loss_fn(target + 0.1, target)
+    assert torch.isclose(t["total"], plain(target + 0.1, target)["total"] + t["root_rotation"])

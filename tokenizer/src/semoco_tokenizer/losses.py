@@ -8,6 +8,9 @@ then compared by
 
     L1(P, P^) + 0.5 L1(dP, dP^) + 0.25 L1(d2P, d2P^) + 0.5 skate(P^) + 0.02 L_VQ (+ 0.15 L_sem)
 
+and, when ``LossWeights.root_rotation`` is set (not the paper's; 0 by default),
+an L1 on the de-normalised root-rotation 6D channels (``root_rotation``)
+
 with d the first difference over frames (per frame, not per second, as the
 paper defines the terms as temporal differences) and skate the horizontal
 foot displacement per frame of the reconstruction at the target's contact
@@ -166,6 +169,11 @@ class CodecLoss(nn.Module):
                 + w.acceleration * terms["acceleration_m_per_frame2"]
                 + w.foot_skate * terms["foot_skate_m_per_frame"]
             )
+            if w.root_rotation:
+                rr = self.layout.root_rotation
+                diff = (self.denormalize(reconstruction)[..., rr] - self.denormalize(target)[..., rr]).abs()
+                terms["root_rotation"] = (diff.mean(-1) * frame).sum() / frame.sum().clamp_min(1.0)
+                total = total + w.root_rotation * terms["root_rotation"]
             if commitment is not None:
                 terms["commitment"] = commitment.float()
                 total = total + w.commitment * terms["commitment"]

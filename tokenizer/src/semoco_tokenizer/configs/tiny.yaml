@@ -8,9 +8,11 @@
 # trains 2,000 (README, "What make demo does", has the measured figures).
 # A step (batch 32, one thread) under load: 59% backward, 39% forward, under 10%
 # reading windows (Lightning's simple profiler, 20 steps, heading + mirror augmentation on).
-# Augmentation (issue 9) measured at 600 steps, MPJPE-22 synthetic / real held out:
-# none 55.4 / 221.3 mm, mirror + real oversampled 57.4 / 222.4, heading + real
-# oversampled 149.8 / 239.0 (README, "Commands"): off here.
+# Augmentation (issue 9), 600 steps, one seed, MPJPE-22 on the validation clips as they
+# are / turned by a random yaw: none 57.3 / 194.8 mm; heading + real windows oversampled +
+# root-rotation L1 57.3 -> 60.5 / 75.0 (the codec now reproduces any heading; without the
+# root-rotation term it outputs one heading whatever the input). Used here. Mirroring
+# measured neutral (README, "Commands") and stays off.
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
@@ -22,6 +24,9 @@ model:
   codec:
     # the tiny retrieval teacher (semoco_motion configs/retrieval/tiny.yaml) has a 64-D latent
     semantic_dim: 64
+    # not the paper's (0): makes the heading learnable under heading_augment (README, "Commands")
+    loss:
+      root_rotation: 1.0
   teacher_dir: runs/demo/teacher
   lr: 3.0e-3
   weight_decay: 1.0e-4
@@ -38,6 +43,11 @@ data:
   max_windows: 4
   shuffle_buffer: 512
   seed: 3407
+  # every heading (a random yaw per window) and the real training recordings 96 windows each
+  # per epoch (about 10% of the windows) instead of 4; validation windows are left as they are
+  heading_augment: true
+  oversample:
+    mocap: 96
 trainer:
   accelerator: cpu
   devices: 1

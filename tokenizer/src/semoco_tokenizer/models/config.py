@@ -37,6 +37,10 @@ class LossWeights:
     foot_skate: float = 0.5
     commitment: float = 0.02
     semantic: float = 0.15
+    #: L1 on the de-normalised root-rotation 6D channels (not in the paper: 0). The joint-space
+    #: terms barely see a turn of a body near the vertical axis, so a codec trained on every
+    #: heading (heading_augment) otherwise outputs one heading whatever the input (issue 9).
+    root_rotation: float = 0.0
 
 
 @dataclass(frozen=True)
