@@ -24,7 +24,7 @@ from semoco_tokenizer.cli import main as tokenizer_main
 pytestmark = pytest.mark.slow
 
 
-def test_corpus_to_packets_to_generated_motion(tmp_path):
+def test_corpus_to_packets_to_generated_motion(tmp_path, capsys):
     corpus, feats, reports = tmp_path / "corpus", tmp_path / "textfeats", tmp_path / "reports"
     assert motion_main(["corpus", "build", "--source", "synthetic:40", "--out", str(corpus), "--split", "60:20:20",
                         "--shard-mb", "1", "--quiet"]) == 0  # fmt: skip
@@ -100,6 +100,34 @@ def test_corpus_to_packets_to_generated_motion(tmp_path):
     # the packets file decodes with the tokenizer's own command
     assert tokenizer_main(["decode", str(samples / first["packets"]), "--codec", str(codec),
                            "--out", str(tmp_path / "decoded.npz")]) == 0  # fmt: skip
+
+    # bad input to `sample`: one line, status 2, nothing written
+    (tmp_path / "empty.txt").write_text("# only a comment\n\n")
+    other = tmp_path / "model_other_codec"
+    other.mkdir()
+    for f in model.iterdir():
+        (other / f.name).write_bytes(f.read_bytes())
+    meta = json.loads((other / "config.json").read_text())
+    meta["codec"]["id"] = "semoco-0000000000000000"
+    (other / "config.json").write_text(json.dumps(meta))
+    base = ["sample", "--codec", str(codec), "--out", str(tmp_path / "bad_out")]
+    for argv, words in [
+        ([*base, "--model", str(model), "--prompts", str(tmp_path / "missing.txt")], "missing.txt"),
+        ([*base, "--model", str(model), "--prompts", str(tmp_path / "empty.txt")], "no prompts"),
+        ([*base, "--model", str(model), "--text", "   "], "empty"),
+        ([*base, "--model", str(model), "--text", "a person walks", "--seconds", "0.05"], "--seconds"),
+        ([*base, "--model", str(model), "--text", "a person walks", "--seconds", "900"], "--seconds"),
+        ([*base, "--model", str(other), "--text", "a person walks"], "semoco-0000000000000000"),
+        (
+            [*base, "--model", str(model), "--text", "a person walks", "--text-encoder", "hash:16"],
+            "text encoder",
+        ),
+    ]:
+        capsys.readouterr()
+        assert generator_main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0] and "Traceback" not in err[0], err
+        assert not (tmp_path / "bad_out").exists()
 
     # the three packages installed non-editable (wheels built from the source folders) run `sample` on their own
     venv = install_non_editable(tmp_path / "venv")
