@@ -4,15 +4,17 @@
 # warm-up + cosine, clip 1.0, seed 3407); smaller widths (temporal 128 x 4 layers,
 # code predictor 64 x 2 layers), batch 16, float32 on the CPU, and the step counts
 # scaled to the run: of the paper's 100,000 steps, 4 % warm up (4,000) and 5 % ramp
-# lambda_code (5,000), so 600 steps warm up for 24 and ramp for 30. The learning rate
-# is 1e-3 instead of 2e-4: a model this small, trained this briefly, needs the larger
-# step (a deviation for the demo only). Chosen on the demo's VALIDATION split (37 clips,
-# text-to-motion R@3 in galleries of 32, `evaluate --split val --mode once`; real motion
-# 0.567): lr 2e-3 for 300 / 400 / 600 steps gave 0.278 / 0.321 / 0.292, lr 1e-3 for 600
-# steps 0.344 (FID 0.27 / 0.15 / 0.12 / 0.16). Speed: about 15 GFLOP a step (batch 16 of about
+# lambda_code (5,000), so 400 steps warm up for 16 and ramp for 20. The learning rate
+# is 2e-3 instead of 2e-4: a model this small, trained this briefly, needs the larger
+# step (a deviation for the demo only). Steps and rate chosen on the demo's VALIDATION
+# split (37 clips; text-to-motion R@3 in galleries of 32, `evaluate --split val --mode
+# once`; real motion 0.567): on the heading-augmented demo codec, lr 1e-3 x 600 steps
+# gave 0.254 (FID 0.21), lr 2e-3 x 400 steps 0.282 (FID 0.14); on the earlier codec lr
+# 2e-3 x 300 / 400 / 600 gave 0.278 / 0.321 / 0.292 and lr 1e-3 x 600 0.344. Speed:
+# about 15 GFLOP a step (batch 16 of about
 # 76 packets; the depth axis, 16 positions per packet, is two thirds of it); measured
 # 0.77 s a step on one thread of the two shared cores under a load of about 5, so an
-# unloaded machine should run the 600 steps in about 3 to 4 minutes.
+# unloaded machine runs the 400 steps in about 3.5 minutes (the demo: see the README).
 #   semoco-generator fit --config tiny --data.packet_dir runs/demo/packets \
 #       --data.text_store runs/demo/textfeats
 seed_everything: 3407
@@ -35,11 +37,11 @@ model:
     depth_ffn: 128
     null_text_prob: 0.1
   loss:
-    lambda_code_ramp_steps: 30
-  lr: 1.0e-3
+    lambda_code_ramp_steps: 20
+  lr: 2.0e-3
   weight_decay: 0.01
   betas: [0.9, 0.95]
-  warmup_steps: 24
+  warmup_steps: 16
   min_lr_ratio: 0.05
 data:
   packet_dir: runs/demo/packets
@@ -59,7 +61,7 @@ trainer:
   devices: 1
   strategy: auto
   precision: 32-true
-  max_steps: 600
+  max_steps: 400
   gradient_clip_val: 1.0
   val_check_interval: 100
   check_val_every_n_epoch: null
