@@ -85,7 +85,7 @@ class TemporalTransformer(nn.Module):
         return sum(emb(codes[..., i]) for i, emb in enumerate(self.packet_embeddings))
 
     def embed_text(
-        self, text: Tensor | None, text_mask: Tensor | None, drop_text: Tensor | None
+        self, batch: int, text: Tensor | None, text_mask: Tensor | None, drop_text: Tensor | None
     ) -> tuple[Tensor, Tensor]:
         """Token features ``[B, L, C]`` -> ``(tokens [B, L', width], valid [B, L'])``.
 
@@ -96,8 +96,8 @@ class TemporalTransformer(nn.Module):
         if not c.text_conditioned:
             if text is not None:
                 raise ValueError("this model has no text path (text_conditioned=False) but was given text")
-            return self.bos.new_zeros(0, 0, c.width), torch.zeros(
-                0, 0, dtype=torch.bool, device=self.bos.device
+            return self.bos.new_zeros(batch, 0, c.width), torch.zeros(
+                batch, 0, dtype=torch.bool, device=self.bos.device
             )
         if text is None:
             raise ValueError("a text-conditioned model needs text features (or drop_text for every row)")
@@ -134,10 +134,8 @@ class TemporalTransformer(nn.Module):
         drop_text: Tensor | None = None,
     ) -> Tensor:
         """States ``h_0 .. h_T`` ``[B, T + 1, width]`` for ``codes [B, T, 16]`` (valid where ``code_mask``)."""
-        tokens, text_valid = self.embed_text(text, text_mask, drop_text)
         b, t = codes.shape[:2]
-        if tokens.shape[0] == 0:
-            tokens, text_valid = tokens.new_zeros(b, 0, tokens.shape[-1]), text_valid.new_zeros(b, 0)
+        tokens, text_valid = self.embed_text(b, text, text_mask, drop_text)
         ell = tokens.shape[1]
         if ell + 1 + t > self.config.max_seq_len:
             raise ValueError(
@@ -195,9 +193,7 @@ class TemporalTransformer(nn.Module):
         """Run ``[text | BOS]`` into an empty cache; return ``h_0 [B, width]`` (the state at BOS)."""
         if cache.length:
             raise RuntimeError("prefill needs an empty cache")
-        tokens, text_valid = self.embed_text(text, text_mask, drop_text)
-        if tokens.shape[0] == 0:
-            tokens, text_valid = tokens.new_zeros(batch, 0, tokens.shape[-1]), text_valid.new_zeros(batch, 0)
+        tokens, text_valid = self.embed_text(batch, text, text_mask, drop_text)
         ell = tokens.shape[1]
         x = torch.cat([tokens, self.bos.to(tokens.dtype).expand(batch, 1, -1)], dim=1)
         text_len = text_valid.sum(1)
