@@ -3,14 +3,48 @@
 Joint 0 is placed at the root translation; every other joint at its parent's
 position plus the parent's global rotation applied to its rest offset. The
 root's local rotation is its global (world) rotation.
+
+The joints are visited a tree depth at a time: all joints of one depth are one
+batched matrix product against their parents (about a dozen levels for SOMA77
+instead of 76 joint-by-joint products). Besides fewer, larger kernels this
+matters for training: indexing one joint out of ``[..., J, 3, 3]`` per step
+costs a full-size zero tensor per joint in the backward pass (it was a third
+of a tiny codec's training step); one gather into depth order and one split
+cost one each.
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import torch
 from torch import Tensor
 
 from semoco_motion.skeleton import Skeleton
+
+
+@lru_cache(maxsize=32)
+def _depth_levels(
+    parents: tuple[int, ...],
+) -> tuple[tuple[int, ...], tuple[int, ...], tuple[tuple[int, ...], ...]]:
+    """Joints in depth order, the level sizes, and each level's parents as indices into the level above.
+
+    Returns ``(order, sizes, parent_slots)``: ``order`` lists the joints depth by
+    depth (the root first), ``sizes[d]`` counts the joints of depth ``d``, and
+    ``parent_slots[d - 1][i]`` is the position, within level ``d - 1``, of the
+    parent of the ``i``-th joint of level ``d``.
+    """
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        depth[j] = depth[parents[j]] + 1
+    levels: list[list[int]] = [[] for _ in range(max(depth) + 1)]
+    for j, d in enumerate(depth):
+        levels[d].append(j)
+    slot = {j: i for level in levels for i, j in enumerate(level)}
+    order = tuple(j for level in levels for j in level)
+    sizes = tuple(len(level) for level in levels)
+    parent_slots = tuple(tuple(slot[parents[j]] for j in level) for level in levels[1:])
+    return order, sizes, parent_slots
 
 
 def forward_kinematics(
@@ -31,14 +65,25 @@ def forward_kinematics(
             f"local rotations of shape {tuple(local_rotations.shape)} do not match "
             f"skeleton {skeleton.name!r} with {J} joints (expected [..., {J}, 3, 3])"
         )
-    offsets = torch.as_tensor(skeleton.offsets, dtype=local_rotations.dtype, device=local_rotations.device)
-    g_rot: list[Tensor] = [local_rotations[..., 0, :, :]]
-    pos: list[Tensor] = [root_translation]
-    for j in range(1, J):
-        p = skeleton.parents[j]
-        g_rot.append(g_rot[p] @ local_rotations[..., j, :, :])
-        pos.append(pos[p] + (g_rot[p] @ offsets[j, :, None])[..., 0])
-    return torch.stack(g_rot, dim=-3), torch.stack(pos, dim=-2)
+    order, sizes, parent_slots = _depth_levels(tuple(skeleton.parents))
+    device = local_rotations.device
+    order_t = torch.tensor(order, device=device)
+    offsets = torch.as_tensor(skeleton.offsets, dtype=local_rotations.dtype, device=device)
+    local_levels = local_rotations.index_select(-3, order_t).split(sizes, dim=-3)
+    offset_levels = offsets[order_t].split(sizes, dim=0)
+    g_levels: list[Tensor] = [local_levels[0]]
+    p_levels: list[Tensor] = [root_translation.unsqueeze(-2)]
+    for d, slots in enumerate(parent_slots, start=1):
+        slots_t = torch.tensor(slots, device=device)
+        g_parent = g_levels[-1].index_select(-3, slots_t)  # [..., n_d, 3, 3]
+        p_parent = p_levels[-1].index_select(-2, slots_t)  # [..., n_d, 3]
+        g_levels.append(g_parent @ local_levels[d])
+        p_levels.append(p_parent + (g_parent @ offset_levels[d][..., None])[..., 0])
+    inverse = torch.empty_like(order_t)
+    inverse[order_t] = torch.arange(J, device=device)
+    g_rot = torch.cat(g_levels, dim=-3).index_select(-3, inverse)
+    pos = torch.cat(p_levels, dim=-2).index_select(-2, inverse)
+    return g_rot, pos
 
 
 def joint_positions(skeleton: Skeleton, root_translation: Tensor, local_rotations: Tensor) -> Tensor:
