@@ -31,7 +31,7 @@ from semoco_generator.sampling import SamplingConfig, sample_packets
 from semoco_motion import Motion, soma77
 from semoco_motion.canonical import canonicalize
 from semoco_motion.errors import MotionInputError
-from semoco_motion.io.npz import save_motion
+from semoco_motion.io.npz import load_motion, save_motion
 from semoco_motion.umr import encode_umr
 from semoco_tokenizer.inference import encode_records
 
@@ -276,9 +276,10 @@ def test_predict_and_evaluate_prediction(predictor_export, codec_dir, corpus, tm
     out = tmp_path / "out"
     args = ["predict", "--model", str(predictor_export["model"]), "--codec", str(codec_dir), "--motion", str(clip),
             "--num-samples", "2", "--seconds", "1", "--start", "0.5", "--out", str(out)]  # fmt: skip
-    assert main(args) == 0
+    assert main([*args, "--temperature", "0.7", "--top-p", "0.95"]) == 0
     index = json.loads((out / "index.json").read_text())
     assert index["observed_frames"] == 25 and index["predicted_packets"] == 12 and index["start_frame"] == 25
+    assert (index["sampling"]["temperature"], index["sampling"]["top_p"]) == (0.7, 0.95)
     for stem in ("sample-00", "sample-01"):
         assert all((out / f"{stem}{ext}").is_file() for ext in (".npz", ".bvh", ".gif"))
     assert (out / "samples.gif").is_file()
@@ -286,11 +287,38 @@ def test_predict_and_evaluate_prediction(predictor_export, codec_dir, corpus, tm
     assert main(["evaluate-prediction", "--model", str(predictor_export["model"]), "--codec", str(codec_dir),
                  "--corpus", str(corpus), "--samples", "3", "--max-clips", "2", "--out", str(report_path)]) == 0  # fmt: skip
     report = json.loads(report_path.read_text())
+    assert (
+        report["split"] == "test" and report["sampling"]["temperature"] == report["sampling"]["top_p"] == 0.9
+    )
     block = report["results"]["clip_start"]["overall"]
     for row in ("model", "zero_velocity", "constant_velocity", "codec_ceiling"):
         assert math.isfinite(block[row]["ADE_smpl22"]) and math.isfinite(block[row]["FDE_all77"])
     assert block["model"]["minADE_K_all77"] <= block["model"]["ADE_all77"]
     assert "zero velocity" in report_path.with_suffix(".md").read_text()
+    # the validation split, where the sampling settings are chosen; the settings land in the report
+    val_path = tmp_path / "val.json"
+    assert main(["evaluate-prediction", "--model", str(predictor_export["model"]), "--codec", str(codec_dir),
+                 "--corpus", str(corpus), "--split", "val", "--samples", "2", "--max-clips", "1",
+                 "--temperature", "1.2", "--top-p", "0.8", "--out", str(val_path)]) == 0  # fmt: skip
+    val = json.loads(val_path.read_text())
+    assert val["split"] == "val" and val["clips"] == 1
+    assert (val["sampling"]["temperature"], val["sampling"]["top_p"]) == (1.2, 0.8)
+    assert "temperature 1.2, top-p 0.8" in val_path.with_suffix(".md").read_text()
+
+
+@pytest.mark.slow
+def test_predict_reads_our_own_soma77_bvh_without_a_map(predictor_export, codec_dir, tmp_path):
+    from semoco_motion.io.bvh import write_bvh
+
+    clip = random_motion(150, seed=7)
+    bvh = tmp_path / "ours.bvh"
+    write_bvh(clip, bvh)  # what `sample` and `predict` write
+    out = tmp_path / "out"
+    assert main(["predict", "--model", str(predictor_export["model"]), "--codec", str(codec_dir), "--motion",
+                 str(bvh), "--num-samples", "1", "--seconds", "0.5", "--start", "0.4", "--out", str(out)]) == 0  # fmt: skip
+    # read as the same SOMA77 motion (no retargeting): the prediction starts at its observed frame 20
+    first = load_motion(out / "sample-00.npz").joints()[0]
+    assert (first - clip.joints()[20]).abs().max() < 1e-3
 
 
 @pytest.mark.slow
@@ -322,11 +350,25 @@ def test_bad_prediction_input_is_a_user_error_and_writes_nothing(predictor_expor
             str(tmp_path / "out"),
         ],
     ]
-    for argv in cases:
+    report = str(tmp_path / "out" / "report.json")
+    # each task's evaluation refuses the other task's model, before it reads anything else; no greedy sampling
+    worded = [
+        *(([*base, "--model", model, "--motion", str(clip), opt, v], (opt, v)) for opt, v in
+          (("--temperature", "0"), ("--temperature", "-1"), ("--top-p", "1.5"), ("--top-p", "0"))),
+        (["evaluate-prediction", "--model", model, "--codec", str(codec_dir), "--corpus", "nowhere",
+          "--temperature", "0", "--out", report], ("--temperature 0",)),
+        (["evaluate", "--model", model, "--codec", str(codec_dir), "--evaluator", "nowhere", "--packets",
+          "nowhere", "--corpus", "nowhere", "--text-store", "nowhere", "--out", report],
+         (model, "a motion-prediction model", "use `semoco-generator evaluate-prediction`")),
+        (["evaluate-prediction", "--model", str(text_model), "--codec", str(codec_dir), "--corpus", "nowhere",
+          "--out", report], (str(text_model), "a text-to-motion model", "use `semoco-generator evaluate`")),
+    ]  # fmt: skip
+    for argv, expected in [*((a, ()) for a in cases), *worded]:
         capsys.readouterr()
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "Traceback" not in err[0], err
+        assert all(e in err[0] for e in expected), (expected, err[0])
         assert not (tmp_path / "out").exists()
 
 

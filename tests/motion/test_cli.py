@@ -14,8 +14,8 @@ from ..conftest import assimp_file
 def test_import_info_umr_render_export(tmp_path, capsys):
     bvh = assimp_file("01_01.bvh")
     out = tmp_path / "cmu.npz"
-    assert main(["import", str(bvh), "--map", "cmu", "--out", str(out)]) == 0
-    assert "bone-direction error" in capsys.readouterr().out
+    assert main(["import", str(bvh), "--out", str(out)]) == 0  # not SOMA77's joints: the default map, cmu
+    assert "with map 'cmu': mean bone-direction error" in capsys.readouterr().out
     m = load_motion(out)
     assert m.skeleton.name == "soma77" and m.fps == 50.0
 
@@ -38,6 +38,12 @@ def test_import_info_umr_render_export(tmp_path, capsys):
 
     assert main(["export-bvh", str(out), "--out", str(tmp_path / "m.bvh")]) == 0
     assert (tmp_path / "m.bvh").read_text().startswith("HIERARCHY")
+    # our own BVH has SOMA77's joints: without --map it is read as SOMA77, not retargeted
+    capsys.readouterr()
+    again = tmp_path / "again.npz"
+    assert main(["import", str(tmp_path / "m.bvh"), "--raw", "--out", str(again)]) == 0
+    assert "not retargeted" in capsys.readouterr().out
+    assert (load_motion(again).joints() - m.joints()).abs().max() < 1e-4
 
 
 def test_errors_name_the_input(tmp_path, capsys):

@@ -10,11 +10,12 @@ Commands (each has ``--help``)::
               [--cfg 3.0] [--num-samples K] [--seed N] --out out/   packets, .npz, .bvh, .gif, index.json
     prepare-prediction --codec codec/ --corpus corpus/ --out predpackets/   predictor training windows
     predict   --model predictor/ --codec codec/ --motion clip.npz|clip.bvh [--observe 0.5] [--seconds 2]
-              [--num-samples K] [--seed N] [--start S] --out out/          continue an observed motion
+              [--num-samples K] [--seed N] [--start S] [--temperature 0.9] [--top-p 0.9] --out out/
+              continue an observed motion
     evaluate  --model model/ --codec codec/ --evaluator evaluator/ --packets packets/ --corpus corpus/
               --text-store textfeats/ --split test [--repeats 30] [--mode regenerate|once] --out report.json
-    evaluate-prediction --model predictor/ --codec codec/ --corpus corpus/ --split test [--samples 50]
-              --out report.json                            ADE/FDE, minADE/minFDE, APD, baselines, ceiling
+    evaluate-prediction --model predictor/ --codec codec/ --corpus corpus/ --split test|val [--samples 50]
+              [--temperature 0.9] [--top-p 0.9] --out report.json    ADE/FDE, minADE/minFDE, APD, baselines, ceiling
     serve     --model model/ --codec codec/ [--predictor predictor/ --corpus corpus/] [--host H] [--port P]
               a local web page: type a prompt, watch the motion stream in 3D as it is sampled
 
@@ -130,11 +131,14 @@ def _evaluate_prediction(a: argparse.Namespace) -> int:
 
     report = evaluate_prediction(a.model, a.codec, a.corpus, a.out, split=a.split, samples=a.samples,
                                  observe=a.observe, seconds=a.seconds, start_every=a.start_every,
-                                 max_clips=a.max_clips, seed=a.seed, device=a.device)  # fmt: skip
+                                 max_clips=a.max_clips, seed=a.seed, temperature=a.temperature, top_p=a.top_p,
+                                 device=a.device)  # fmt: skip
     overall = {p: {r: v["overall"][r].get("ADE_smpl22") for r in ("model", "zero_velocity", "constant_velocity",
                                                                    "codec_ceiling")}
                for p, v in report["results"].items()}  # fmt: skip
-    _print({"out": str(a.out), "clips": report["clips"], "ADE_smpl22_m": overall})
+    _print({"out": str(a.out), "split": report["split"], "clips": report["clips"],
+            "temperature": report["sampling"]["temperature"], "top_p": report["sampling"]["top_p"],
+            "ADE_smpl22_m": overall})  # fmt: skip
     return 0
 
 
@@ -163,7 +167,7 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser(
         "predict",
         help="continue an observed motion: .npz, .bvh and .gif per sample, samples side by side",
-        description="Reads a prediction model, its codec and a motion (.npz, or .bvh retargeted with --map); "
+        description="Reads a prediction model, its codec and a motion (.npz, or .bvh: SOMA77 as it is, else retargeted with --map); "
         "observes --observe seconds from --start, samples --num-samples continuations of --seconds and writes "
         "sample-KK.npz/.bvh/.gif, samples.gif (observed frames grey) and index.json into --out.",
     )
@@ -175,9 +179,9 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--start", type=float, default=0.0, help="seconds into the clip where observing starts")
     r.add_argument("--num-samples", type=int, default=3)
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--temperature", type=float, default=0.9)
-    r.add_argument("--top-p", type=float, default=0.9)
-    r.add_argument("--map", default="cmu", help="BVH joint map (as `semoco-motion import`)")
+    add_prediction_sampling_options(r)
+    r.add_argument("--map", default=None,
+                   help="BVH joint map, as `semoco-motion import` (default: a SOMA77 file as it is, any other cmu)")  # fmt: skip
     r.add_argument("--scale", type=float, default=1.0, help="BVH units -> metres")
     r.add_argument("--device", default="cpu")
     r.add_argument("--out", required=True, help="output folder")
@@ -192,16 +196,28 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--model", required=True)
     e.add_argument("--codec", required=True)
     e.add_argument("--corpus", required=True)
-    e.add_argument("--split", default="test")
+    e.add_argument("--split", default="test", help="corpus split (choose sampling settings on val)")
     e.add_argument("--samples", type=int, default=50, help="samples per observed prefix (minADE_K, APD)")
     e.add_argument("--observe", type=float, default=0.5)
     e.add_argument("--seconds", type=float, default=2.0)
     e.add_argument("--start-every", type=float, default=2.5, help="seconds between inside start points")
     e.add_argument("--max-clips", type=int, default=None, help="evaluate the first N clips only")
     e.add_argument("--seed", type=int, default=0)
+    add_prediction_sampling_options(e)
     e.add_argument("--device", default="cpu")
     e.add_argument("--out", required=True, help="report.json (the table goes beside it as .md)")
     e.set_defaults(func=_evaluate_prediction)
+
+
+def add_prediction_sampling_options(parser: argparse.ArgumentParser) -> None:
+    """``--temperature`` and ``--top-p`` of ``predict`` and ``evaluate-prediction`` (checked by
+    :func:`semoco_generator.predict.prediction_settings`; no greedy decoding)."""
+    from semoco_generator.sampling import SamplingConfig
+
+    parser.add_argument("--temperature", type=float, default=SamplingConfig.temperature,
+                        help="sampling temperature, > 0 (choose it on --split val)")  # fmt: skip
+    parser.add_argument("--top-p", type=float, default=SamplingConfig.top_p,
+                        help="nucleus: keep the likeliest codes up to this probability, in (0, 1]")  # fmt: skip
 
 
 def _evaluate(a: argparse.Namespace) -> int:

@@ -65,6 +65,7 @@ import torch
 from torch import Tensor
 
 from semoco_generator.export import anchor_tensor
+from semoco_generator.exported import require_task
 from semoco_generator.generate import check_codes, check_pair, packets_to_motion
 from semoco_generator.models import DualAxisLM
 from semoco_generator.sampling import SamplingConfig, sample_packets
@@ -172,10 +173,9 @@ def check_inputs(
             f"{packets_dir}/meta.json: packets written by codec {packets_codec}, but {codec_dir} is codec "
             f"{codec_id}"
         )
-    if model_meta.get("task", "text-to-motion") != "text-to-motion" or not model_meta.get("canonical_anchor"):
-        raise MotionInputError(
-            f"{model_dir}: a {model_meta.get('task')!r} model (no text path); evaluate a text-to-motion model"
-        )
+    require_task(model_meta, model_dir, "text-to-motion", "evaluate")
+    if not model_meta.get("canonical_anchor"):
+        raise MotionInputError(f"{model_dir}/config.json: no canonical_anchor (re-export the model)")
     sizes = [int(k) for k in packet_meta.get("codebook_sizes", [])]
     model_sizes = [int(k) for k in model_meta["architecture"]["codebook_sizes"]]
     if sizes != model_sizes:
@@ -401,6 +401,8 @@ def evaluate_generator(
     """
     from semoco_generator.data import read_packet_meta
 
+    # before anything is read: a predictor would only fail later, on its missing start anchor
+    require_task(model_meta, model_dir, "text-to-motion", "evaluate")
     if mode not in MODES:
         raise MotionInputError(f"--mode {mode!r}: expected one of {MODES}")
     if repeats < 1:

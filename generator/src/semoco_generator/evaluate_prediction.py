@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from semoco_generator.predict import load_predictor, sample_continuations
+from semoco_generator.predict import load_predictor, prediction_settings, sample_continuations
 from semoco_generator.prediction import (
     JOINT_SETS,
     OBSERVE_SECONDS,
@@ -117,8 +117,8 @@ def evaluate_prediction(
     start_every: float = START_EVERY_SECONDS,
     max_clips: int | None = None,
     seed: int = 0,
-    temperature: float = 0.9,
-    top_p: float = 0.9,
+    temperature: float = SamplingConfig.temperature,
+    top_p: float = SamplingConfig.top_p,
     device: str = "cpu",
 ) -> dict[str, Any]:
     """Evaluate, write ``out_path`` (JSON) and the markdown table beside it (``.md``); return the report."""
@@ -126,12 +126,12 @@ def evaluate_prediction(
         raise MotionInputError(f"--samples must be at least 1, got {samples}")
     if start_every <= 0:
         raise MotionInputError(f"--start-every {start_every:g}: must be positive")
-    predictor = load_predictor(model_dir, codec_dir, device)
+    settings = prediction_settings(temperature, top_p)
+    predictor = load_predictor(model_dir, codec_dir, device, command="evaluate-prediction")
     observed, packets = predictor.window(observe, seconds)
     down, fps = predictor.downsample, predictor.fps
     needed = observed + down * packets
     every = round(start_every * fps)
-    settings = SamplingConfig(cfg_scale=1.0, temperature=temperature, top_p=top_p)
     generator = torch.Generator(device=device).manual_seed(int(seed))
     codec, stats = predictor.codec, predictor.stats
 
@@ -210,9 +210,10 @@ def markdown_table(report: dict[str, Any]) -> str:
     k = report["protocol"]["samples"]
     head = (f"| method | ADE-22 | FDE-22 | ADE-77 | FDE-77 | minADE_{k}-22 | minFDE_{k}-22 | minADE_{k}-77 | "
             f"minFDE_{k}-77 | APD-22 |")  # fmt: skip
+    sampling = report["sampling"]
     lines = [f"Motion prediction on {report['split']} (observe {report['protocol']['observe_s']:g} s, predict "
-             f"{report['protocol']['predict_s']:g} s, {k} samples; metres; model {report['model_id']}, "
-             f"{report['clips']} clips)", ""]  # fmt: skip
+             f"{report['protocol']['predict_s']:g} s, {k} samples at temperature {sampling['temperature']:g}, "
+             f"top-p {sampling['top_p']:g}; metres; model {report['model_id']}, {report['clips']} clips)", ""]  # fmt: skip
     titles = {"clip_start": "from the clip start", "inside": f"from start points every "
               f"{report['protocol']['start_every_s']:g} s inside the clips"}  # fmt: skip
     for protocol, blocks in report["results"].items():

@@ -201,6 +201,7 @@ def sample_to_dir(
     model can produce.
     """
     from semoco_generator.export import anchor_tensor, load_generator
+    from semoco_generator.exported import require_task
     from semoco_generator.sampling import SamplingConfig, sample_packets
     from semoco_motion.text.encoders import get_text_encoder
     from semoco_tokenizer.inference import load_codec
@@ -208,8 +209,7 @@ def sample_to_dir(
     if num_samples < 1:
         raise MotionInputError(f"--num-samples must be at least 1, got {num_samples}")
     model, meta = load_generator(model_dir, device)
-    if meta["task"] != "text-to-motion":
-        raise MotionInputError(f"{model_dir}: a {meta['task']} model; `sample` needs a text-to-motion model")
+    require_task(meta, model_dir, "text-to-motion", "sample")
     if not Path(codec_dir).is_dir():
         raise MotionInputError(f"{codec_dir}: no such codec directory")
     codec, stats, codec_meta = load_codec(codec_dir, device)

@@ -15,6 +15,7 @@ the observed window plus at least one packet from ``--start``.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from semoco_generator.exported import require_task
 from semoco_generator.generate import check_pair, seconds_to_packets
 from semoco_generator.models import DualAxisLM
 from semoco_generator.prediction import (
@@ -81,8 +83,10 @@ class Predictor:
         return frames, seconds_to_packets(seconds, rate, 1, self.max_packets - prefix)
 
 
-def load_predictor(model_dir: str | Path, codec_dir: str | Path, device: str = "cpu") -> Predictor:
-    """Load and pair a prediction model and its codec.
+def load_predictor(
+    model_dir: str | Path, codec_dir: str | Path, device: str = "cpu", command: str = "predict"
+) -> Predictor:
+    """Load and pair a prediction model and its codec (``command`` names the caller in a refusal).
 
     Raises:
         MotionInputError: not an export, a text-to-motion model, a codec that is not the model's.
@@ -91,16 +95,30 @@ def load_predictor(model_dir: str | Path, codec_dir: str | Path, device: str = "
     from semoco_tokenizer.inference import load_codec
 
     model, meta = load_generator(model_dir, device)
-    if meta["task"] != "prediction":
-        raise MotionInputError(
-            f"{model_dir}: a {meta['task']} model; predict and evaluate-prediction need a prediction model "
-            "(`semoco-generator fit --config predictor_tiny|predictor_lite|predictor_base`)"
-        )
+    require_task(meta, model_dir, "prediction", command)
     if not Path(codec_dir).is_dir():
         raise MotionInputError(f"{codec_dir}: no such codec directory")
     codec, stats, codec_meta = load_codec(codec_dir, device)
     check_pair(meta, codec_meta, model_dir, codec_dir)
     return Predictor(model, meta, codec, stats, codec_meta)
+
+
+def prediction_settings(
+    temperature: float = SamplingConfig.temperature, top_p: float = SamplingConfig.top_p
+) -> SamplingConfig:
+    """The sampling of ``predict`` and ``evaluate-prediction``: no guidance (no text), nucleus sampling.
+
+    No greedy decoding (temperature 0): the protocol draws K samples from one
+    prefix (minADE_K, APD), which greedy decoding would make identical.
+
+    Raises:
+        MotionInputError: ``temperature`` not > 0, or ``top_p`` outside ``(0, 1]``.
+    """
+    if not (math.isfinite(temperature) and temperature > 0):
+        raise MotionInputError(f"--temperature {temperature:g}: must be a positive number")
+    if not (0 < top_p <= 1):
+        raise MotionInputError(f"--top-p {top_p:g}: must be in (0, 1] (1 keeps every code)")
+    return SamplingConfig(cfg_scale=1.0, temperature=float(temperature), top_p=float(top_p))
 
 
 @torch.no_grad()
@@ -120,14 +138,16 @@ def sample_continuations(
 
 
 def load_input_motion(
-    path: str | Path, joint_map: str = "cmu", scale: float = 1.0, fps: float = 50.0
+    path: str | Path, joint_map: str | None = None, scale: float = 1.0, fps: float = 50.0
 ) -> Motion:
     """A ``.npz`` motion or a ``.bvh`` file on SOMA77 at ``fps``, in its own world placement (not canonicalised).
 
-    BVH files are retargeted with ``joint_map`` after scaling by ``scale`` (as
-    ``semoco-motion import`` does); the whole file is resampled to ``fps``
-    (an interpolation between neighbouring source frames), then the observed
-    frames are cut from it.
+    BVH files are read as ``semoco-motion import`` reads them
+    (:func:`semoco_motion.retarget.import_bvh`): without ``joint_map`` a file
+    with SOMA77's joints (our own ``.bvh`` outputs) is taken as it is and any
+    other is retargeted with the default map, after scaling by ``scale``; the
+    whole file is resampled to ``fps`` (an interpolation between neighbouring
+    source frames), then the observed frames are cut from it.
     """
     from semoco_motion.io.npz import load_motion
     from semoco_motion.resample import resample
@@ -138,12 +158,9 @@ def load_input_motion(
         raise MotionInputError(f"{path}: file not found")
     suffix = path.suffix.lower()
     if suffix == ".bvh":
-        from semoco_motion.io.bvh import read_bvh
-        from semoco_motion.retarget import get_joint_map, retarget_to_soma77
+        from semoco_motion.retarget import import_bvh
 
-        motion = read_bvh(path, scale=scale)
-        if joint_map != "none":
-            motion, _ = retarget_to_soma77(motion, get_joint_map(joint_map))
+        motion, _ = import_bvh(path, joint_map, scale)
     elif suffix == ".npz":
         motion = load_motion(path)
     else:
@@ -185,10 +202,10 @@ def predict_to_dir(
     num_samples: int = 3,
     seed: int = 0,
     start: float = 0.0,
-    joint_map: str = "cmu",
+    joint_map: str | None = None,
     scale: float = 1.0,
-    temperature: float = 0.9,
-    top_p: float = 0.9,
+    temperature: float = SamplingConfig.temperature,
+    top_p: float = SamplingConfig.top_p,
     device: str = "cpu",
 ) -> dict[str, Any]:
     """``semoco-generator predict``: write ``sample-KK.npz``, ``.bvh``, ``.gif``, ``samples.gif``, ``index.json``."""
@@ -198,6 +215,7 @@ def predict_to_dir(
 
     if num_samples < 1:
         raise MotionInputError(f"--num-samples must be at least 1, got {num_samples}")
+    settings = prediction_settings(temperature, top_p)
     predictor = load_predictor(model_dir, codec_dir, device)
     observed, packets = predictor.window(observe, seconds)
     motion = load_input_motion(motion_path, joint_map, scale, predictor.fps)
@@ -211,7 +229,6 @@ def predict_to_dir(
             f"the {observed} observed frames plus one packet ({need} frames)"
         )
     prefix = encode_prefix(predictor.codec, predictor.stats, cut_observed(motion, first, observed))
-    settings = SamplingConfig(cfg_scale=1.0, temperature=temperature, top_p=top_p)
     generator = torch.Generator(device=device).manual_seed(int(seed))
     futures = sample_continuations(predictor, prefix, packets, num_samples, generator, settings)
     motions = decode_continuation(predictor.codec, predictor.stats, prefix, futures)
@@ -244,5 +261,5 @@ def predict_to_dir(
     return index
 
 
-__all__ = ["Predictor", "load_input_motion", "load_predictor", "predict_to_dir", "render_prediction",
-           "sample_continuations"]  # fmt: skip
+__all__ = ["Predictor", "load_input_motion", "load_predictor", "predict_to_dir", "prediction_settings",
+           "render_prediction", "sample_continuations"]  # fmt: skip

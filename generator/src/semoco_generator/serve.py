@@ -191,14 +191,12 @@ class GeneratorApp:
         corpus_split: str = "test",
     ) -> None:
         from semoco_generator.export import anchor_tensor, load_generator
+        from semoco_generator.exported import require_task
         from semoco_motion.text.encoders import get_text_encoder
         from semoco_tokenizer.inference import load_codec
 
         self.model, self.meta = load_generator(model_dir, device)
-        if self.meta["task"] != "text-to-motion":
-            raise MotionInputError(
-                f"{model_dir}: a {self.meta['task']} model; `serve --model` needs text-to-motion"
-            )
+        require_task(self.meta, model_dir, "text-to-motion", "serve --model")
         if not Path(codec_dir).is_dir():
             raise MotionInputError(f"{codec_dir}: no such codec directory")
         self.codec, self.stats, codec_meta = load_codec(codec_dir, device)

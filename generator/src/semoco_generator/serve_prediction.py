@@ -79,7 +79,7 @@ class PredictionControls:
         from semoco_generator.predict import load_predictor
 
         self.app, self.device = app, device
-        self.predictor = load_predictor(predictor_dir, codec_dir, device)
+        self.predictor = load_predictor(predictor_dir, codec_dir, device, command="serve --predictor")
         self.corpus = corpus_motions(corpus_dir, split) if corpus_dir is not None else {}
 
     def add_controls(self, panel: Panel) -> None:

@@ -17,23 +17,23 @@ from semoco_motion.errors import MotionInputError, run_cli
 
 def _cmd_import(args: argparse.Namespace) -> int:
     from semoco_motion.canonical import standardize
-    from semoco_motion.io.bvh import read_bvh
     from semoco_motion.io.npz import save_motion
     from semoco_motion.resample import resample
-    from semoco_motion.retarget import get_joint_map, retarget_to_soma77
+    from semoco_motion.retarget import DEFAULT_BVH_MAP, import_bvh
 
     path = Path(args.file)
     if path.suffix.lower() != ".bvh":
         raise MotionInputError(
             f"{path}: import reads .bvh files (AMASS and corpora: `semoco-motion corpus build`)"
         )
-    motion = read_bvh(path, scale=args.scale)
-    if args.map != "none":
-        motion, report = retarget_to_soma77(motion, get_joint_map(args.map))
+    motion, report = import_bvh(path, args.map, scale=args.scale)
+    if report is not None:
         print(
-            f"retargeted {path.name} to SOMA77 with map {args.map!r}: mean bone-direction error "
-            f"{report.mean_bone_direction_error_deg:.2f} deg over {len(report.mapped_joints)} mapped joints"
+            f"retargeted {path.name} to SOMA77 with map {args.map or DEFAULT_BVH_MAP!r}: mean bone-direction "
+            f"error {report.mean_bone_direction_error_deg:.2f} deg over {len(report.mapped_joints)} mapped joints"
         )
+    elif args.map is None:
+        print(f"read {path.name} as SOMA77 (its joints are SOMA77's): not retargeted")
     if args.raw:
         motion = resample(motion, args.fps)
     else:
@@ -169,7 +169,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("file", help="input .bvh")
     s.add_argument("--out", required=True, help="output motion .npz")
     s.add_argument(
-        "--map", default="cmu", help="joint map: cmu, lafan1, mixamo, boxing, a JSON file, or none"
+        "--map",
+        default=None,
+        help="joint map: cmu, lafan1, mixamo, boxing, a JSON file, or none (keep the file's skeleton); "
+        "default: a file with SOMA77's joints (our own BVH) as it is, any other with cmu",
     )
     s.add_argument("--scale", type=float, default=1.0, help="file units -> metres before retargeting")
     s.add_argument("--fps", type=float, default=50.0, help="output frame rate")

@@ -630,11 +630,46 @@ def _side_line(
     return _unit(rest_t[left] - rest_t[right]), _unit(rest_source), _unit(posed)
 
 
+# --- reading a BVH file onto SOMA77 ------------------------------------------------------------
+
+#: The map for a BVH file when none is named and its joints are not SOMA77's.
+DEFAULT_BVH_MAP = "cmu"
+
+
+def import_bvh(
+    path: str | Path, joint_map: str | Path | None = None, scale: float = 1.0
+) -> tuple[Motion, RetargetReport | None]:
+    """A BVH file as a motion, the map decided as ``semoco-motion import`` and ``semoco-generator predict`` do.
+
+    Args:
+        joint_map: ``None``: a file whose joints are SOMA77's by name and tree (one that
+            :func:`~semoco_motion.io.bvh.write_bvh` wrote, e.g. a ``sample`` or ``predict``
+            output) is read as SOMA77 as it is, any other is retargeted with
+            :data:`DEFAULT_BVH_MAP`; ``"none"``: the file's own skeleton, not retargeted; else a
+            map for :func:`get_joint_map` (a built-in name or a JSON file).
+        scale: metres per file unit.
+
+    Returns:
+        ``(motion, the retarget report, or None when nothing was retargeted)``.
+    """
+    from semoco_motion.io.bvh import has_joints_of, motion_on_skeleton, read_bvh_full
+
+    data = read_bvh_full(path, scale)
+    if joint_map is None and has_joints_of(data, soma77()):
+        # retargeting SOMA77 onto itself would only add the solver's error
+        return motion_on_skeleton(data, soma77()), None
+    if joint_map == "none":
+        return data.to_motion(), None
+    return retarget_to_soma77(data.to_motion(), get_joint_map(joint_map or DEFAULT_BVH_MAP))
+
+
 __all__ = [
     "BUILTIN_JOINT_MAPS",
+    "DEFAULT_BVH_MAP",
     "JointMap",
     "RetargetReport",
     "get_joint_map",
+    "import_bvh",
     "load_joint_map",
     "retarget_to_soma77",
     "save_joint_map",

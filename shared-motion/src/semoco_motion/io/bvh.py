@@ -461,14 +461,27 @@ def read_bvh(path: str | Path, scale: float = 1.0, skeleton: Skeleton | None = N
         [N, J, 3, 3]``, at ``1 / frame_time`` fps.
     """
     data = read_bvh_full(path, scale)
+    return data.to_motion() if skeleton is None else motion_on_skeleton(data, skeleton)
+
+
+def motion_on_skeleton(data: BVHData, skeleton: Skeleton) -> Motion:
+    """The file's motion on ``skeleton`` (see :func:`read_bvh`), which the file must match.
+
+    Raises:
+        MotionInputError: another tree, another joint name, or an offset off by more than 0.1 mm.
+    """
     motion = data.to_motion()
-    if skeleton is None:
-        return motion
     order = _match_skeleton(data, skeleton)
     local = torch.empty_like(motion.local_rotations)
     local[:, order] = motion.local_rotations
     # End Sites were read as identity, which is also what an unrotated leaf means
     return Motion(skeleton, motion.fps, motion.root_translation, local, source=motion.source)
+
+
+def has_joints_of(data: BVHData, skeleton: Skeleton) -> bool:
+    """Whether the file's joints are ``skeleton``'s: the same tree in depth-first order and the same
+    names (End Sites may carry any leaf name); offsets are not compared (the file's unit may differ)."""
+    return _tree_mismatch(data, skeleton) is None
 
 
 def _depth_first(skeleton: Skeleton) -> list[int]:
@@ -483,14 +496,13 @@ def _depth_first(skeleton: Skeleton) -> list[int]:
     return order
 
 
-def _match_skeleton(data: BVHData, skeleton: Skeleton) -> list[int]:
-    """For each file joint, the index of the matching joint of ``skeleton``."""
+def _tree_mismatch(data: BVHData, skeleton: Skeleton) -> str | None:
+    """How the file's tree or joint names differ from ``skeleton``'s (``None``: they do not)."""
     file_sk = data.skeleton
-    where = data.source
     order = _depth_first(skeleton)
     if len(order) != file_sk.num_joints:
-        raise MotionInputError(
-            f"{where}: {file_sk.num_joints} joints (End Sites included) but skeleton "
+        return (
+            f"{data.source}: {file_sk.num_joints} joints (End Sites included) but skeleton "
             f"{skeleton.name!r} has {skeleton.num_joints}"
         )
     position = {j: k for k, j in enumerate(order)}
@@ -498,10 +510,23 @@ def _match_skeleton(data: BVHData, skeleton: Skeleton) -> list[int]:
         want_parent = -1 if skeleton.parents[j] < 0 else position[skeleton.parents[j]]
         name = file_sk.joint_names[k]
         if file_sk.parents[k] != want_parent or (not data.end_sites[k] and name != skeleton.joint_names[j]):
-            raise MotionInputError(
-                f"{where}: joint {k} ({name}) does not match joint {skeleton.joint_names[j]!r} "
+            return (
+                f"{data.source}: joint {k} ({name}) does not match joint {skeleton.joint_names[j]!r} "
                 f"of skeleton {skeleton.name!r} (different name or parent)"
             )
+    return None
+
+
+def _match_skeleton(data: BVHData, skeleton: Skeleton) -> list[int]:
+    """For each file joint, the index of the matching joint of ``skeleton``."""
+    mismatch = _tree_mismatch(data, skeleton)
+    if mismatch is not None:
+        raise MotionInputError(mismatch)
+    file_sk = data.skeleton
+    where = data.source
+    order = _depth_first(skeleton)
+    for k, j in enumerate(order):
+        name = file_sk.joint_names[k]
         # the root OFFSET is no bone: write_bvh writes zero for any skeleton
         if k > 0 and not np.allclose(file_sk.offsets[k], skeleton.offsets[j], atol=1e-4):
             raise MotionInputError(
