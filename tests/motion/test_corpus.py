@@ -474,3 +474,19 @@ def test_synthetic_source(tmp_path):
     metas = [json.loads(m["json"]) for items in all_samples(out).values() for _, m in items]
     assert manifest["per_source"]["synthetic"]["motions"] + manifest["dedup"]["removed"] == 3
     assert all(m["captions"] and m["provenance"]["importer"] == "synthetic" for m in metas)
+
+
+def test_synthetic_source_variety_option():
+    from semoco_motion.corpus.sources import parse_source
+
+    plain, styled = (
+        parse_source("synthetic:2:seed=4:variety=0", seed=1),
+        parse_source("synthetic:2:seed=4", seed=1),
+    )
+    assert [w.args for w in plain.work] == [(4, 0, 0.0), (4, 1, 0.0)]
+    assert [w.args for w in styled.work] == [(4, 0, 1.0), (4, 1, 1.0)]
+    # the amount decides every clip, so it is one of the recorded inputs
+    assert plain.inputs["synthetic:variety"] != styled.inputs["synthetic:variety"]
+    for bad in ("synthetic:2:variety=-1", "synthetic:2:variety=lots", "synthetic:2:variety=nan"):
+        with pytest.raises(MotionInputError, match="variety"):
+            parse_source(bad, seed=1)

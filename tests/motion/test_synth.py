@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from semoco_motion.contacts import detect_foot_contacts, joint_speeds
+from semoco_motion.rotations import matrix_to_axis_angle
 from semoco_motion.skeleton import CONTACT_JOINTS4, soma77
 from semoco_motion.synth import ACTION_FAMILIES, SynthClip, synthesize_clip, synthesize_corpus
 from semoco_motion.synth.captions import COUNT_WORDS, NUMBER_WORDS
@@ -366,3 +367,113 @@ def test_left_and_right_variants_use_the_named_limb(family, key, joints, measure
         named, other = joints if side == "left" else joints[::-1]
         assert measure(pos, named) > measure(pos, other) + 0.15, (family, side)
     assert seen == {"left", "right"}
+
+
+# --- posture style (variety) ------------------------------------------------------------------------
+
+# (seed, index, families) -> (frames, sum |local rotations|, frame-weighted sum of local rotations,
+# sum of root translations) of the clips of semoco-synth/1, recorded before the posture style existed
+VERSION_1 = {
+    (0, 0, None): (463, 117205.69439420487, 23892945.65430346, 420.24486461077277),
+    (0, 1, None): (261, 65083.54093482031, 7619764.863703223, 248.05240053071157),
+    (5, 17, None): (340, 85583.45219306946, 12988540.811723594, 323.06502902228794),
+    (11, 3, ("wave",)): (160, 40518.89191060567, 2848608.1004643594, 152.6135324171901),
+    (2, 40, ("look_around",)): (183, 45769.05647544987, 3754781.8030941207, 174.32523078650047),
+}
+
+
+def test_variety_zero_reproduces_version_1():
+    for (seed, index, families), expected in VERSION_1.items():
+        fam = list(families) if families else None
+        clip = synthesize_clip(seed, index, fam, variety=0.0)
+        local = clip.motion.local_rotations.double().numpy()
+        root = clip.motion.root_translation.double().numpy()
+        frames = np.arange(local.shape[0])[:, None, None, None]
+        got = (local.shape[0], np.abs(local).sum(), (local * frames).sum(), root.sum())
+        assert got[0] == expected[0]
+        np.testing.assert_allclose(got[1:], expected[1:], rtol=1e-9)
+        # the style has its own random stream: plan and captions are the same with it on
+        styled = synthesize_clip(seed, index, fam)
+        assert styled.captions == clip.captions and styled.spans == clip.spans
+        assert not torch.equal(styled.motion.local_rotations, clip.motion.local_rotations)
+
+
+def test_variety_must_be_a_non_negative_number():
+    for bad in (-0.5, float("nan")):
+        with pytest.raises(ValueError):
+            synthesize_clip(0, 0, variety=bad)
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    """Axis-angle vectors ``[..., 3]`` of rotation matrices ``[..., 3, 3]``."""
+    return matrix_to_axis_angle(torch.from_numpy(r)).numpy()
+
+
+def posture_angles(clip: SynthClip) -> dict[str, np.ndarray]:
+    """Per-frame posture angles: neck + head and spine (axis-angle of the chained joints, ``[N, 3]``),
+    both wrists (``[2N, 3]``, the right mirrored) and both elbows' flexion (``[2N, 1]``), radians."""
+    local = clip.motion.local_rotations.double().numpy()
+    neck = local[:, 4] @ local[:, 5] @ local[:, 6]
+    spine = local[:, 1] @ local[:, 2] @ local[:, 3]
+    mirror = np.array([1.0, -1.0, -1.0])
+    wrist = np.concatenate([_rotvec(local[:, 14]), _rotvec(local[:, 42]) * mirror])
+    elbow = np.linalg.norm(np.concatenate([_rotvec(local[:, 13]), _rotvec(local[:, 41])]), axis=-1)
+    return {"neck": _rotvec(neck), "spine": _rotvec(spine), "wrist": wrist, "elbow": elbow[:, None]}
+
+
+def posture_spread(clips) -> dict[str, float]:
+    """How much the sample's postures differ between clips: the standard deviation over clips of each
+    clip's mean angles, averaged over the components (radians)."""
+    means: dict[str, list[np.ndarray]] = {}
+    for clip in clips:
+        for name, angles in posture_angles(clip).items():
+            means.setdefault(name, []).append(angles.mean(axis=0))
+    return {name: float(np.stack(v).std(axis=0).mean()) for name, v in means.items()}
+
+
+def test_variety_spreads_the_postures():
+    plain = posture_spread(synthesize_corpus(60, seed=SAMPLE_SEED, variety=0.0))
+    styled = posture_spread(_sample()[:60])
+    # measured on these 60 clips: neck 4.0x, spine 3.0x, wrist 15x, elbow 1.5x
+    factors = {"neck": 3.0, "spine": 2.0, "wrist": 5.0, "elbow": 1.3}
+    for name, factor in factors.items():
+        assert styled[name] > factor * plain[name], (name, plain, styled)
+
+
+def _head_yaw(clip: SynthClip) -> np.ndarray:
+    """``[N]`` yaw of the head relative to the chest (positive: turned to the character's left)."""
+    local = clip.motion.local_rotations.double().numpy()
+    forward = (local[:, 4] @ local[:, 5] @ local[:, 6])[:, :, 2]
+    return np.arctan2(forward[:, 0], forward[:, 2])
+
+
+def test_styled_actions_keep_their_defining_motion():
+    for index in range(8):
+        # a wave raises the named hand above the shoulder, a high wave above the head
+        wave = synthesize_clip(17, index, ["wave"])
+        p = wave.params["actions"][0]["params"]
+        pos = positions_of(wave)
+        hand = 14 if p["hand"] == "left" else 42
+        level = pos[:, 6, 1] if p["high"] else pos[:, 12 if p["hand"] == "left" else 40, 1]
+        assert (pos[:, hand, 1] - level).max() > 0.05, p
+        # looking around turns the head to the named side first, then to the other, most of the way
+        look = synthesize_clip(17, index, ["look_around"])
+        p = look.params["actions"][0]["params"]
+        yaw = _head_yaw(look)
+        first = 1.0 if p["first"] == "left" else -1.0
+        angle = np.radians(p["angle_deg"])
+        assert (first * yaw).max() > 0.75 * angle and (-first * yaw).max() > 0.75 * angle, p
+        assert first * yaw[int(np.argmax(np.abs(yaw) > 0.5 * angle))] > 0, p
+        # a bow brings the head forward of the hips as far as without the style
+        bow = synthesize_clip(17, index, ["bow"])
+        plain = synthesize_clip(17, index, ["bow"], variety=0.0)
+        reach = [float((positions_of(c)[:, 6, 2] - positions_of(c)[:, 0, 2]).max()) for c in (bow, plain)]
+        assert reach[0] > 0.9 * reach[1], reach
+        # clapping hands meet
+        clap = positions_of(synthesize_clip(17, index, ["clap"]))
+        assert np.linalg.norm(clap[:, 14] - clap[:, 42], axis=-1).min() < 0.12
+
+
+def test_idle_arms_take_varied_poses():
+    seen = {name for clip in _sample() for key in clip.params["style"]["arm_poses"] for name in key}
+    assert seen == {"sides", "bent", "chest", "guard", "hips", "crossed", "behind"}

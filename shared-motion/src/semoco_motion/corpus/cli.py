@@ -14,7 +14,7 @@ from semoco_motion.corpus.info import corpus_info, format_manifest
 from semoco_motion.errors import run_cli
 
 SOURCE_HELP = (
-    "input source, repeatable: synthetic:N[:seed=S] | bvh:DIR[:MAP][:scale=F] | amass:DIR[:texts=DIR]; "
+    "input source, repeatable: synthetic:N[:seed=S][:variety=V] | bvh:DIR[:MAP][:scale=F] | amass:DIR[:texts=DIR]; "
     "options name=LABEL, split=PATH|none, timeline=DIR, window=S, overlap=S"
 )
 

@@ -3,8 +3,10 @@
 Spec grammar (``kind:ARG[:option...]``; options are ``key=value``):
 
 ==================================== ==========================================================
-``synthetic:N[:seed=S]``             N clips of :func:`semoco_motion.synth.synthesize_clip`
-                                     (seed defaults to the corpus seed); group = ``clip.group``
+``synthetic:N[:seed=S][:variety=V]`` N clips of :func:`semoco_motion.synth.synthesize_clip`
+                                     (seed defaults to the corpus seed; ``variety`` = amount of
+                                     posture style, default 1, 0 for the version-1 clips);
+                                     group = ``clip.group``
 ``bvh:DIR[:MAP][:scale=F]``          every ``*.bvh`` under DIR, retargeted to SOMA77 with the
                                      named or JSON joint map MAP (the first built-in map whose
                                      joints the file has when absent); ``scale`` = metres per
@@ -305,20 +307,30 @@ def parse_source(
             raise MotionInputError(f"source {spec!r}: expected synthetic:N[:seed=S] with integers") from None
         if n < 0:
             raise MotionInputError(f"source {spec!r}: N must be >= 0")
-        label = options.get("name", "synthetic")
-        work = [
-            WorkItem(label, "semoco_motion.corpus.sources:load_synthetic", (syn_seed, i), f"synthetic[{i}]")
-            for i in range(n)
-        ]
         try:
+            from semoco_motion.synth import DEFAULT_VARIETY
             from semoco_motion.synth import GENERATOR_ID as generator
         except ImportError:
-            generator = "unavailable"
+            generator, DEFAULT_VARIETY = "unavailable", 1.0
+        variety = _float_option(options, "variety", spec, DEFAULT_VARIETY)
+        if not (math.isfinite(variety) and variety >= 0.0):
+            raise MotionInputError(f"source {spec!r}: variety must be a number >= 0")
+        label = options.get("name", "synthetic")
+        work = [
+            WorkItem(
+                label,
+                "semoco_motion.corpus.sources:load_synthetic",
+                (syn_seed, i, variety),
+                f"synthetic[{i}]",
+            )
+            for i in range(n)
+        ]
         # synthetic inputs are the generator version and its arguments: they decide every clip
         inputs = {
             "synthetic:generator": str(generator),
             "synthetic:seed": str(syn_seed),
             "synthetic:n": str(n),
+            "synthetic:variety": str(variety),
         }
         return Source(kind, label, spec, work, {}, inputs)
 
@@ -397,11 +409,11 @@ def parse_source(
 # --- loaders (run in worker processes) -------------------------------------------------
 
 
-def load_synthetic(seed: int, index: int) -> LoadResult:
-    """Clip ``index`` of the synthetic corpus with ``seed``."""
+def load_synthetic(seed: int, index: int, variety: float = 1.0) -> LoadResult:
+    """Clip ``index`` of the synthetic corpus with ``seed`` and posture ``variety``."""
     from semoco_motion.synth import synthesize_clip
 
-    clip = synthesize_clip(seed, index)
+    clip = synthesize_clip(seed, index, variety=variety)
     captions = [str(c) for c in clip.captions]
     raw = RawClip(
         motion=clip.motion,

@@ -10,7 +10,12 @@ looking around), each with its distinguishing parameters (direction, hand
 or foot, speed class, repetitions, amplitude, duration) drawn per clip and
 named in at least three paraphrased captions.
 
-Everything is deterministic in ``(seed, index)``. Clips are grouped into
+A per-clip posture style (head turns and nods, trunk bends and twists,
+wrist rotations, finger curls, idle arm poses; :mod:`semoco_motion.synth.style`)
+is layered on the channels the actions leave free; ``variety`` sets its
+amount (0 reproduces generator version 1).
+
+Everything is deterministic in ``(seed, index, variety)``. Clips are grouped into
 "performers" (style shared by 4 - 8 clips, the recording groups that splits
 keep together).
 
@@ -45,10 +50,13 @@ from semoco_motion.synth.body import SKELETON, Pose, solve
 from semoco_motion.synth.captions import paraphrases
 from semoco_motion.synth.compose import add_life, performer_of, plan_clip, render_plan, seed32
 from semoco_motion.synth.curves import FPS
+from semoco_motion.synth.style import add_posture_style, style_rng
 
 #: the action families, in a fixed order
 ACTION_FAMILIES: tuple[str, ...] = tuple(FAMILIES)
-GENERATOR_ID = "semoco-synth/1"
+#: version 2 added the posture style (``variety``; 0 reproduces version 1)
+GENERATOR_ID = "semoco-synth/2"
+DEFAULT_VARIETY = 1.0
 
 
 @dataclass
@@ -77,14 +85,19 @@ def _clip_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng([seed32(seed), 1, int(index)])
 
 
-def synthesize_clip(seed: int, index: int, families: list[str] | None = None) -> SynthClip:
-    """Clip ``index`` of the corpus with seed ``seed`` (the same pair always gives the same clip).
+def synthesize_clip(
+    seed: int, index: int, families: list[str] | None = None, variety: float = DEFAULT_VARIETY
+) -> SynthClip:
+    """Clip ``index`` of the corpus with seed ``seed`` (the same arguments always give the same clip).
 
     Args:
         seed: corpus seed (any integer; taken modulo 2^32).
         index: clip index, >= 0.
         families: optionally force the action sequence (names from :data:`ACTION_FAMILIES`), keeping
             everything else as drawn; used for tests and previews.
+        variety: amount of posture style (head turns and nods, trunk bends and twists, wrist
+            rotations, finger curls, idle arm poses; :mod:`semoco_motion.synth.style`) layered on
+            the actions; 0 gives the clips of ``semoco-synth/1`` exactly, 1 the default.
     """
     if index < 0:
         raise ValueError(f"clip index must be >= 0, got {index}")
@@ -97,6 +110,8 @@ def synthesize_clip(seed: int, index: int, families: list[str] | None = None) ->
     rng = _clip_rng(seed, index)
     plan = plan_clip(rng, perf, families)
     rendered = render_plan(plan)
+    # the style has its own stream, so the plan, the life sway and the captions stay as drawn
+    style = add_posture_style(rendered.channels, perf, style_rng(seed32(seed), index), variety)
     add_life(rendered.channels, rng)
     pose = solve(rendered.channels)
     captions = paraphrases([(a.family, a.params) for a in plan.actions], rng)
@@ -110,6 +125,7 @@ def synthesize_clip(seed: int, index: int, families: list[str] | None = None) ->
         "num_frames": motion.num_frames,
         "duration_s": round(motion.num_frames / FPS, 4),
         "performer": perf.to_dict(),
+        "style": style,
         "actions": [
             {
                 "family": a.family,
@@ -130,10 +146,13 @@ def synthesize_clip(seed: int, index: int, families: list[str] | None = None) ->
     )
 
 
-def synthesize_corpus(n: int, seed: int, start: int = 0) -> Iterator[SynthClip]:
-    """Clips ``start .. start + n - 1`` of the corpus with seed ``seed``, lazily."""
+def synthesize_corpus(
+    n: int, seed: int, start: int = 0, variety: float = DEFAULT_VARIETY
+) -> Iterator[SynthClip]:
+    """Clips ``start .. start + n - 1`` of the corpus with seed ``seed``, lazily (``variety``: see
+    :func:`synthesize_clip`)."""
     for i in range(start, start + n):
-        yield synthesize_clip(seed, i)
+        yield synthesize_clip(seed, i, variety=variety)
 
 
 def motion_from_pose(pose: Pose, captions: list[str], source: str) -> Motion:
@@ -155,5 +174,12 @@ def _jsonable(value):
     return value
 
 
-__all__ = ["ACTION_FAMILIES", "GENERATOR_ID", "SynthClip", "motion_from_pose", "synthesize_clip"]
+__all__ = [
+    "ACTION_FAMILIES",
+    "DEFAULT_VARIETY",
+    "GENERATOR_ID",
+    "SynthClip",
+    "motion_from_pose",
+    "synthesize_clip",
+]
 __all__ += ["synthesize_corpus"]
