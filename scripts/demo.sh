@@ -53,15 +53,25 @@ semoco-motion corpus info "$DEMO_DIR/corpus"
 echo "== 3. text features and the retrieval models (semantic teacher, evaluator)"
 stage "3. text cache (MiniLM)"
 semoco-motion text cache --corpus "$DEMO_DIR/corpus" --encoder minilm --out "$DEMO_DIR/textfeats"
-for role in teacher evaluator; do
-    stage "3. retrieval fit + export: $role"
+# the teacher (tiny.yaml, 2 s crops: it describes 64-frame windows) and the evaluator (tiny_evaluator.yaml,
+# whole clips, another seed) are independent one-thread fits: side by side, one core each
+stage "3. retrieval fit + export: teacher and evaluator side by side"
+fit_retrieval() {  # ROLE CONFIG: train, export; every output line tagged with the role
+    local role=$1 config=$2
     if [ ! -f "$DEMO_DIR/$role/model.safetensors" ]; then
-        seed=$([ "$role" = teacher ] && echo 3407 || echo 1234)
-        semoco-motion retrieval fit --config tiny --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" \
-            --out "$DEMO_DIR/runs/$role" --seed "$seed"
-        semoco-motion retrieval export "$DEMO_DIR/runs/$role/checkpoints/best.ckpt" --out "$DEMO_DIR/$role"
+        {
+            semoco-motion retrieval fit --config "$config" --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" \
+                --out "$DEMO_DIR/runs/$role"
+            semoco-motion retrieval export "$DEMO_DIR/runs/$role/checkpoints/best.ckpt" --out "$DEMO_DIR/$role"
+        } 2>&1 | sed -u "s/^/[$role] /"
     fi
-done
+}
+fit_retrieval teacher tiny &
+teacher_pid=$!
+fit_retrieval evaluator tiny_evaluator &
+evaluator_pid=$!
+wait "$teacher_pid"
+wait "$evaluator_pid"
 stage "3. retrieval evaluate (evaluator, teacher)"
 mkdir -p "$DEMO_DIR/reports"
 semoco-motion retrieval evaluate --model "$DEMO_DIR/evaluator" --corpus "$DEMO_DIR/corpus" --split test \

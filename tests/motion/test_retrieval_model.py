@@ -194,3 +194,24 @@ def test_pair_retrieval_planted_case() -> None:
         torch.eye(4)[[0, 0, 1, 2, 3]], torch.eye(4), torch.tensor([0, 0, 1, 2, 3]), gallery_size=32
     )
     assert res["gallery"] is None and res["full"]["t2m"]["R@1"] == 1.0 and res["full"]["m2t"]["R@1"] == 1.0
+
+
+def test_attention_dropout_reaches_every_attention_and_defaults_to_dropout() -> None:
+    def attention_rates(model: RetrievalModel) -> set[float]:
+        return {m.dropout for m in model.modules() if isinstance(m, torch.nn.MultiheadAttention)}
+
+    assert attention_rates(RetrievalModel(RetrievalConfig(**TINY))) == {0.1}  # TMR's layers: one rate
+    model = RetrievalModel(RetrievalConfig(**TINY, attention_dropout=0.0))
+    assert attention_rates(model) == {0.0}
+    # the other dropouts keep theirs
+    assert {m.p for m in model.modules() if isinstance(m, torch.nn.Dropout)} == {0.1}
+    # encoder self-attention, decoder self- and cross-attention: all of them
+    assert sum(isinstance(m, torch.nn.MultiheadAttention) for m in model.modules()) >= 4
+
+
+def test_tiny_evaluator_config_judges_whole_clips_with_another_seed() -> None:
+    teacher, evaluator = load_config("tiny"), load_config("tiny_evaluator")
+    # the evaluator embeds the first max_seconds of a clip: whole demo clips, not the teacher's 2 s windows
+    assert evaluator["data"]["max_seconds"] >= 10.0 > teacher["data"]["max_seconds"]
+    assert evaluator["seed"] != teacher["seed"]  # load_evaluator refuses a model with the teacher's seed
+    assert evaluator["model"] == teacher["model"]  # one architecture in two roles

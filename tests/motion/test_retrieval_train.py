@@ -143,6 +143,10 @@ def test_fit_export_evaluate(
     assert f"error: text store {foreign}" in capsys.readouterr().err
     with pytest.raises(MotionInputError, match="unknown config sections"):
         load_config("tiny", ["modle.latent_dim=8"])
+    # YAML 1.1 reads 2e-3 as a string; on the command line it is a number
+    cfg = load_config("tiny", ["optim.lr=2e-3", "data.batch_size=8", "model.attention_dropout=null"])
+    assert cfg["optim"]["lr"] == 2e-3 and cfg["data"]["batch_size"] == 8
+    assert cfg["model"]["attention_dropout"] is None
 
 
 @pytest.mark.slow

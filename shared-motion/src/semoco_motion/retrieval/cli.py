@@ -79,7 +79,9 @@ def add_retrieval_commands(subparsers: argparse._SubParsersAction) -> None:
         description="Reads corpus/{train,val}/*.tar and a text feature store; writes OUT/checkpoints/ "
         "(best.ckpt on validation R-sum, step*.ckpt, last.ckpt), OUT/logs/ (CSV) and OUT/fit.json.",
     )
-    fit.add_argument("--config", required=True, help="YAML config, or a built-in name: paper, tiny")
+    fit.add_argument(
+        "--config", required=True, help="YAML config, or a built-in name: paper, tiny, tiny_evaluator"
+    )
     fit.add_argument("--corpus", required=True, help="corpus directory")
     fit.add_argument("--text-store", required=True, help="text feature store (semoco-motion text cache)")
     fit.add_argument("--out", required=True, help="run directory")

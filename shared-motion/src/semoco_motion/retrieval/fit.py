@@ -34,7 +34,7 @@ from semoco_motion.retrieval.data import DataConfig, RetrievalDataModule
 from semoco_motion.retrieval.module import RetrievalModule
 from semoco_motion.text.store import TextFeatureStore
 
-BUILTIN_CONFIGS = ("paper", "tiny")
+BUILTIN_CONFIGS = ("paper", "tiny", "tiny_evaluator")
 _SECTIONS = {"seed", "threads", "model", "loss", "optim", "data", "module", "checkpoint", "trainer"}
 
 
@@ -55,6 +55,21 @@ def _set(config: dict, dotted: str, value: object) -> None:
     node[leaf] = value
 
 
+def _override_value(raw: str) -> object:
+    """A ``--set`` value as YAML, except that anything ``float()`` reads is a number.
+
+    PyYAML follows YAML 1.1, where ``2e-3`` (no dot) is a string; on a command
+    line it is meant as a number.
+    """
+    value = yaml.safe_load(raw)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    return value
+
+
 def load_config(name_or_path: str | Path, overrides: list[str] | None = None) -> dict:
     """Read a YAML config and apply ``key.sub=value`` overrides."""
     path = config_path(name_or_path)
@@ -66,7 +81,7 @@ def load_config(name_or_path: str | Path, overrides: list[str] | None = None) ->
         key, sep, raw = item.partition("=")
         if not sep:
             raise MotionInputError(f"--set {item!r}: expected key.sub=value")
-        _set(config, key.strip(), yaml.safe_load(raw))
+        _set(config, key.strip(), _override_value(raw))
     unknown = set(config) - _SECTIONS
     if unknown:
         raise MotionInputError(

@@ -63,6 +63,9 @@ class RetrievalConfig:
         num_heads: attention heads (4).
         ff_dim: feed-forward width (1,024).
         dropout: dropout in the Transformers (0.1).
+        attention_dropout: dropout on the attention weights; None = ``dropout`` (TMR's
+            layers). 0 lets the CPU use the fused attention kernel: with attention
+            dropout PyTorch falls back to the unfused one, about 6x slower at 300 frames.
         temperature_init: initial InfoNCE temperature; the logit scale is learned (0.1).
         max_frames: longest 30 fps feature sequence seen in training (training
             crops); evaluation embeds clips up to this length.
@@ -76,6 +79,7 @@ class RetrievalConfig:
     num_heads: int = 4
     ff_dim: int = 1024
     dropout: float = 0.1
+    attention_dropout: float | None = None
     temperature_init: float = 0.1
     max_frames: int = 300
 
@@ -98,6 +102,15 @@ def sinusoidal_positions(length: int, width: int, device: torch.device | None = 
     return pe
 
 
+def _set_attention_dropout(layer: nn.Module, cfg: RetrievalConfig) -> None:
+    """Give every attention of a Transformer layer ``cfg.attention_dropout`` (before the layer is cloned)."""
+    if cfg.attention_dropout is None:
+        return
+    for module in layer.modules():
+        if isinstance(module, nn.MultiheadAttention):
+            module.dropout = float(cfg.attention_dropout)
+
+
 class ActorEncoder(nn.Module):
     """Sequence ``[B, T, in_dim]`` + mask -> Gaussian ``(mu, logvar)``, each ``[B, latent]``.
 
@@ -115,6 +128,7 @@ class ActorEncoder(nn.Module):
         layer = nn.TransformerEncoderLayer(
             d, cfg.num_heads, cfg.ff_dim, cfg.dropout, activation="gelu", batch_first=True
         )
+        _set_attention_dropout(layer, cfg)
         self.layers = nn.TransformerEncoder(layer, cfg.num_layers, enable_nested_tensor=False)
 
     def forward(self, x: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
@@ -139,6 +153,7 @@ class MotionDecoder(nn.Module):
         layer = nn.TransformerDecoderLayer(
             d, cfg.num_heads, cfg.ff_dim, cfg.dropout, activation="gelu", batch_first=True
         )
+        _set_attention_dropout(layer, cfg)
         self.layers = nn.TransformerDecoder(layer, cfg.decoder_layers)
         self.out = nn.Linear(d, out_dim)
 

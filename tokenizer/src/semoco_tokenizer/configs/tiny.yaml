@@ -3,11 +3,8 @@
 # packet, stride 4, dilated residual blocks, EMA codebooks, quantizer dropout
 # 0.2, AdamW (0.9, 0.95) with warm-up + cosine, clip 1.0, seed 3407); smaller
 # width (64), codebooks of 64 entries, batch 32, 2,000 steps, float32 on the CPU.
-# On the demo corpus (two CPU cores, one thread) 1,000 steps took about 4 min and
-# reached 43 mm MPJPE-22 on the synthetic test clips, still falling; the demo
-# trains 2,000 (README, "What make demo does", has the measured figures).
-# A step (batch 32, one thread) under load: 59% backward, 39% forward, under 10%
-# reading windows (Lightning's simple profiler, 20 steps, heading + mirror augmentation on).
+# The demo trains 2,000 steps (README, "What make demo does", has the measured figures; train-split
+# and validation figures close to the test figures: the tiny codec underfits).
 # Augmentation (issue 9), 600 steps, one seed, MPJPE-22 on the validation clips as they
 # are / turned by a random yaw: none 57.3 / 194.8 mm; heading + real windows oversampled +
 # root-rotation L1 57.3 -> 60.5 / 75.0 (the codec now reproduces any heading; without the
@@ -16,9 +13,13 @@
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
-# torch intra-op threads: a model this small runs several times faster on one
-# thread than on two threads of a shared machine (measured: 0.34 s vs 2.2 s a step)
-threads: 1
+# torch intra-op threads. Measured on the two idle cores (batch 32, 60 steps): 0.28 s a step on one
+# thread, 0.20 s on two (2,000 steps: about 7 minutes). On a machine where something else holds a core,
+# two threads wait for each other (2.2 s a step measured under load): use --threads 1 there.
+# Where the step went (one thread, 25 steps): 0.29 s = 0.16 backward + 0.12 forward + 0.02 data
+# (Lightning's simple profiler); the PyTorch profiler put about 0.1 s of it in the backward of the
+# forward kinematics' per-joint indexing, gone since FK runs a tree depth at a time (semoco_motion.kinematics).
+threads: 2
 model:
   preset: tiny
   codec:

@@ -1,0 +1,61 @@
+# The demo's EVALUATOR: tiny.yaml's model trained on whole clips (crops of up to 10 s, paper.yaml's,
+# instead of the teacher's 2 s) for 200 steps, about 3.5 minutes on one CPU core.
+# The evaluator embeds the first max_seconds of a clip; at 2 s it saw only a clip's opening
+# (synthetic clips start in a relaxed stance; "walks forward, then waves" waves after 2 s).
+# Chosen on the validation split (seed 1234, text -> motion R@1 in galleries of 32): 2 s crops, 300
+# steps: 0.247 (the earlier demo's evaluator); 10 s crops, 160 steps at lr 2e-3: 0.302; 10 s crops,
+# 300 steps at lr 1e-3: 0.494, validation R-sum 4.63 / 7.38 / 7.73 at steps 100 / 200 / 300, about 5
+# minutes. 200 steps keep the demo's teacher and evaluator (side by side, one core each) within 4 minutes.
+seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the teacher's
+threads: 1   # a tiny model gains nothing from intra-op threads; on a busy CPU they cost a lot
+
+model:
+  latent_dim: 64
+  num_layers: 2
+  decoder_layers: 2
+  num_heads: 4
+  ff_dim: 128
+  dropout: 0.1
+  # no dropout on the attention weights (the residual and feed-forward dropouts stay): with it
+  # PyTorch's CPU attention falls back to the unfused kernel, 6x slower (300 steps 71 -> 62 s here,
+  # at the evaluator's 10 s crops 2.3 -> 0.95 s a step); validation R-sum 6.07 -> 5.79 (one seed each)
+  attention_dropout: 0.0
+  temperature_init: 0.1
+
+loss:
+  recon: 1.0
+  contrastive: 0.1
+  latent: 1.0e-5
+  kl: 1.0e-5
+  cross_kl: 1.0e-5
+  duplicate_cosine: 0.95
+
+optim:
+  lr: 1.0e-3
+  weight_decay: 0.0
+  betas: [0.9, 0.999]
+  warmup_steps: 30
+  min_lr_ratio: 0.05
+
+data:
+  batch_size: 32
+  max_seconds: 10.0     # whole clips (the demo's are 2.5 - 9.9 s)
+  num_workers: 0
+
+module:
+  val_gallery: 32
+
+checkpoint:
+  every_n_steps: 1000
+
+trainer:
+  max_steps: 200
+  precision: 32-true
+  gradient_clip_val: 1.0
+  val_check_interval: 100
+  check_val_every_n_epoch: null
+  log_every_n_steps: 10
+  accelerator: cpu
+  devices: 1
+  strategy: auto
+  enable_model_summary: false
