@@ -142,9 +142,13 @@ if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
 fi
 stage "6. predictor evaluate"
 # the demo evaluates the first clips of the test split with 20 samples (--max-clips, --samples; the paper: 50);
-# one intra-op thread: a model this small only loses time to thread hand-offs on a shared CPU
+# one intra-op thread: a model this small only loses time to thread hand-offs on a shared CPU.
+# Temperature 0.5, chosen on the validation split (first 20 clips, 20 samples, ADE-22 from the clip
+# start + inside the clips: 0.9 -> 1.309, 0.7 -> 1.269, 0.5 -> 1.234, 0.2 -> 1.277 m; README)
+PREDICT_TEMPERATURE=0.5
 OMP_NUM_THREADS=1 semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
     --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" --max-clips "${DEMO_PREDICTOR_EVAL_CLIPS:-20}" \
+    --temperature "$PREDICT_TEMPERATURE" \
     --out "$DEMO_DIR/reports/prediction.json"
 cat "$DEMO_DIR/reports/prediction.md"
 stage "6. predictor GIFs"
@@ -152,7 +156,7 @@ stage "6. predictor GIFs"
 if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
     for start in 0 4; do
         OMP_NUM_THREADS=1 semoco-generator predict --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" \
-            --motion "$DEMO_DIR/cmu_01_01.npz" --start "$start" --num-samples 3 --seed 7 \
+            --motion "$DEMO_DIR/cmu_01_01.npz" --start "$start" --num-samples 3 --seed 7 --temperature "$PREDICT_TEMPERATURE" \
             --out "$DEMO_DIR/predictions/cmu_01_01_from_${start}s"
     done
 fi
