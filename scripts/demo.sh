@@ -39,7 +39,9 @@ else
     echo "      the real-data part of the demo is skipped."
 fi
 echo "== 2. corpus: synthetic text-paired clips (+ the Debian BVH recordings as a real source)"
-SOURCES=(--source "synthetic:${DEMO_SYNTHETIC:-800}")
+# variety=0: the synthesizer's posture style (issue 9) off. On the validation split it cut the tiny
+# generator's text-to-motion R@3 from 0.52x real motion's to 0.23x (0.36x at twice the steps); see README
+SOURCES=(--source "synthetic:${DEMO_SYNTHETIC:-800}:variety=0")
 if [ -d "$BVH_DIR" ]; then
     # 8 s windows; 01_01 trains, 01_03 and Boxing_Toes are held out as real test clips
     SOURCES+=(--source "bvh:$BVH_DIR:window=8:name=mocap:split=scripts/demo_bvh_split.csv")
@@ -54,24 +56,16 @@ echo "== 3. text features and the retrieval models (semantic teacher, evaluator)
 stage "3. text cache (MiniLM)"
 semoco-motion text cache --corpus "$DEMO_DIR/corpus" --encoder minilm --out "$DEMO_DIR/textfeats"
 # the teacher (tiny.yaml, 2 s crops: it describes 64-frame windows) and the evaluator (tiny_evaluator.yaml,
-# whole clips, another seed) are independent one-thread fits: side by side, one core each
-stage "3. retrieval fit + export: teacher and evaluator side by side"
-fit_retrieval() {  # ROLE CONFIG: train, export; every output line tagged with the role
-    local role=$1 config=$2
+# whole clips, another seed, two threads)
+for role in teacher evaluator; do
+    stage "3. retrieval fit + export: $role"
     if [ ! -f "$DEMO_DIR/$role/model.safetensors" ]; then
-        {
-            semoco-motion retrieval fit --config "$config" --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" \
-                --out "$DEMO_DIR/runs/$role"
-            semoco-motion retrieval export "$DEMO_DIR/runs/$role/checkpoints/best.ckpt" --out "$DEMO_DIR/$role"
-        } 2>&1 | sed -u "s/^/[$role] /"
+        config=$([ "$role" = teacher ] && echo tiny || echo tiny_evaluator)
+        semoco-motion retrieval fit --config "$config" --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" \
+            --out "$DEMO_DIR/runs/$role"
+        semoco-motion retrieval export "$DEMO_DIR/runs/$role/checkpoints/best.ckpt" --out "$DEMO_DIR/$role"
     fi
-}
-fit_retrieval teacher tiny &
-teacher_pid=$!
-fit_retrieval evaluator tiny_evaluator &
-evaluator_pid=$!
-wait "$teacher_pid"
-wait "$evaluator_pid"
+done
 stage "3. retrieval evaluate (evaluator, teacher)"
 mkdir -p "$DEMO_DIR/reports"
 semoco-motion retrieval evaluate --model "$DEMO_DIR/evaluator" --corpus "$DEMO_DIR/corpus" --split test \

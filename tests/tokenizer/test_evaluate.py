@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -29,6 +30,7 @@ def test_report_has_every_field(report, tiny_codec):
               "pa_mpjpe77_mm"):  # fmt: skip
         assert math.isfinite(o[k]) and o[k] > 0, k
     assert o["num_clips"] == 4 and set(report["per_source"]) == {"synthetic"}
+    assert report["per_recording"] == {}  # the synthesizer's groups are performers, not recordings
     assert report["per_source"]["synthetic"]["mpjpe22_mm"] == pytest.approx(o["mpjpe22_mm"])
     for side in ("reconstruction", "ground_truth"):
         assert report["physics"][side]["foot_skate_m_s"] >= 0 and report["physics"][side]["jerk_m_s3"] > 0
@@ -75,3 +77,25 @@ def test_pooling_per_clip_equals_one_call_on_all_clips():
         assert ours[k] == pytest.approx(v, rel=1e-9), k
     assert phys.report()["foot_skate_m_s"] == pytest.approx(foot_skate_m_s(preds, 50.0), rel=1e-9)
     assert phys.report()["jerk_m_s3"] == pytest.approx(jerk_m_s3(preds, 50.0), rel=1e-9)
+
+
+BVH_DIR = Path("/usr/share/assimp/models/BVH")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (BVH_DIR / "01_01.bvh").is_file(), reason="assimp-testmodels not installed")
+def test_per_recording_pools_the_windows_of_each_real_recording(tiny_codec, tmp_path):
+    from semoco_motion.corpus import build_corpus
+
+    bvh = tmp_path / "bvh"
+    bvh.mkdir()
+    (bvh / "01_01.bvh").symlink_to(BVH_DIR / "01_01.bvh")
+    split = tmp_path / "split.csv"
+    split.write_text("01_01,test\n")
+    corpus = tmp_path / "corpus"
+    build_corpus(["synthetic:3", f"bvh:{bvh}:window=8:name=mocap:split={split}"], corpus, progress=False)
+    r = evaluate_codec(tiny_codec, corpus, "test", tmp_path / "r.json", gif=False)
+    (key,) = r["per_recording"]
+    assert key.startswith("mocap/")
+    assert r["per_recording"][key] == pytest.approx(r["per_source"]["mocap"])
+    assert r["per_recording"][key]["num_clips"] == 3  # 24 s in 8 s windows

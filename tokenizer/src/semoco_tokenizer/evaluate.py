@@ -15,6 +15,9 @@ What the report measures (all errors in mm, pelvis aligned):
   :func:`semoco_motion.metrics.reconstruction_report` applied to each clip
   and pooled with the same frame weights (equal to one call on all clips,
   without holding every clip in memory).
+* ``per_recording``: the same for each group of every source but the
+  synthesizer (a recording, e.g. one BVH file cut into windows; the
+  synthesizer's groups are performers, ``"source/group"`` keys).
 * ``physics``: FootSkate (m/s) and Jerk (m/s^3) of the reconstructions and
   of the ground truth, on world-space positions at 50 fps, pooled over
   clips as the metric functions pool a list of clips.
@@ -302,7 +305,7 @@ def evaluate_codec(
         else None
     )
 
-    overall, per_source = ReconPool(), defaultdict(ReconPool)
+    overall, per_source, per_recording = ReconPool(), defaultdict(ReconPool), defaultdict(ReconPool)
     phys_rec, phys_gt = PhysicsPool(fps), PhysicsPool(fps)
     level_pools = {k: ReconPool() for k in range(config.num_codes)} if per_level else {}
     counts = np.zeros((config.num_codes, config.codebook_size), dtype=np.int64)
@@ -331,6 +334,8 @@ def evaluate_codec(
         pred = _reconstruct(codec, stats, skeleton, sample, codes, levels)
         row = overall.add(pred, gt)
         per_source[sample["source"]].add(pred, gt)
+        if (sample["meta"].get("provenance") or {}).get("importer") != "synthetic":
+            per_recording[f"{sample['source']}/{sample['meta'].get('group', '')}"].add(pred, gt)
         phys_rec.add(pred)
         phys_gt.add(gt)
         clips.append({"key": sample["key"], "shard": sample["shard"], "source": sample["source"],
@@ -371,6 +376,7 @@ def evaluate_codec(
         "bitrate_bps": config.packet_rate * used * bits,
         "overall": overall.report(),
         "per_source": {s: p.report() for s, p in sorted(per_source.items())},
+        "per_recording": {g: p.report() for g, p in sorted(per_recording.items())},
         "physics": {
             "fps": fps,
             "reconstruction": phys_rec.report(),

@@ -18,9 +18,9 @@
 #   semoco-generator fit --config tiny --data.packet_dir runs/demo/packets \
 #       --data.text_store runs/demo/textfeats
 seed_everything: 3407
-# torch intra-op threads: a model this small runs faster on one thread than on two threads
-# of a shared machine
-threads: 1
+# torch intra-op threads: on the two idle cores a step takes 0.375 s on two threads, 0.575 s on one
+# (40 steps each); on a machine where something else holds a core use --threads 1
+threads: 2
 model:
   preset: tiny
   generator:

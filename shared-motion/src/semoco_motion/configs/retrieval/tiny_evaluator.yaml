@@ -1,13 +1,14 @@
 # The demo's EVALUATOR: tiny.yaml's model trained on whole clips (crops of up to 10 s, paper.yaml's,
-# instead of the teacher's 2 s) for 200 steps, about 3.5 minutes on one CPU core.
+# instead of the teacher's 2 s) for 250 steps on two threads, about 2.5 minutes on two CPU cores.
 # The evaluator embeds the first max_seconds of a clip; at 2 s it saw only a clip's opening
 # (synthetic clips start in a relaxed stance; "walks forward, then waves" waves after 2 s).
 # Chosen on the validation split (seed 1234, text -> motion R@1 in galleries of 32): 2 s crops, 300
 # steps: 0.247 (the earlier demo's evaluator); 10 s crops, 160 steps at lr 2e-3: 0.302; 10 s crops,
-# 300 steps at lr 1e-3: 0.494, validation R-sum 4.63 / 7.38 / 7.73 at steps 100 / 200 / 300, about 5
-# minutes. 200 steps keep the demo's teacher and evaluator (side by side, one core each) within 4 minutes.
+# 300 steps at lr 1e-3: 0.494, validation R-sum 4.63 / 7.38 / 7.73 at steps 100 / 200 / 300; a 200-step
+# run: best R-sum 6.29. A step at 10 s crops: 0.97 s on one thread, 0.60 s on two (idle cores);
+# 250 steps keep the demo's teacher and evaluator together within 4 minutes.
 seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the teacher's
-threads: 1   # a tiny model gains nothing from intra-op threads; on a busy CPU they cost a lot
+threads: 2   # 0.60 s a step instead of 0.97 on idle cores; on a busy CPU two threads cost a lot
 
 model:
   latent_dim: 64
@@ -49,7 +50,7 @@ checkpoint:
   every_n_steps: 1000
 
 trainer:
-  max_steps: 200
+  max_steps: 250
   precision: 32-true
   gradient_clip_val: 1.0
   val_check_interval: 100
