@@ -39,8 +39,8 @@ else
     echo "      the real-data part of the demo is skipped."
 fi
 echo "== 2. corpus: synthetic text-paired clips (+ the Debian BVH recordings as a real source)"
-# variety=0: the synthesizer's posture style (issue 9) off. On the validation split it cut the tiny
-# generator's text-to-motion R@3 from 0.52x real motion's to 0.23x (0.36x at twice the steps); see README
+# variety=0: the synthesizer's posture style (issue 9) off: on the validation split it cut the tiny
+# generator's text-to-motion R@3 from 0.52x real motion's to 0.23x (README, "The embedded default")
 SOURCES=(--source "synthetic:${DEMO_SYNTHETIC:-800}:variety=0")
 if [ -d "$BVH_DIR" ]; then
     # 8 s windows; 01_01 trains, 01_03 and Boxing_Toes are held out as real test clips

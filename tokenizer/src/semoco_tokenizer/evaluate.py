@@ -17,7 +17,7 @@ What the report measures (all errors in mm, pelvis aligned):
   without holding every clip in memory).
 * ``per_recording``: the same for each group of every source but the
   synthesizer (a recording, e.g. one BVH file cut into windows; the
-  synthesizer's groups are performers, ``"source/group"`` keys).
+  synthesizer's groups are performers; keys are the group ids, ``source/name``).
 * ``physics``: FootSkate (m/s) and Jerk (m/s^3) of the reconstructions and
   of the ground truth, on world-space positions at 50 fps, pooled over
   clips as the metric functions pool a list of clips.
@@ -335,7 +335,7 @@ def evaluate_codec(
         row = overall.add(pred, gt)
         per_source[sample["source"]].add(pred, gt)
         if (sample["meta"].get("provenance") or {}).get("importer") != "synthetic":
-            per_recording[f"{sample['source']}/{sample['meta'].get('group', '')}"].add(pred, gt)
+            per_recording[str(sample["meta"].get("group") or sample["source"])].add(pred, gt)
         phys_rec.add(pred)
         phys_gt.add(gt)
         clips.append({"key": sample["key"], "shard": sample["shard"], "source": sample["source"],

@@ -10,7 +10,9 @@
 # split (37 clips; text-to-motion R@3 in galleries of 32, `evaluate --split val --mode
 # once`; real motion 0.567): on the heading-augmented demo codec, lr 1e-3 x 600 steps
 # gave 0.254 (FID 0.21), lr 2e-3 x 400 steps 0.282 (FID 0.14); on the earlier codec lr
-# 2e-3 x 300 / 400 / 600 gave 0.278 / 0.321 / 0.292 and lr 1e-3 x 600 0.344. Speed:
+# 2e-3 x 300 / 400 / 600 gave 0.278 / 0.321 / 0.292 and lr 1e-3 x 600 0.344. Re-checked with
+# the whole-clip evaluator (tiny_evaluator.yaml; real motion 0.797 on validation) on the final demo
+# codec: lr 2e-3 x 400 0.254, x 800 0.183, lr 1e-3 x 600 0.220, so 400 steps at 2e-3 stay. Speed:
 # about 15 GFLOP a step (batch 16 of about
 # 76 packets; the depth axis, 16 positions per packet, is two thirds of it); measured
 # 0.77 s a step on one thread of the two shared cores under a load of about 5, so an
