@@ -26,11 +26,12 @@ from semoco_motion.skeleton import Skeleton
 @lru_cache(maxsize=32)
 def _depth_levels(
     parents: tuple[int, ...],
-) -> tuple[tuple[int, ...], tuple[int, ...], tuple[tuple[int, ...], ...]]:
-    """Joints in depth order, the level sizes, and each level's parents as indices into the level above.
+) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...], tuple[tuple[int, ...], ...]]:
+    """Joints in depth order and back, the level sizes, and each level's parents within the level above.
 
-    Returns ``(order, sizes, parent_slots)``: ``order`` lists the joints depth by
-    depth (the root first), ``sizes[d]`` counts the joints of depth ``d``, and
+    Returns ``(order, inverse, sizes, parent_slots)``: ``order`` lists the joints
+    depth by depth (the root first), ``inverse[j]`` is joint ``j``'s position in
+    ``order``, ``sizes[d]`` counts the joints of depth ``d``, and
     ``parent_slots[d - 1][i]`` is the position, within level ``d - 1``, of the
     parent of the ``i``-th joint of level ``d``.
     """
@@ -42,9 +43,10 @@ def _depth_levels(
         levels[d].append(j)
     slot = {j: i for level in levels for i, j in enumerate(level)}
     order = tuple(j for level in levels for j in level)
+    inverse = tuple(sorted(range(len(order)), key=order.__getitem__))
     sizes = tuple(len(level) for level in levels)
     parent_slots = tuple(tuple(slot[parents[j]] for j in level) for level in levels[1:])
-    return order, sizes, parent_slots
+    return order, inverse, sizes, parent_slots
 
 
 def forward_kinematics(
@@ -65,7 +67,7 @@ def forward_kinematics(
             f"local rotations of shape {tuple(local_rotations.shape)} do not match "
             f"skeleton {skeleton.name!r} with {J} joints (expected [..., {J}, 3, 3])"
         )
-    order, sizes, parent_slots = _depth_levels(tuple(skeleton.parents))
+    order, inverse, sizes, parent_slots = _depth_levels(tuple(skeleton.parents))
     device = local_rotations.device
     order_t = torch.tensor(order, device=device)
     offsets = torch.as_tensor(skeleton.offsets, dtype=local_rotations.dtype, device=device)
@@ -79,10 +81,9 @@ def forward_kinematics(
         p_parent = p_levels[-1].index_select(-2, slots_t)  # [..., n_d, 3]
         g_levels.append(g_parent @ local_levels[d])
         p_levels.append(p_parent + (g_parent @ offset_levels[d][..., None])[..., 0])
-    inverse = torch.empty_like(order_t)
-    inverse[order_t] = torch.arange(J, device=device)
-    g_rot = torch.cat(g_levels, dim=-3).index_select(-3, inverse)
-    pos = torch.cat(p_levels, dim=-2).index_select(-2, inverse)
+    inverse_t = torch.tensor(inverse, device=device)
+    g_rot = torch.cat(g_levels, dim=-3).index_select(-3, inverse_t)
+    pos = torch.cat(p_levels, dim=-2).index_select(-2, inverse_t)
     return g_rot, pos
 
 
