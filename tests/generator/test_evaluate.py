@@ -180,8 +180,8 @@ def test_four_rows_and_sanity(pipeline: dict, tmp_path: Path, monkeypatch: pytes
             30
         )
     assert rows["real"]["R@1"]["mean"] > 2 / 8  # twice chance: the agreement is not between two chance levels
-    # real and codec physics do not depend on the draw (up to the rounding of the pooled means)
-    assert rows["real"]["FootSkate_m_s"]["std"] < 1e-12 and rows["codec"]["Jerk_m_s3"]["std"] < 1e-9
+    # real and codec physics do not depend on the draw
+    assert rows["real"]["FootSkate_m_s"]["std"] == 0.0 and rows["codec"]["Jerk_m_s3"]["std"] == 0.0
 
 
 @pytest.mark.slow

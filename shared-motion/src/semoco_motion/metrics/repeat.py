@@ -14,6 +14,7 @@ text-to-motion evaluation scripts); ``MeanStd.ci95`` gives the usual
 from __future__ import annotations
 
 import math
+import statistics
 from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
@@ -42,11 +43,19 @@ class MeanStd(NamedTuple):
 
 
 def mean_std(values: list[float] | Tensor) -> MeanStd:
-    """``MeanStd`` of a list of values (population std)."""
-    v = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
-    if v.numel() == 0:
+    """``MeanStd`` of a list of values (population std).
+
+    Exact arithmetic (:mod:`statistics`): values that do not depend on the
+    draw give exactly their value and a std of exactly 0, not a rounding
+    residue of a float sum.
+    """
+    t = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
+    if t.numel() == 0:
         raise MotionInputError("mean_std of no values")
-    return MeanStd(float(v.mean()), float(v.std(correction=0)), v.numel())
+    if not bool(t.isfinite().all()):  # statistics refuses inf / nan; they make both non-finite
+        return MeanStd(float(t.mean()), float(t.std(correction=0)), t.numel())
+    v = t.tolist()
+    return MeanStd(statistics.mean(v), statistics.pstdev(v), len(v))
 
 
 def _subsets(n_items: int, repeats: int, sample_size: int, seed: int) -> list[Tensor]:
