@@ -43,7 +43,8 @@ echo "== 2. corpus: synthetic text-paired clips (+ the Debian BVH recordings as 
 # generator's text-to-motion R@3 from 0.52x real motion's to 0.23x (README, "The embedded default")
 SOURCES=(--source "synthetic:${DEMO_SYNTHETIC:-800}:variety=0")
 if [ -d "$BVH_DIR" ]; then
-    # 8 s windows; 01_01 trains, 01_03 and Boxing_Toes are held out as real test clips
+    # 8 s windows; 01_01 trains, but its last window (01_01#14.93-22.93) is the real validation motion;
+    # 01_03 and Boxing_Toes are held out as real test clips
     SOURCES+=(--source "bvh:$BVH_DIR:window=8:name=mocap:split=scripts/demo_bvh_split.csv")
 fi
 stage "2. corpus build"

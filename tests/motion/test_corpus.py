@@ -323,13 +323,12 @@ def test_refuses_to_overwrite_unless_asked(tmp_path):
 # --- real importers through the build ---------------------------------------------------------
 
 
-def _small_bvh(src: Path, dst: Path, frames: int) -> None:
+def _small_bvh(src: Path, dst: Path, frames: int, start: int = 0) -> None:
     text = src.read_text()
     head, _, body = text.partition("MOTION")
     lines = body.strip().splitlines()
-    dst.write_text(
-        head + "MOTION\n" + f"Frames: {frames}\n" + lines[1] + "\n" + "\n".join(lines[2 : 2 + frames]) + "\n"
-    )
+    motion = lines[2 + start : 2 + start + frames]
+    dst.write_text(head + "MOTION\n" + f"Frames: {frames}\n" + lines[1] + "\n" + "\n".join(motion) + "\n")
 
 
 def _amass(path: Path, frames: int, seed: int, fps: float = 60.0, nan: bool = False) -> None:
@@ -428,6 +427,115 @@ def test_amass_with_humanml3d_texts_and_official_split(tmp_path):
     reasons = {s["file"]: s["reason"] for s in skipped}
     assert reasons["S2/d.npz"].startswith("no caption file")
     assert "texts/S1/b.txt:2" in reasons and any(k.startswith("S1/a.npz#0.00-0.05") for k in reasons)
+
+
+# --- split lists that name one window of a recording (NAME#LABEL,split) ------------------------
+
+
+def _window_bvhs(tmp_path: Path, names: tuple[str, ...], frames: int = 300) -> Path:
+    cmu = ASSIMP_BVH / "01_01.bvh"
+    if not cmu.exists():
+        pytest.skip("assimp-testmodels not installed")
+    bvh = tmp_path / "bvh"
+    bvh.mkdir()
+    for k, name in enumerate(names):
+        # 300 frames at 120 fps: 2.49 s; other frames of 01_01 for each, or dedup would merge them
+        _small_bvh(cmu, bvh / f"{name}.bvh", frames, start=k * frames)
+    return bvh
+
+
+def test_split_list_window_entry_carves_that_window_into_its_own_group(tmp_path):
+    bvh = _window_bvhs(tmp_path, ("a", "b", "c"))
+    split = tmp_path / "split.csv"
+    # a's middle window is validation, the rest of a trains; c names a window but not itself
+    split.write_text("name,split\na,train\na#1.00-2.00,val\nb,test\nc#0.00-1.00,test\n")
+    out = tmp_path / "c"
+    manifest = build_corpus([f"bvh:{bvh}:cmu:window=1:name=mocap:split={split}"], out, progress=False)
+    where = {
+        meta["id"]: (split_name, meta["group"])
+        for split_name, items in all_samples(out).items()
+        for meta in (json.loads(m["json"]) for _, m in items)
+    }
+    # 2.49 s in 1 s windows: 0-1, 1-2 and the last second, labelled as Segment.label() writes them
+    for name in "abc":
+        assert {i for i in where if i.startswith(f"mocap/{name}.bvh#")} == {
+            f"mocap/{name}.bvh#{label}" for label in ("0.00-1.00", "1.00-2.00", "1.49-2.49")
+        }
+    assert where["mocap/a.bvh#1.00-2.00"] == ("val", "mocap/a#1.00-2.00")
+    assert where["mocap/a.bvh#0.00-1.00"] == where["mocap/a.bvh#1.49-2.49"] == ("train", "mocap/a")
+    assert all(
+        where[f"mocap/b.bvh#{w}"] == ("test", "mocap/b") for w in ("0.00-1.00", "1.00-2.00", "1.49-2.49")
+    )
+    assert where["mocap/c.bvh#0.00-1.00"] == ("test", "mocap/c#0.00-1.00")
+    # c's other windows stay one group, in whatever split the seeded assignment gives it
+    assert where["mocap/c.bvh#1.00-2.00"] == where["mocap/c.bvh#1.49-2.49"]
+    assert where["mocap/c.bvh#1.00-2.00"][1] == "mocap/c"
+    src = manifest["sources"][0]
+    assert src["official_split_groups"] == 2 and src["official_split_windows"] == 2
+    assert manifest["per_source"]["mocap"]["groups"] == 5
+    assert manifest["per_split"]["val"]["motions"] == 1
+
+
+def test_split_list_window_of_an_amass_recording(tmp_path):
+    amass = tmp_path / "amass"
+    _amass(amass / "S1" / "a.npz", 100, 1)  # 1.65 s at 60 fps: windows 0-1 and 0.65-1.65
+    _amass(amass / "S2" / "b.npz", 100, 2)
+    split = tmp_path / "split.txt"
+    split.write_text("S1/a train\na#0.65-1.65 val\nS2/b test\n")  # a window by the file's stem
+    out = tmp_path / "c"
+    build_corpus([f"amass:{amass}:window=1:split={split}"], out, progress=False)
+    got = {
+        json.loads(m["json"])["id"]: (sp, json.loads(m["json"])["group"])
+        for sp, items in all_samples(out).items()
+        for _, m in items
+    }
+    assert got == {
+        "amass:amass/S1/a.npz#0.00-1.00": ("train", "amass:amass/S1/a"),
+        "amass:amass/S1/a.npz#0.65-1.65": ("val", "amass:amass/S1/a#0.65-1.65"),
+        "amass:amass/S2/b.npz#0.00-1.00": ("test", "amass:amass/S2/b"),
+        "amass:amass/S2/b.npz#0.65-1.65": ("test", "amass:amass/S2/b"),
+    }
+
+
+def test_split_list_window_that_does_not_exist_fails_the_build(tmp_path, capsys):
+    bvh = _window_bvhs(tmp_path, ("a", "b"))
+    (bvh / "broken.bvh").write_text((ASSIMP_BVH / "01_01.bvh").read_text()[:1500])
+    # b is cut by its timeline, whose second range starts after the recording's 2.49 s
+    (bvh / "b.csv").write_text("start,end,caption\n0.0,1.0,a person stands\n5.0,6.0,too late\n")
+    split = tmp_path / "split.csv"
+    out = tmp_path / "c"
+    spec = f"bvh:{bvh}:cmu:window=1:split={split}"
+
+    def build() -> tuple[int, list[str]]:
+        code = corpus_main(["corpus", "build", "--source", spec, "--out", str(out), "--quiet"])
+        return code, capsys.readouterr().err.strip().splitlines()
+
+    # 2.49 s gives windows 0.00-1.00, 1.00-2.00, 1.49-2.49: "1.50-2.50" is not one of them
+    split.write_text("a,train\na#1.50-2.50,val\n")
+    code, err = build()
+    assert code == 2 and len(err) == 1 and not out.exists()
+    assert str(split) in err[0] and "'a#1.50-2.50'" in err[0]
+    assert "has no window '1.50-2.50'; its windows are 0.00-1.00, 1.00-2.00, 1.49-2.49" in err[0]
+    # a recording that gave no clips: the reason it was dropped, not a corpus without the window
+    split.write_text("broken#0.00-1.00,val\n")
+    code, err = build()
+    assert code == 2 and len(err) == 1 and not out.exists()
+    assert "'broken#0.00-1.00'" in err[0] and "recording broken.bvh gave no clips: " in err[0]
+    # a window the cutting had to drop: why it was dropped
+    split.write_text("b#5.00-6.00,val\n")
+    code, err = build()
+    assert code == 2 and len(err) == 1 and not out.exists()
+    assert "'b#5.00-6.00': window '5.00-6.00' of b.bvh was skipped: " in err[0]
+    # a window of a recording the folder does not have fails before any import
+    split.write_text("a,train\nz#0.00-1.00,val\n")
+    with pytest.raises(MotionInputError, match=r"'z#0\.00-1\.00' names a window of 'z', but no recording"):
+        build_mod.resolve_sources([spec], seed=1, texts=None, window_s=None, overlap_s=0.0)
+    # one window in two splits under the recording's two names (path and stem)
+    (bvh / "sub").mkdir()
+    (bvh / "sub" / "d.bvh").write_text("")
+    split.write_text("sub/d#0.00-1.00,val\nd#0.00-1.00,test\n")
+    with pytest.raises(MotionInputError, match="listed as 'sub/d#0.00-1.00' in 'val' and as 'd#0.00-1.00'"):
+        build_mod.resolve_sources([spec], seed=1, texts=None, window_s=None, overlap_s=0.0)
 
 
 def test_cli_build_and_info(tmp_path, capsys):

@@ -15,11 +15,13 @@ Pipeline:
    it lacks are merged into it, so no text-motion pair is lost and no motion
    appears twice. Several captions of one motion are one sample with several
    captions; the pair count is the number of captions.
-4. Split by group (recording), per source, 80:5:15: groups with an official
-   split keep it; the rest are ordered by ``sha256(seed, source, group)`` (a
-   seeded permutation that does not depend on library versions) and cut at
-   80 % and 85 %; a source of at least three groups gives every split at
-   least one (:func:`split_counts`; the manifest's ``split_notes`` says so).
+4. Split by group (recording), per source, 80:5:15: a window that a split
+   list names (``NAME#LABEL,split``) is its own group (:func:`carve_windows`,
+   before step 3); groups with an official split keep it; the rest are
+   ordered by ``sha256(seed, source, group)`` (a seeded permutation that
+   does not depend on library versions) and cut at 80 % and 85 %; a source
+   of at least three groups gives every split at least one
+   (:func:`split_counts`; the manifest's ``split_notes`` says so).
 5. Write each split's samples, in a seeded order, into size-capped tar shards;
    compute normalisation statistics from the train records; write
    ``stats.json``, ``skipped.json`` and, last, ``manifest.json``.
@@ -97,6 +99,7 @@ class StagedSample:
     stage_file: str
     sizes: tuple[int, int, int]
     duplicates: list[str] = field(default_factory=list)
+    window: str = ""
 
     @property
     def seconds(self) -> float:
@@ -174,6 +177,7 @@ def _stage_clip(raw: RawClip, source: str, path: Path, item: int, clip: int) -> 
         content_hash=content_hash(records, anchor),
         stage_file=path.name,
         sizes=(len(blobs[0]), len(blobs[1]), len(blobs[2])),
+        window=raw.window,
     )
 
 
@@ -281,6 +285,55 @@ def assign_splits(
         for g in set(gs):
             if g in fixed:
                 out[g] = fixed[g]
+    return out
+
+
+def carve_windows(srcs: Sequence[Source], results: Sequence[ItemResult]) -> dict[str, dict[str, str]]:
+    """Give every window a split list names its own group; ``{source: {group: split}}`` of those groups.
+
+    A sample of recording ``GROUP`` cut as window ``LABEL``
+    (:class:`~semoco_motion.corpus.sources.WindowSplit`) moves to the group
+    ``<source>/GROUP#LABEL``; the recording's other windows keep its group.
+    The windows are known only once the workers have cut the recordings, so
+    the check runs here, in the main process, before de-duplication.
+
+    Raises:
+        MotionInputError: a named window that the recording does not have, that
+            was skipped, or whose recording gave no clips (one line naming the
+            split list, the entry, and the windows the recording has).
+    """
+    out: dict[str, dict[str, str]] = {}
+    for src in srcs:
+        if not src.window_splits:
+            continue
+        prefix = f"{src.label}/"
+        wanted = {(w.group, w.window): w for w in src.window_splits}
+        windows_of: dict[str, list[str]] = {w.group: [] for w in src.window_splits}
+        for s in (s for r in results for s in r.samples if s.source == src.label):
+            group = s.group.removeprefix(prefix)
+            if group in windows_of:
+                windows_of[group].append(s.window)
+            w = wanted.get((group, s.window))
+            if w is not None:
+                s.group = f"{prefix}{w.group}#{w.window}"
+        skipped = {s["file"]: s["reason"] for r in results for s in r.skipped if s.get("source") == src.label}
+        for w in src.window_splits:
+            have = windows_of[w.group]
+            if w.window in have:
+                continue
+            where = f"{w.split_file}: entry {w.entry!r}"
+            clip = f"{w.file}#{w.window}"
+            if clip in skipped:
+                raise MotionInputError(
+                    f"{where}: window {w.window!r} of {w.file} was skipped: {skipped[clip]}"
+                )
+            if not have:
+                why = f": {skipped[w.file]}" if w.file in skipped else ""
+                raise MotionInputError(f"{where}: recording {w.file} gave no clips{why}")
+            raise MotionInputError(
+                f"{where}: recording {w.file} has no window {w.window!r}; its windows are {', '.join(have)}"
+            )
+        out[src.label] = {f"{prefix}{w.group}#{w.window}": w.split for w in src.window_splits}
     return out
 
 
@@ -451,6 +504,7 @@ def _finish(
     say: Callable[[str], None],
 ) -> dict:
     skipped = [s for r in results for s in r.skipped]
+    carved = carve_windows(srcs, results)
     # --- de-duplication, in item order so that the first submission wins
     kept: list[StagedSample] = []
     by_hash: dict[str, StagedSample] = {}
@@ -475,7 +529,11 @@ def _finish(
     groups: dict[str, list[str]] = {s.label: [] for s in srcs}
     for s in kept:
         groups.setdefault(s.source, []).append(s.group)
-    overrides = {src.label: {f"{src.label}/{g}": sp for g, sp in src.split_overrides.items()} for src in srcs}
+    overrides = {
+        src.label: {f"{src.label}/{g}": sp for g, sp in src.split_overrides.items()}
+        | carved.get(src.label, {})
+        for src in srcs
+    }
     split_notes: list[str] = []
     split_of = assign_splits(groups, overrides, seed, ratios, split_notes)
     by_split: dict[str, list[StagedSample]] = {sp: [] for sp in SPLITS}
@@ -537,6 +595,7 @@ def _finish(
                 "spec": src.spec,
                 "items": len(src.work),
                 "official_split_groups": len(src.split_overrides),
+                "official_split_windows": len(src.window_splits),
                 "inputs": len(inputs_by_source[src.label]),
                 "input_sha256": _digest(inputs_by_source[src.label]),
                 "content_sha256": _digest({s.key: s.content_hash for s in kept if s.source == src.label}),
@@ -607,6 +666,7 @@ __all__ = [
     "SPLITS",
     "assign_splits",
     "build_corpus",
+    "carve_windows",
     "content_hash",
     "process_item",
     "sample_key",

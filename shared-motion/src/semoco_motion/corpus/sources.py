@@ -26,6 +26,18 @@ the automatic ``splits/`` lookup beside caption folders), ``timeline=DIR``
 (timeline files, see :mod:`semoco_motion.io.timeline`), ``window=S`` and
 ``overlap=S`` (fixed windows for recordings without captions or timeline).
 
+A split entry names a recording (its relative path without suffix, its stem,
+or an AMASS motion's caption file stem) and puts all its clips in one split;
+an entry ``NAME#LABEL`` names one clip of it by the part of its clip id after
+``#`` (:meth:`~semoco_motion.io.timeline.Segment.label`, e.g. ``0.00-8.00``,
+``14.93-22.93``, or ``all``). That clip becomes its own group (the
+recording's group with ``#LABEL`` appended) in the named split, so that a part of a real recording can be
+validation motion while the rest stays in the recording's split. The clips
+exist only once a worker has cut the recording, so a window entry is checked
+after the import (:func:`semoco_motion.corpus.build.carve_windows`): a window
+the recording does not have stops the build with the windows it does have.
+A window entry whose recording is not in the folder stops it at parse time.
+
 How a recording is cut (first that applies): its HumanML3D caption file's
 time ranges (AMASS), its timeline file, fixed windows, else the whole file.
 
@@ -81,6 +93,8 @@ class RawClip:
         actions: zero or more action labels.
         annotations: one dict per caption saying where it came from (kind, file, line).
         provenance: importer, file, frame range, source frame rate, joint map, ...
+        window: label of the recording's range the clip was cut from (the part of
+            ``clip_id`` after ``#``; a split file names a window by it), ``""`` if none.
     """
 
     motion: Motion
@@ -90,6 +104,7 @@ class RawClip:
     actions: list[str] = field(default_factory=list)
     annotations: list[dict] = field(default_factory=list)
     provenance: dict = field(default_factory=dict)
+    window: str = ""
 
 
 @dataclass
@@ -117,6 +132,27 @@ class WorkItem:
     name: str
 
 
+@dataclass(frozen=True)
+class WindowSplit:
+    """A split entry ``NAME#LABEL,split``: one window of a recording, in its own group and split.
+
+    Attributes:
+        group: the recording's group (relative path without suffix).
+        window: the window's label (:meth:`~semoco_motion.io.timeline.Segment.label`).
+        split: ``train``, ``val`` or ``test``.
+        entry: the entry as the split list writes it.
+        file: the recording's relative path (its work item's name).
+        split_file: the split file or folder, for messages.
+    """
+
+    group: str
+    window: str
+    split: str
+    entry: str
+    file: str
+    split_file: str
+
+
 @dataclass
 class Source:
     """A parsed source.
@@ -128,6 +164,7 @@ class Source:
         work: the work items, in a deterministic order.
         split_overrides: ``{group: split}`` for groups with an official split.
         inputs: ``{path: sha256}`` of side files read while parsing (maps, split lists).
+        window_splits: windows that a split list moves into their own group and split.
     """
 
     kind: str
@@ -136,6 +173,7 @@ class Source:
     work: list[WorkItem]
     split_overrides: dict[str, str] = field(default_factory=dict)
     inputs: dict[str, str] = field(default_factory=dict)
+    window_splits: list[WindowSplit] = field(default_factory=list)
 
     @classmethod
     def from_loader(
@@ -236,25 +274,27 @@ def _files(root: Path, suffix: str, spec: str) -> list[Path]:
 
 def _official_split(
     options: dict[str, str], texts: Path | None, spec: str
-) -> tuple[dict[str, str], dict[str, str]]:
-    """``({name: split}, {split file: sha256})`` from ``split=`` or a ``splits/`` folder beside the texts."""
+) -> tuple[dict[str, str], dict[str, str], str]:
+    """``({name: split}, {split file: sha256}, where)`` from ``split=`` or a ``splits/`` folder beside the texts."""
     where: Path | None = None
     if "split" in options:
         if options["split"].lower() == "none":
-            return {}, {}
+            return {}, {}, ""
         where = Path(options["split"])
     elif texts is not None:
         where = find_split_dir(texts)
     if where is None:
-        return {}, {}
+        return {}, {}, ""
     try:
         assignment = read_split_lists(where)
     except MotionInputError as e:
         raise MotionInputError(f"source {spec!r}: {e}") from None
     files = [where / f"{s}.txt" for s in ("train", "val", "test")] if where.is_dir() else [where]
-    return assignment, {
-        f"split:{display_path(f, f.parent.parent)}": file_sha256(f) for f in files if f.is_file()
-    }
+    return (
+        assignment,
+        {f"split:{display_path(f, f.parent.parent)}": file_sha256(f) for f in files if f.is_file()},
+        str(where),
+    )
 
 
 def _match_split(assignment: dict[str, str], names: list[str]) -> str | None:
@@ -262,6 +302,53 @@ def _match_split(assignment: dict[str, str], names: list[str]) -> str | None:
         if n in assignment:
             return assignment[n]
     return None
+
+
+def _split_entries(
+    assignment: dict[str, str], recordings: list[tuple[str, str, list[str]]], where: str, root: Path
+) -> tuple[dict[str, str], list[WindowSplit]]:
+    """``({group: split}, window splits)`` of ``recordings`` (``[(file, group, names)]``) by the split list.
+
+    A name matches as in :func:`_match_split` (the first of ``names`` listed
+    wins); an entry ``NAME#LABEL`` that is no recording's name names the window
+    ``LABEL`` of the recording called ``NAME``.
+
+    Raises:
+        MotionInputError: a window entry whose recording is not among ``recordings``,
+            or one window put in two splits under two of its recording's names.
+    """
+    overrides: dict[str, str] = {}
+    for _, group, names in recordings:
+        split = _match_split(assignment, names)
+        if split:
+            overrides[group] = split
+    all_names = {n for _, _, names in recordings for n in names}
+    by_name: dict[str, list[tuple[str, str, str]]] = {}
+    for entry, split in assignment.items():
+        name, sep, label = entry.rpartition("#")
+        if sep and entry not in all_names:
+            by_name.setdefault(name, []).append((label, split, entry))
+    windows: list[WindowSplit] = []
+    used: set[str] = set()
+    for rel, group, names in recordings:
+        chosen: dict[str, WindowSplit] = {}
+        for name in names:
+            for label, split, entry in by_name.get(name, []):
+                used.add(entry)
+                old = chosen.setdefault(label, WindowSplit(group, label, split, entry, rel, where))
+                if old.split != split:
+                    raise MotionInputError(
+                        f"{where}: window {label!r} of {rel} is listed as {old.entry!r} in {old.split!r} "
+                        f"and as {entry!r} in {split!r}"
+                    )
+        windows += chosen.values()
+    unused = [e for entries in by_name.values() for _, _, e in entries if e not in used]
+    if unused:
+        name = unused[0].rpartition("#")[0]
+        raise MotionInputError(
+            f"{where}: entry {unused[0]!r} names a window of {name!r}, but no recording of that name is in {root}"
+        )
+    return overrides, windows
 
 
 def caption_file_for(motion_file: Path, root: Path, texts: Path) -> Path | None:
@@ -350,15 +437,13 @@ def parse_source(
                 raise MotionInputError(f"source {spec!r}: joint map file {joint_map} not found")
             inputs[f"map:{Path(joint_map).name}"] = file_sha256(Path(joint_map))
         files = _files(root, ".bvh", spec)
-        assignment, split_inputs = _official_split(options, None, spec)
+        assignment, split_inputs, where = _official_split(options, None, spec)
         inputs.update(split_inputs)
-        work, overrides = [], {}
+        work, recordings = [], []
         for f in files:
             rel = f.relative_to(root).as_posix()
             group = Path(rel).with_suffix("").as_posix()
-            split = _match_split(assignment, [group, f.stem])
-            if split:
-                overrides[group] = split
+            recordings.append((rel, group, [group, f.stem]))
             work.append(
                 WorkItem(
                     label,
@@ -367,7 +452,8 @@ def parse_source(
                     rel,
                 )
             )
-        return Source(kind, label, spec, work, overrides, inputs)
+        overrides, windows = _split_entries(assignment, recordings, where, root)
+        return Source(kind, label, spec, work, overrides, inputs, windows)
 
     # amass
     texts_opt = options.get("texts")
@@ -376,17 +462,15 @@ def parse_source(
         raise MotionInputError(f"source {spec!r}: caption folder {texts_dir} not found")
     # AMASS keeps each subject's body shape in a motion-less shape.npz: not an input
     files = [f for f in _files(root, ".npz", spec) if f.name != "shape.npz"]
-    assignment, split_inputs = _official_split(options, texts_dir, spec)
+    assignment, split_inputs, where = _official_split(options, texts_dir, spec)
     inputs.update(split_inputs)
-    work, overrides = [], {}
+    work, recordings = [], []
     for f in files:
         rel = f.relative_to(root).as_posix()
         group = Path(rel).with_suffix("").as_posix()
         caption_file = caption_file_for(f, root, texts_dir) if texts_dir is not None else None
         names = [group, f.stem] + ([caption_file.stem] if caption_file is not None else [])
-        split = _match_split(assignment, names)
-        if split:
-            overrides[group] = split
+        recordings.append((rel, group, names))
         work.append(
             WorkItem(
                 label,
@@ -403,7 +487,8 @@ def parse_source(
                 rel,
             )
         )
-    return Source(kind, label, spec, work, overrides, inputs)
+    overrides, windows = _split_entries(assignment, recordings, where, root)
+    return Source(kind, label, spec, work, overrides, inputs, windows)
 
 
 # --- loaders (run in worker processes) -------------------------------------------------
@@ -491,6 +576,7 @@ def _cut(
                     "range_s": [seg.start_s, seg.end_s],
                     "frames_in_source": [start, start + clip.num_frames],
                 },
+                window=seg.label(),
             )
         )
 
@@ -620,6 +706,7 @@ __all__ = [
     "LoadResult",
     "RawClip",
     "Source",
+    "WindowSplit",
     "WorkItem",
     "call_loader",
     "caption_file_for",
