@@ -1,4 +1,4 @@
-"""CodecDataModule's heading/mirror augmentation and oversampling: statistics and which split is touched."""
+"""CodecDataModule's heading, mirror and pose augmentation and oversampling: statistics and which split is touched."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import numpy as np
 
 from semoco_motion.heading import heading_symmetric_stats
 from semoco_motion.mirror import mirror_mixed_stats
+from semoco_motion.pose_jitter import jittered_channels
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT
 from semoco_tokenizer.data import CodecDataModule
@@ -30,3 +31,19 @@ def test_augmented_module_describes_the_augmented_data(tiny_corpus):
     for w in train:
         per_clip[w["key"]] = per_clip.get(w["key"], 0) + 1
     assert set(per_clip.values()) == {6}
+
+
+def test_pose_jittered_module_measures_the_jittered_statistics(tiny_corpus):
+    corpus_stats = NormStats.load(tiny_corpus / "stats.json")
+    dm = CodecDataModule(str(tiny_corpus), batch_size=4, pose_augment=0.5, pose_stats_windows=16)
+    changed = jittered_channels()
+    # only the channels the jitter changes get other statistics, and those never narrower
+    assert np.array_equal(dm.stats.mean[~changed], corpus_stats.mean[~changed])
+    assert np.array_equal(dm.stats.std[~changed], corpus_stats.std[~changed])
+    assert (dm.stats.std[changed] >= corpus_stats.std[changed]).all()
+    assert (dm.stats.std[changed] > corpus_stats.std[changed]).mean() > 0.5
+    # the same sample windows give the same statistics (saved with the codec)
+    again = CodecDataModule(str(tiny_corpus), batch_size=4, pose_augment=0.5, pose_stats_windows=16)
+    assert np.array_equal(dm.stats.std, again.stats.std)
+    train, val = dm._dataset("train", True), dm._dataset("val", False)
+    assert train.pose_augment == 0.5 and val.pose_augment == 0.0

@@ -145,6 +145,15 @@ def _window_velocity(root_xz: Tensor, frames: int, fps: float) -> Tensor:
     return (root_xz[t] - root_xz[start]) / elapsed[:, None]
 
 
+def key_displacements(key_positions: Tensor, yaw_next: Tensor) -> Tensor:
+    """Key-joint channels of the records: ``[N, K, 3]`` world positions of the key joints and
+    ``[N-1]`` root yaw at frames 1..N-1 -> ``[N-1, 3K]`` displacements t -> t+1 in the root-yaw
+    frame of t+1."""
+    delta = key_positions[1:] - key_positions[:-1]  # [N-1, K, 3]
+    xz = _to_yaw_frame(delta[..., [0, 2]], yaw_next[:, None])
+    return torch.stack([xz[..., 0], delta[..., 1], xz[..., 1]], dim=-1).reshape(delta.shape[0], -1)
+
+
 def encode_umr(
     motion: Motion,
     key_joints: tuple[int, ...] | None = None,
@@ -167,10 +176,6 @@ def encode_umr(
     yaw_next = yaw_from_matrix(rot[1:, 0])
     root_xz = root[:, [0, 2]]
     delta_xz = root_xz[1:] - root_xz[:-1]
-    key = pos[:, list(key_joints)]
-    key_delta = key[1:] - key[:-1]  # [N-1, K, 3]
-    key_xz = _to_yaw_frame(key_delta[..., [0, 2]], yaw_next[:, None])
-    key_local = torch.stack([key_xz[..., 0], key_delta[..., 1], key_xz[..., 1]], dim=-1)
     contacts = detect_foot_contacts(pos[:, list(contact_joints)], motion.fps)[1:]
     records = torch.zeros(n - 1, layout.dim, dtype=torch.float64)
     records[:, layout.root_delta_local] = _to_yaw_frame(delta_xz, yaw_next)
@@ -181,7 +186,7 @@ def encode_umr(
         records[:, sl] = _window_velocity(root_xz, max(1, round(seconds * motion.fps)), motion.fps)
     records[:, layout.root_rotation] = matrix_to_rotation_6d(rot[1:, 0])
     records[:, layout.joint_rotations] = matrix_to_rotation_6d(rot[1:, 1:]).reshape(n - 1, -1)
-    records[:, layout.key_displacements] = key_local.reshape(n - 1, -1)
+    records[:, layout.key_displacements] = key_displacements(pos[:, list(key_joints)], yaw_next)
     records[:, layout.contacts] = contacts.to(torch.float64)
     anchor = torch.cat([root[0], matrix_to_rotation_6d(rot[0]).reshape(-1)])
     return UMRClip(records.float(), anchor.float(), motion.fps)
@@ -271,5 +276,5 @@ def canonical_anchor(skeleton: Skeleton, dtype: torch.dtype = torch.float32) -> 
     return torch.cat([pos, matrix_to_rotation_6d(rot).reshape(-1)]).to(dtype)
 
 
-__all__ = ["MIN_FRAMES", "SOMA77_LAYOUT", "UMRClip", "UMRLayout", "canonical_anchor", "encode_umr",
+__all__ = ["MIN_FRAMES", "SOMA77_LAYOUT", "UMRClip", "UMRLayout", "canonical_anchor", "encode_umr", "key_displacements",
            "materialize_motion", "materialize_root_and_rotations"]  # fmt: skip

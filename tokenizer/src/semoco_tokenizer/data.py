@@ -52,6 +52,7 @@ from semoco_motion.corpus.reader import CorpusDataset, collate, load_manifest
 from semoco_motion.errors import MotionInputError
 from semoco_motion.heading import heading_symmetric_stats
 from semoco_motion.mirror import mirror_mixed_stats
+from semoco_motion.pose_jitter import jittered_stats
 from semoco_motion.stats import NormStats
 from semoco_motion.training import data_position_state, restore_data_position, stream_position
 from semoco_motion.umr import SOMA77_LAYOUT
@@ -172,6 +173,14 @@ class CodecDataModule(L.LightningDataModule):
         mirror_augment: mirror every training window left/right with probability
             1/2 (:mod:`semoco_motion.mirror`; doubles every source); the
             statistics become those of the mixture.
+        pose_augment: the share of training windows whose upper body (spine,
+            neck, head, arms, hands) is turned by smooth random offsets
+            (:mod:`semoco_motion.pose_jitter`; not in the paper: issue 9, the
+            synthetic corpus does not cover the poses of real recordings); the
+            statistics mix in moments measured on ``pose_stats_windows`` jittered
+            training windows, so that they describe the augmented data.
+        pose_augment_scale: multiplies the jitter's angle limits.
+        pose_stats_windows: jittered windows the statistics are measured on.
         oversample: ``{source: n}``: training clips of that source give ``n``
             windows per epoch at any start (overlapping) instead of
             ``max_windows`` at the stride (e.g. ``{"mocap": 48}``: a few real
@@ -200,6 +209,9 @@ class CodecDataModule(L.LightningDataModule):
         allow_empty_val: bool = False,
         heading_augment: bool = False,
         mirror_augment: bool = False,
+        pose_augment: float = 0.0,
+        pose_augment_scale: float = 1.0,
+        pose_stats_windows: int = 512,
         oversample: dict[str, int] | None = None,
     ) -> None:
         super().__init__()
@@ -222,7 +234,13 @@ class CodecDataModule(L.LightningDataModule):
         self.manifest = load_manifest(corpus_dir)
         self.heading_augment, self.mirror_augment = heading_augment, mirror_augment
         self.oversample = dict(oversample or {})
+        self.pose_augment, self.pose_augment_scale = float(pose_augment), float(pose_augment_scale)
         self.stats = NormStats.load(Path(corpus_dir) / "stats.json")
+        # the jitter comes first in the reader, then the mirror, then the yaw
+        if self.pose_augment > 0:
+            self.stats = jittered_stats(
+                self.stats, self._jittered_samples(pose_stats_windows), self.pose_augment
+            )
         # the yaw is applied after the mirror, so its symmetrisation comes last
         if mirror_augment:
             self.stats = mirror_mixed_stats(self.stats, SOMA77_LAYOUT)
@@ -235,6 +253,22 @@ class CodecDataModule(L.LightningDataModule):
         self._batches = 0
 
     # --- datasets ------------------------------------------------------------------
+
+    def _jittered_samples(self, count: int) -> list:
+        """Unnormalised records of the first ``count`` training windows, every one jittered."""
+        reader = CorpusDataset(self.corpus_dir, self.train_split, mode="windows", window=self.window,
+                               stride=self.stride, max_windows=self.max_windows, normalize=False, seed=self.seed,
+                               shuffle=False, pose_augment=1.0, pose_augment_scale=self.pose_augment_scale)  # fmt: skip
+        samples = []
+        for item in reader:
+            samples.append(item["records"][: item["length"]].numpy())
+            if len(samples) >= count:
+                break
+        if not samples:
+            raise MotionInputError(
+                f"{self.corpus_dir}: the {self.train_split!r} split has no window to jitter"
+            )
+        return samples
 
     def has_split(self, split: str) -> bool:
         """Whether the corpus has at least one shard of ``split``."""
@@ -270,6 +304,8 @@ class CodecDataModule(L.LightningDataModule):
             with_joints=bool(self.with_joints),
             heading_augment=train and self.heading_augment,
             mirror_augment=train and self.mirror_augment,
+            pose_augment=self.pose_augment if train else 0.0,
+            pose_augment_scale=self.pose_augment_scale,
             oversample=self.oversample if train else None,
         )
 

@@ -51,6 +51,7 @@ from semoco_motion.corpus.shards import DamagedShardError, DamageLog, handle_dam
 from semoco_motion.errors import MotionInputError
 from semoco_motion.heading import rotate_anchor, rotate_points, rotate_records
 from semoco_motion.mirror import mirror_anchor, mirror_points, mirror_records
+from semoco_motion.pose_jitter import jitter_window
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout
 
@@ -395,6 +396,11 @@ class CorpusDataset(IterableDataset):
             probability 1/2 (from the same hash; :mod:`semoco_motion.mirror`),
             before the yaw. Give ``stats`` that describe it
             (:func:`semoco_motion.mirror.mirror_mixed_stats`).
+        pose_augment: windows mode: the share of windows whose upper body is
+            jittered (:mod:`semoco_motion.pose_jitter`), before the mirror and
+            the yaw; give ``stats`` that describe it
+            (:func:`semoco_motion.pose_jitter.jittered_stats`).
+        pose_augment_scale: multiplies the jitter's angle limits.
         oversample: windows mode: ``{source: n}`` gives each clip whose
             ``meta["source"]`` is ``source`` ``n`` windows per epoch at any start
             (:func:`dense_window_starts`) instead of ``max_windows`` at the stride,
@@ -432,6 +438,8 @@ class CorpusDataset(IterableDataset):
         with_joints: bool = False,
         heading_augment: bool = False,
         mirror_augment: bool = False,
+        pose_augment: float = 0.0,
+        pose_augment_scale: float = 1.0,
         oversample: dict[str, int] | None = None,
         repeat: bool = False,
         rank: int | None = None,
@@ -460,6 +468,9 @@ class CorpusDataset(IterableDataset):
         self.with_joints = with_joints
         self.heading_augment = heading_augment
         self.mirror_augment = mirror_augment
+        if not 0.0 <= pose_augment <= 1.0:
+            raise ValueError(f"pose_augment is a probability in [0, 1], got {pose_augment}")
+        self.pose_augment, self.pose_augment_scale = float(pose_augment), float(pose_augment_scale)
         self.oversample = dict(oversample or {})
         if any(int(n) < 1 for n in self.oversample.values()):
             raise ValueError(f"oversample counts must be positive, got {self.oversample}")
@@ -512,7 +523,7 @@ class CorpusDataset(IterableDataset):
     def _windows(self, s: dict, epoch: int) -> Iterator[dict]:
         rec = s["records"]
         n = rec.shape[0]
-        augment = self.heading_augment or self.mirror_augment
+        augment = self.heading_augment or self.mirror_augment or self.pose_augment > 0
         norm = None if augment else self._normalise(rec)
         dense = self.oversample.get(str(s["meta"].get("source", "")))
         if dense is not None and n >= self.min_records:
@@ -524,9 +535,16 @@ class CorpusDataset(IterableDataset):
         for start in starts:
             length = min(self.window, n - start)
             anchor = window_anchor(rec, s["anchor"], start)
-            yaw, mirrored = 0.0, False
+            yaw, mirrored, joints = 0.0, False, None
             if norm is None:
                 part = rec[start : start + length]
+                if self.pose_augment and _unit(self.seed, epoch, s["key"], start, "pose") < self.pose_augment:
+                    rng = np.random.default_rng(
+                        int(_unit(self.seed, epoch, s["key"], start, "jitter") * 2**62)
+                    )
+                    part, anchor, joints = jitter_window(
+                        part, anchor, rng, scale=self.pose_augment_scale, with_joints=self.with_joints
+                    )
                 if self.mirror_augment and _unit(self.seed, epoch, s["key"], start, "mirror") < 0.5:
                     mirrored = True
                     part, anchor = mirror_records(part, SOMA77_LAYOUT), mirror_anchor(anchor)
@@ -548,7 +566,9 @@ class CorpusDataset(IterableDataset):
                 "key": s["key"],
                 "start": start,
             }
-            if self.with_joints:
+            if self.with_joints and joints is not None:  # the jittered window's own frames
+                out["joints"] = self._window_joints(joints, 0, length, yaw, mirrored)
+            elif self.with_joints:
                 out["joints"] = self._window_joints(s["joints"], start, length, yaw, mirrored)
             yield out
 

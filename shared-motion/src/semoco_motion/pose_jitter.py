@@ -1,0 +1,197 @@
+"""Pose augmentation of UMR windows: smooth random rotations of the upper body (issue 9).
+
+The embedded corpus is synthetic: its spine, neck, arms and hands keep close
+to the synthesizer's relaxed pose, so a codec trained on it reconstructs a
+recording's raised arms, bent trunk or turned head as that relaxed pose (the
+real held-out recordings' root-relative hands were 0.47 m off). The corpus
+cannot be made to cover every pose, but a codec's training windows can:
+:func:`jitter_window` adds to each upper-body joint a rotation offset that
+moves smoothly across the window, in the joint's parent frame,
+
+    R'_j(t) = exp([(1 - s) v0_j + s v1_j]_x) R_j(t),   s = t / (F - 1),
+
+with two random rotation vectors ``v0_j, v1_j`` per joint (uniform axis,
+angle uniform in ``[0, limit_j]``; :data:`UPPER_BODY_LIMITS_DEG`). The legs,
+the root and its trajectory are not touched, so the root channels, the foot
+contacts and the feet's key displacements stay exactly as recorded (they are
+copied, not recomputed: a window's multi-scale velocities and contacts would
+otherwise lose the frames before it), while the joint rotations and the key
+displacements of the chest, head and hands are recomputed from the jittered
+pose by forward kinematics (:func:`semoco_motion.umr.key_displacements`, as
+:func:`~semoco_motion.umr.encode_umr` does). Not in the paper, whose corpus
+is large and real.
+
+Statistics. The jitter widens the distribution of the channels it changes;
+:func:`jittered_stats` mixes the corpus statistics with moments measured on
+jittered sample windows, channel by channel for the changed channels only,
+so that the normalisation describes the training data as the codec sees it.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import torch
+
+from semoco_motion.kinematics import forward_kinematics
+from semoco_motion.motion import Motion
+from semoco_motion.rotations import axis_angle_to_matrix, matrix_to_rotation_6d, yaw_from_matrix
+from semoco_motion.skeleton import Skeleton, get_skeleton, joint_role, soma77
+from semoco_motion.stats import NormStats
+from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout, key_displacements, materialize_root_and_rotations
+
+#: Largest offset angle per joint (degrees). The trunk and neck joints add up
+#: (three spine joints: up to 45 degrees of bend or twist); the arms get the
+#: most, since they are where synthetic and recorded motion differ most.
+UPPER_BODY_LIMITS_DEG: dict[str, float] = {
+    "Spine1": 15.0, "Spine2": 15.0, "Chest": 15.0,
+    "Neck1": 20.0, "Neck2": 20.0, "Head": 30.0,
+    "LeftShoulder": 15.0, "RightShoulder": 15.0,
+    "LeftArm": 80.0, "RightArm": 80.0,
+    "LeftForeArm": 60.0, "RightForeArm": 60.0,
+    "LeftHand": 40.0, "RightHand": 40.0,
+}  # fmt: skip
+
+
+def jittered_joints(skeleton: Skeleton) -> list[int]:
+    """Indices of the joints :func:`jitter_window` turns (those of :data:`UPPER_BODY_LIMITS_DEG`)."""
+    return skeleton.indices(list(UPPER_BODY_LIMITS_DEG))
+
+
+def jitter_limits(skeleton: Skeleton, scale: float = 1.0) -> np.ndarray:
+    """Largest offset angle ``[K]`` (radians) of each of :func:`jittered_joints`."""
+    return np.radians(np.array(list(UPPER_BODY_LIMITS_DEG.values()))) * scale
+
+
+def jitter_offsets(frames: int, limits: np.ndarray, rng: np.random.Generator) -> torch.Tensor:
+    """Rotation offsets ``[F, K, 3, 3]`` (float64) blending two random rotation vectors per joint."""
+    K = limits.shape[0]
+    axes = rng.normal(size=(2, K, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True).clip(min=1e-12)
+    vectors = axes * (rng.uniform(size=(2, K, 1)) * limits[None, :, None])
+    s = np.linspace(0.0, 1.0, frames)[:, None, None] if frames > 1 else np.zeros((1, 1, 1))
+    blend = (1.0 - s) * vectors[0] + s * vectors[1]  # [F, K, 3]
+    return axis_angle_to_matrix(torch.from_numpy(blend))
+
+
+def jitter_motion(motion: Motion, joints: list[int], offsets: torch.Tensor) -> Motion:
+    """``motion`` with the local rotations of ``joints`` pre-multiplied by ``offsets [N, K, 3, 3]``
+    (in the parent's frame)."""
+    rot = motion.local_rotations.clone()
+    rot[:, joints] = offsets.to(rot.dtype) @ rot[:, joints]
+    return Motion(
+        motion.skeleton, motion.fps, motion.root_translation, rot, list(motion.captions), motion.source
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _channels(skeleton_name: str, layout: UMRLayout) -> np.ndarray:
+    skeleton = get_skeleton(skeleton_name)
+    changed = np.zeros(layout.dim, bool)
+    jittered = set(jittered_joints(skeleton))
+    start = layout.joint_rotations.start
+    for j in jittered:
+        changed[start + 6 * (j - 1) : start + 6 * j] = True
+    start = layout.key_displacements.start
+    for k, j in enumerate(joint_role(skeleton, "key")):
+        p = j
+        while p >= 0 and p not in jittered:  # a key joint moves when a joint above it turns
+            p = int(skeleton.parents[p])
+        if p >= 0:
+            changed[start + 3 * k : start + 3 * k + 3] = True
+    changed.setflags(write=False)
+    return changed
+
+
+def jittered_channels(layout: UMRLayout = SOMA77_LAYOUT, skeleton: Skeleton | None = None) -> np.ndarray:
+    """Record channels :func:`jitter_window` may change ``[D]`` bool (read-only): the jittered
+    joints' rotations and the key displacements of the key joints below them."""
+    return _channels((skeleton or _soma77()).name, layout)
+
+
+@functools.lru_cache(maxsize=1)
+def _soma77() -> Skeleton:
+    return soma77()
+
+
+def jitter_window(
+    records: np.ndarray,
+    anchor: np.ndarray,
+    rng: np.random.Generator,
+    skeleton: Skeleton | None = None,
+    scale: float = 1.0,
+    with_joints: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """A window with its upper body jittered (see the module docstring).
+
+    Args:
+        records: unnormalised records ``[L, D]`` of a window.
+        anchor: its start-frame anchor ``[3 + 6J]``.
+        rng: the source of the offsets.
+        scale: multiplies every angle limit.
+        with_joints: also return the joint positions.
+
+    Returns:
+        ``(records [L, D], anchor [3 + 6J], joints [L + 1, J, 3] or None)`` float32: the
+        jittered window and the world joint positions of its frames (the teacher's input).
+    """
+    skeleton = skeleton or _soma77()
+    layout = UMRLayout.for_skeleton(skeleton)
+    # the root and the rotations of frames 0..L as materialize_motion recovers them (eq. umr-materialization)
+    root, local = materialize_root_and_rotations(
+        torch.from_numpy(np.asarray(records, np.float32))[None], layout,
+        torch.from_numpy(np.asarray(anchor, np.float32))[None],
+    )  # fmt: skip
+    root, local = root[0], local[0].clone()
+    joints = jittered_joints(skeleton)
+    offsets = jitter_offsets(local.shape[0], jitter_limits(skeleton, scale), rng).to(local.dtype)
+    local[:, joints] = offsets @ local[:, joints]
+    _, positions = forward_kinematics(skeleton, root, local)
+    out = np.array(records, dtype=np.float32, copy=True)
+    start = layout.joint_rotations.start
+    six_d = matrix_to_rotation_6d(local[:, joints]).numpy()  # [L + 1, K, 6]
+    for k, j in enumerate(joints):
+        out[:, start + 6 * (j - 1) : start + 6 * j] = six_d[1:, k]
+    keys = list(joint_role(skeleton, "key"))
+    yaw_next = yaw_from_matrix(local[1:, 0])
+    moved = jittered_channels(layout, skeleton)[layout.key_displacements]
+    kd = out[:, layout.key_displacements]
+    kd[:, moved] = key_displacements(positions[:, keys], yaw_next).numpy()[:, moved]
+    out[:, layout.key_displacements] = kd
+    new_anchor = np.array(anchor, dtype=np.float32, copy=True)
+    for k, j in enumerate(joints):  # the jittered joints' rotations at the start frame
+        new_anchor[3 + 6 * j : 3 + 6 * j + 6] = six_d[0, k]
+    return out, new_anchor, positions.numpy() if with_joints else None
+
+
+def jittered_stats(
+    stats: NormStats,
+    samples: list[np.ndarray],
+    probability: float,
+    layout: UMRLayout = SOMA77_LAYOUT,
+    skeleton: Skeleton | None = None,
+) -> NormStats:
+    """The statistics of data jittered with ``probability`` (see the module docstring).
+
+    Args:
+        stats: the corpus's statistics (of the data as it is).
+        samples: jittered sample windows, unnormalised records ``[L_i, D]`` each.
+        probability: the share of training windows that are jittered.
+    """
+    if not samples:
+        raise ValueError("jittered_stats needs at least one jittered sample window")
+    changed = jittered_channels(layout, skeleton)
+    x = np.concatenate([np.asarray(s, np.float64) for s in samples])[:, changed]
+    mean, std = stats.mean.astype(np.float64).copy(), stats.std.astype(np.float64).copy()
+    second = std[changed] ** 2 + mean[changed] ** 2
+    mixed_mean = (1.0 - probability) * mean[changed] + probability * x.mean(0)
+    mixed_second = (1.0 - probability) * second + probability * (x**2).mean(0)
+    # never narrower than the corpus's own (already floored) spread
+    mixed_std = np.maximum(np.sqrt(np.maximum(mixed_second - mixed_mean**2, 0.0)), std[changed])
+    mean[changed], std[changed] = mixed_mean, mixed_std
+    return NormStats(mean.astype(np.float32), std.astype(np.float32), stats.count)
+
+
+__all__ = ["UPPER_BODY_LIMITS_DEG", "jitter_limits", "jitter_motion", "jitter_offsets", "jitter_window",
+           "jittered_channels", "jittered_joints", "jittered_stats"]  # fmt: skip

@@ -1,0 +1,133 @@
+"""Pose augmentation: a jittered window is the encoding of the jittered motion, touches only
+the upper body, stays within its angle limits; its statistics; the reader's jittered windows."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from semoco_motion.canonical import canonicalize
+from semoco_motion.corpus import CorpusDataset, Source, build_corpus
+from semoco_motion.pose_jitter import (
+    UPPER_BODY_LIMITS_DEG,
+    jitter_limits,
+    jitter_motion,
+    jitter_offsets,
+    jitter_window,
+    jittered_channels,
+    jittered_joints,
+    jittered_stats,
+)
+from semoco_motion.rotations import matrix_to_axis_angle
+from semoco_motion.stats import RunningStats
+from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion
+
+from ..conftest import random_motion
+from .test_corpus import CLIPS, LOADER
+
+
+def _window(seed: int = 3, n: int = 65):
+    m, _ = canonicalize(random_motion(n=n, seed=seed))
+    clip = encode_umr(m)
+    return m, clip.records.numpy(), clip.anchor.numpy()
+
+
+def test_jittered_window_is_the_encoding_of_the_jittered_motion():
+    m, rec, anchor = _window()
+    out, new_anchor, joints = jitter_window(rec, anchor, np.random.default_rng(11))
+    # the same draws applied to the motion itself
+    offsets = jitter_offsets(m.num_frames, jitter_limits(m.skeleton), np.random.default_rng(11))
+    base = materialize_motion(torch.from_numpy(rec), torch.from_numpy(anchor), m.skeleton)
+    want = jitter_motion(base, jittered_joints(m.skeleton), offsets)
+    back = materialize_motion(torch.from_numpy(out), torch.from_numpy(new_anchor), m.skeleton)
+    assert (back.joints() - want.joints()).abs().max() < 1e-4
+    assert np.abs(joints - want.joints().numpy()).max() < 1e-4
+    changed = jittered_channels()
+    assert np.abs(out[:, changed] - encode_umr(want).records.numpy()[:, changed]).max() < 1e-4
+    # everything else is copied: root channels, legs, feet key joints, contacts
+    assert np.array_equal(out[:, ~changed], rec[:, ~changed])
+    assert np.array_equal(new_anchor[:9], anchor[:9])
+    # the jitter is not a no-op: the hands move by centimetres at least
+    hands = [m.skeleton.index("LeftHand"), m.skeleton.index("RightHand")]
+    assert (back.joints()[:, hands] - base.joints()[:, hands]).norm(dim=-1).mean() > 0.05
+    # the legs do not move at all
+    feet = [m.skeleton.index(n) for n in ("LeftFoot", "RightToeBase")]
+    assert (back.joints()[:, feet] - base.joints()[:, feet]).abs().max() < 1e-5
+
+
+def test_channels_are_the_upper_body_rotations_and_the_key_joints_below_them():
+    changed = jittered_channels()
+    layout = SOMA77_LAYOUT
+    assert changed[layout.joint_rotations].sum() == 6 * len(UPPER_BODY_LIMITS_DEG)
+    # Chest, Head, both hands move; the four foot key joints do not
+    assert changed[layout.key_displacements].reshape(8, 3).all(axis=1).tolist() == [True] * 4 + [False] * 4
+    for sl in (layout.root_delta_local, layout.root_rotation, layout.root_height, layout.contacts):
+        assert not changed[sl].any()
+
+
+def test_offsets_stay_within_their_limits_and_move_smoothly():
+    limits = jitter_limits(random_motion(n=10).skeleton, scale=0.5)
+    offsets = jitter_offsets(65, limits, np.random.default_rng(0))
+    angles = matrix_to_axis_angle(offsets).norm(dim=-1)  # [F, K]
+    assert offsets.shape == (65, len(limits), 3, 3)
+    assert (angles <= torch.from_numpy(limits) + 1e-9).all()
+    step = matrix_to_axis_angle(offsets[1:].transpose(-1, -2) @ offsets[:-1]).norm(dim=-1)
+    assert step.max() < 2 * limits.max() / 64 + 1e-6  # a straight blend, no jumps between frames
+    assert angles.max() > 0.2 * limits.max()  # and not a no-op
+
+
+def test_jittered_stats_mix_the_measured_moments_into_the_changed_channels():
+    _, rec, anchor = _window(seed=5, n=120)
+    plain = RunningStats(rec.shape[1])
+    plain.update(rec.astype(np.float64))
+    stats = plain.finalize(SOMA77_LAYOUT.contacts)
+    samples = [jitter_window(rec, anchor, np.random.default_rng(s), with_joints=False)[0] for s in range(8)]
+    changed = jittered_channels()
+    full = jittered_stats(stats, samples, probability=1.0)
+    pooled = np.concatenate(samples).astype(np.float64)[:, changed]
+    assert np.allclose(full.mean[changed], pooled.mean(0), atol=1e-5)
+    assert np.allclose(full.std[changed], np.maximum(pooled.std(0), stats.std[changed]), rtol=1e-4, atol=1e-6)
+    assert np.array_equal(full.mean[~changed], stats.mean[~changed])
+    assert np.array_equal(full.std[~changed], stats.std[~changed])
+    none = jittered_stats(stats, samples, probability=0.0)
+    assert np.allclose(none.mean, stats.mean) and np.allclose(none.std, stats.std)
+    half = jittered_stats(stats, samples, probability=0.5)
+    assert (half.std[changed] >= stats.std[changed]).all()
+    assert (half.std[changed] > 2 * stats.std[changed]).any()  # the jitter widens what barely moved
+    with pytest.raises(ValueError, match="sample"):
+        jittered_stats(stats, [], 0.5)
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("jitter") / "c"
+    clips = [(i, n, g, caps) for i, (n, g, caps) in enumerate(CLIPS) if i in (0, 1, 6, 8)]
+    build_corpus([Source.from_loader("fake", LOADER, clips)], out, split_ratios=(1.0, 0.0, 0.0),
+                 shard_mb=0.6, progress=False)  # fmt: skip
+    return out
+
+
+@pytest.mark.slow
+def test_reader_jitters_a_share_of_the_windows_reproducibly(corpus):
+    kw = dict(mode="windows", normalize=False, shuffle=False, with_joints=True)
+    plain = {(w["key"], w["start"]): w for w in CorpusDataset(corpus, "train", **kw)}
+    jittered = list(CorpusDataset(corpus, "train", pose_augment=0.5, **kw))
+    again = list(CorpusDataset(corpus, "train", pose_augment=0.5, **kw))
+    changed = torch.from_numpy(jittered_channels())
+    moved = []
+    skeleton = random_motion(n=10).skeleton
+    for w, w2 in zip(jittered, again, strict=True):
+        assert torch.equal(w["records"], w2["records"])  # the same draws for the same seed and epoch
+        p = plain[(w["key"], w["start"])]
+        n = int(w["length"])
+        assert torch.equal(w["records"][:n][:, ~changed], p["records"][:n][:, ~changed])
+        moved.append(bool((w["records"][:n] - p["records"][:n]).abs().max() > 1e-3))
+        # the window's joints are its own (jittered) motion's
+        back = materialize_motion(w["records"][:n].double(), w["anchor"].double(), skeleton)
+        assert (back.joints() - w["joints"][: n + 1].double()).abs().max() < 1e-3
+    assert 0.2 < np.mean(moved) < 0.8
+    with pytest.raises(ValueError, match="probability"):
+        CorpusDataset(corpus, "train", pose_augment=1.5)
