@@ -187,6 +187,24 @@ def test_fit_refuses_packets_of_another_codec(packets, text_store, tmp_path, cap
     assert not (tmp_path / "run").exists()
 
 
+def test_bad_fit_arguments_are_one_line_user_errors(packets, text_store, tmp_path, capsys):
+    """What the Trainer or the optimiser refuse before training starts, and a parse error: status 2,
+    one line, nothing written (the codec's fit test covers the other cases of the shared CLI)."""
+    from semoco_generator.cli import main
+
+    args = fit_args(packets, text_store, tmp_path / "run", 2)
+    for extra, expected in [
+        (["--trainer.profiler", "nonsense"], "profiler"),
+        (["--model.betas", "[0.9, 1.5]"], "model.betas"),
+        (["--trainer.max_steps", "abc"], '"trainer.max_steps"'),
+    ]:
+        capsys.readouterr()
+        assert main(["fit", *args, *extra]) == 2, extra
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("semoco-generator: error: ") and expected in err[0], err
+        assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.slow
 def test_ddp_two_cpu_processes(text_store, tmp_path):
     # packets written as two train shards, one per process

@@ -149,6 +149,28 @@ def test_fit_export_evaluate(
     assert cfg["model"]["attention_dropout"] is None
 
 
+def test_bad_fit_config_is_a_one_line_user_error(
+    corpus: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A config that is not YAML, an optimiser setting or Trainer argument refused before training:
+    status 2, one line, nothing written."""
+    (tmp_path / "bad.yaml").write_text("trainer: [unclosed\n")
+    out = tmp_path / "run"
+    base = ["fit", "--corpus", str(corpus[0]), "--text-store", str(corpus[1]), "--out", str(out)]
+    cases = [
+        (["--config", str(tmp_path / "bad.yaml")], ("bad.yaml: not YAML",)),
+        (["--config", "tiny", "--set", "optim.lr=-1"], ("optim.lr -1",)),
+        (["--config", "tiny", "--set", "trainer.profiler=nonsense"], ("trainer section", "profiler")),
+        (["--config", "tiny", "--set", "trainer.nope=1"], ("trainer section", "'nope'")),
+    ]
+    for args, expected in cases:
+        capsys.readouterr()
+        assert retrieval_main([*base, *args, "--set", "threads=1"]) == 2, args
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "error: " in err[0] and all(e in err[0] for e in expected), (expected, err)
+        assert not out.exists(), args
+
+
 @pytest.mark.slow
 def test_ddp_two_cpu_processes(corpus: tuple[Path, Path], tmp_path: Path) -> None:
     overrides = [

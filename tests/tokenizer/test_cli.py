@@ -49,6 +49,35 @@ def test_fit_tiny_config_end_to_end(tiny_corpus, tmp_path):
     assert (next(root.rglob("config.yaml"))).is_file()  # the resolved config is saved with the run
 
 
+def test_bad_fit_arguments_are_one_line_user_errors(tiny_corpus, tmp_path, capsys):
+    """Parse errors, and arguments the data module, a callback, the Trainer or the optimiser refuse
+    before training starts: status 2, one line, nothing written."""
+    (tmp_path / "bad.yaml").write_text("trainer: [unclosed\n")
+    root = tmp_path / "run"
+    run = ["--config", "tiny", "--data.corpus_dir", str(tiny_corpus), "--model.codec", '{"semantic_loss": false}',
+           "--trainer.default_root_dir", str(root), "--trainer.logger", tiny_logger(root)]  # fmt: skip
+    cases = [
+        (["--config", "tiny", "--trainer.max_steps", "abc"], ('"trainer.max_steps"', "abc")),
+        (["--config", "tiny", "--model.nope", "1"], ("unrecognized arguments: --model.nope",)),
+        (["--config", str(tmp_path / "nowhere.yaml")], ("nowhere.yaml", "does not exist")),
+        (["--config", str(tmp_path / "bad.yaml")], ("Problems parsing config",)),
+        ([*run, "--trainer.profiler", "nonsense"], ("profiler", "simple")),
+        ([*run, "--trainer.accelerator", "nonsense"], ("accelerator='nonsense'",)),
+        ([*run, "--trainer.max_steps", "-5"], ("max_steps", "-5")),
+        ([*run, "--trainer.callbacks+=ModelCheckpoint", "--trainer.callbacks.mode", "nonsense"], ("`mode`",)),
+        ([*run, "--data.window", "5"], ("window 5",)),
+        ([*run, "--model.lr", "-1"], ("model.lr -1",)),
+        ([*run, "--ckpt_path", str(tmp_path / "none.ckpt")], ("none.ckpt", "no such checkpoint")),
+    ]
+    for args, expected in cases:
+        capsys.readouterr()
+        assert main(["fit", *args]) == 2, args
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("semoco-tokenizer: error: "), (args, err)
+        assert all(e in err[0] for e in expected), (expected, err[0])
+        assert not root.exists(), args
+
+
 def test_export_cache_evaluate_commands(tiny_run, tiny_corpus, tmp_path, capsys):
     codec = tmp_path / "codec"
     assert main(["export", str(tiny_run["best"]), "--out", str(codec)]) == 0

@@ -12,7 +12,9 @@ The CLI plumbing: built-in YAML configs named by stem (:func:`builtin_config_pat
 :func:`resolve_config_args`), one :class:`lightning.pytorch.cli.LightningCLI`
 run with a ``--threads`` option (:func:`run_lightning_cli`), and the console
 script that sends ``fit`` / ``validate`` to it and every other command to
-argparse (:func:`run_console`).
+argparse (:func:`run_console`). An argument that cannot be parsed, or that is
+refused while the Trainer, its callbacks, the data and the model are built, is
+a one-line user error (:func:`argument_errors`, :func:`check_adamw_settings`).
 
 This module imports neither package: the arrows run shared <- tokenizer <- generator.
 """
@@ -20,10 +22,12 @@ This module imports neither package: the arrows run shared <- tokenizer <- gener
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import random
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -56,18 +60,47 @@ def adamw_warmup_cosine(
     (the Trainer's; both papers' schedules are per step).
 
     Raises:
-        MotionInputError: ``max_steps`` unset (the cosine needs the step budget).
+        MotionInputError: a setting :func:`check_adamw_settings` refuses.
     """
+    check_adamw_settings(lr, betas, weight_decay, max_steps)
     optimizer = torch.optim.AdamW(parameters, lr=lr, betas=betas, weight_decay=weight_decay)
     total = int(max_steps)
-    if total <= 0:
-        raise MotionInputError("set trainer.max_steps: the cosine schedule needs the step budget")
 
     def factor(step: int) -> float:
         return warmup_cosine(step, warmup_steps, total, min_lr_ratio)
 
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
     return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+
+def check_adamw_settings(
+    lr: float,
+    betas: Sequence[float],
+    weight_decay: float,
+    max_steps: int | None = None,
+    section: str = "model",
+) -> None:
+    """Refuse settings AdamW (and the cosine over ``max_steps``, unless None) cannot train with.
+
+    ``section`` is the config section that holds them, for the message.
+
+    Raises:
+        MotionInputError: ``lr`` not a positive number, ``betas`` not two numbers in
+            ``[0, 1)``, ``weight_decay`` not a number >= 0, or ``max_steps`` unset (the
+            cosine needs the step budget).
+    """
+
+    def number(v: Any) -> float:
+        return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
+
+    if not (math.isfinite(number(lr)) and number(lr) > 0):
+        raise MotionInputError(f"{section}.lr {lr}: must be a positive number")
+    if not (isinstance(betas, Sequence) and len(betas) == 2 and all(0 <= number(b) < 1 for b in betas)):
+        raise MotionInputError(f"{section}.betas {betas}: must be two numbers in [0, 1)")
+    if not (math.isfinite(number(weight_decay)) and number(weight_decay) >= 0):
+        raise MotionInputError(f"{section}.weight_decay {weight_decay}: must be a number >= 0")
+    if max_steps is not None and int(max_steps) <= 0:
+        raise MotionInputError("set trainer.max_steps: the cosine schedule needs the step budget")
 
 
 # --- exact resume --------------------------------------------------------------------------
@@ -206,6 +239,34 @@ def resolve_config_args(args: list[str], config_path: Callable[[str], Path]) -> 
     return out
 
 
+@contextmanager
+def argument_errors(what: str, kinds: tuple[type[Exception], ...] = (ValueError,)) -> Iterator[None]:
+    """Errors of ``kinds`` raised inside, and Lightning's ``MisconfigurationException``, as user errors.
+
+    For the code that builds objects from the user's arguments (a Trainer, its
+    callbacks and loggers, a data module): Lightning refuses a bad argument with a
+    ``ValueError`` or a ``MisconfigurationException`` (not a ``ValueError``);
+    jsonargparse wraps a refusal inside a list of callbacks into a ``ValueError``
+    caused by it, and the message kept is then the refusal's. Keep only the
+    construction inside: an error raised later, while training, is internal and
+    keeps its traceback.
+
+    Raises:
+        MotionInputError: ``what: message`` on one line.
+    """
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    try:
+        yield
+    except MotionInputError:
+        raise
+    except (MisconfigurationException, *kinds) as e:
+        cause: BaseException | None = e
+        while cause is not None and not isinstance(cause, MisconfigurationException | MotionInputError):
+            cause = cause.__cause__
+        raise MotionInputError(f"{what}: {' '.join(str(cause or e).split())}") from e
+
+
 def run_lightning_cli(
     model_class: type,
     datamodule_class: type,
@@ -221,7 +282,14 @@ def run_lightning_cli(
     ``(source, target)`` arguments at instantiation; seed 3407, the config saved
     beside the run, a CSV logger under ``log_dir/log_name``. ``args`` are passed
     as given (resolve built-in config names first). Returns the CLI object.
+
+    Raises:
+        MotionInputError: an argument or config file jsonargparse cannot parse (its
+            message, on one line instead of the usage), or one that a data module, the
+            model, a callback, a logger or the Trainer refuses while they are built
+            (:func:`argument_errors`); training has not started then.
     """
+    from jsonargparse import ArgumentError
     from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
     class SeMoCoCLI(LightningCLI):
@@ -237,10 +305,37 @@ def run_lightning_cli(
             if threads:
                 torch.set_num_threads(int(threads))
 
+        def parse_arguments(self, parser: LightningArgumentParser, args: Any) -> None:
+            try:
+                super().parse_arguments(parser, args)
+            except ArgumentError as e:
+                message = " ".join(str(e).split())
+                raise MotionInputError(
+                    f"{command}: {message} (`{command} --help` lists the options)"
+                ) from None
+
+        def instantiate_classes(self) -> None:
+            with argument_errors(command):
+                super().instantiate_classes()
+
+        def before_fit(self) -> None:
+            # configure_optimizers reads these once fit has begun, after the run's config.yaml is
+            # written: refuse bad ones first, so that nothing is written
+            m = self.model
+            check_adamw_settings(m.lr, m.betas, m.weight_decay, self.trainer.max_steps)
+            ckpt = self.config[self.subcommand].get("ckpt_path")
+            special = (
+                ckpt in ("last", "best", "hpc") or "://" in str(ckpt) or str(ckpt).startswith("registry")
+            )
+            if ckpt is not None and not special and not Path(ckpt).is_file():
+                raise MotionInputError(f"{ckpt}: no such checkpoint (--ckpt_path)")
+
     # the console script passes its own argv on as `args`; LightningCLI warns about exactly that
     warnings.filterwarnings(
         "ignore", message=".*LightningCLI's args parameter is intended to run from within Python"
     )
+    # parse errors raise (parse_arguments turns them into one line) instead of printing the whole usage
+    raising = {"exit_on_error": False}
     return SeMoCoCLI(
         model_class,
         datamodule_class,
@@ -253,6 +348,7 @@ def run_lightning_cli(
                 "init_args": {"save_dir": log_dir, "name": log_name},
             }
         },
+        parser_kwargs={**raising, **{name: raising for name in LIGHTNING_COMMANDS}},
     )
 
 
@@ -306,7 +402,9 @@ def run_console(
 __all__ = [
     "LIGHTNING_COMMANDS",
     "adamw_warmup_cosine",
+    "argument_errors",
     "builtin_config_path",
+    "check_adamw_settings",
     "console_parser",
     "data_position_state",
     "gather_objects",

@@ -33,6 +33,7 @@ from semoco_motion.progress import ProgressLog
 from semoco_motion.retrieval.data import DataConfig, RetrievalDataModule
 from semoco_motion.retrieval.module import RetrievalModule
 from semoco_motion.text.store import TextFeatureStore
+from semoco_motion.training import argument_errors
 
 BUILTIN_CONFIGS = ("paper", "tiny", "tiny_evaluator")
 _SECTIONS = {"seed", "threads", "model", "loss", "optim", "data", "module", "checkpoint", "trainer"}
@@ -77,6 +78,10 @@ def load_config(name_or_path: str | Path, overrides: list[str] | None = None) ->
         config = yaml.safe_load(path.read_text()) or {}
     except FileNotFoundError:
         raise MotionInputError(f"{path}: config not found (built-in configs: {BUILTIN_CONFIGS})") from None
+    except yaml.YAMLError as e:
+        raise MotionInputError(f"{path}: not YAML ({' '.join(str(e).split())})") from None
+    if not isinstance(config, dict):
+        raise MotionInputError(f"{path}: expected a mapping of config sections, got {type(config).__name__}")
     for item in overrides or []:
         key, sep, raw = item.partition("=")
         if not sep:
@@ -153,12 +158,14 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
     else:
         best = None
         trainer_kwargs["limit_val_batches"] = 0
-    trainer = L.Trainer(
-        default_root_dir=out_dir,
-        callbacks=callbacks,
-        logger=CSVLogger(out_dir, name="logs"),
-        **trainer_kwargs,
-    )
+    # an unknown Trainer argument is a TypeError, a bad value a ValueError or MisconfigurationException
+    with argument_errors("the retrieval config's trainer section", (ValueError, TypeError)):
+        trainer = L.Trainer(
+            default_root_dir=out_dir,
+            callbacks=callbacks,
+            logger=CSVLogger(out_dir, name="logs"),
+            **trainer_kwargs,
+        )
     start = time.time()
     trainer.fit(module, datamodule=dm)
     result = {

@@ -16,6 +16,7 @@ from semoco_motion.metrics.retrieval import DEFAULT_KS, gallery_retrieval
 from semoco_motion.retrieval.losses import LossConfig, near_duplicates, tmr_loss
 from semoco_motion.retrieval.model import RetrievalConfig, RetrievalModel
 from semoco_motion.schedules import warmup_cosine
+from semoco_motion.training import check_adamw_settings
 
 
 @dataclass
@@ -42,7 +43,9 @@ class OptimConfig:
         data = dict(data)
         if "betas" in data:
             data["betas"] = tuple(float(b) for b in data["betas"])
-        return cls(**data)
+        config = cls(**data)
+        check_adamw_settings(config.lr, config.betas, config.weight_decay, section="optim")
+        return config
 
 
 class RetrievalModule(L.LightningModule):
