@@ -92,9 +92,7 @@ def add_sample_command(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--seconds", type=float, default=None, help="forced length in seconds (default: stop at EOS)"
     )
-    s.add_argument("--cfg", type=float, default=3.0, help="classifier-free guidance scale (1 = none)")
-    s.add_argument("--temperature", type=float, default=0.9)
-    s.add_argument("--top-p", type=float, default=0.9)
+    add_sampling_options(s, guidance=True)
     s.add_argument("--num-samples", type=int, default=1, help="samples per prompt")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--text-encoder", default=None,
@@ -179,7 +177,7 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--start", type=float, default=0.0, help="seconds into the clip where observing starts")
     r.add_argument("--num-samples", type=int, default=3)
     r.add_argument("--seed", type=int, default=0)
-    add_prediction_sampling_options(r)
+    add_sampling_options(r)
     r.add_argument("--map", default=None,
                    help="BVH joint map, as `semoco-motion import` (default: a SOMA77 file as it is, any other cmu)")  # fmt: skip
     r.add_argument("--scale", type=float, default=1.0, help="BVH units -> metres")
@@ -203,19 +201,24 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--start-every", type=float, default=2.5, help="seconds between inside start points")
     e.add_argument("--max-clips", type=int, default=None, help="evaluate the first N clips only")
     e.add_argument("--seed", type=int, default=0)
-    add_prediction_sampling_options(e)
+    add_sampling_options(e)
     e.add_argument("--device", default="cpu")
     e.add_argument("--out", required=True, help="report.json (the table goes beside it as .md)")
     e.set_defaults(func=_evaluate_prediction)
 
 
-def add_prediction_sampling_options(parser: argparse.ArgumentParser) -> None:
-    """``--temperature`` and ``--top-p`` of ``predict`` and ``evaluate-prediction`` (checked by
-    :func:`semoco_generator.predict.prediction_settings`; no greedy decoding)."""
+def add_sampling_options(parser: argparse.ArgumentParser, guidance: bool = False) -> None:
+    """``--temperature`` and ``--top-p`` (and, with ``guidance``, ``--cfg``) of the commands that sample:
+    ``sample``, ``predict``, ``evaluate-prediction`` (checked by
+    :func:`semoco_generator.sampling.checked_sampling`; no greedy decoding)."""
     from semoco_generator.sampling import SamplingConfig
 
+    if guidance:
+        parser.add_argument("--cfg", type=float, default=SamplingConfig.cfg_scale,
+                            help="classifier-free guidance scale s >= 0: uncond + s (cond - uncond); 1 = no "
+                            "guidance, above 1 guides harder, 0 = the null text alone (default 3.0)")  # fmt: skip
     parser.add_argument("--temperature", type=float, default=SamplingConfig.temperature,
-                        help="sampling temperature, > 0 (choose it on --split val)")  # fmt: skip
+                        help="sampling temperature, > 0 (choose it on a validation split)")  # fmt: skip
     parser.add_argument("--top-p", type=float, default=SamplingConfig.top_p,
                         help="nucleus: keep the likeliest codes up to this probability, in (0, 1]")  # fmt: skip
 

@@ -8,6 +8,7 @@ starts from a fixed canonical anchor; the export stores which one).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -198,16 +199,18 @@ def sample_to_dir(
     Every input is checked before anything is sampled: the model is a
     text-to-motion model, the codec is the one its packets came from, the
     text encoder is the one it trained with, ``seconds`` is a length the
-    model can produce.
+    model can produce, the sampling settings are valid
+    (:func:`semoco_generator.sampling.checked_sampling`).
     """
     from semoco_generator.export import anchor_tensor, load_generator
     from semoco_generator.exported import require_task
-    from semoco_generator.sampling import SamplingConfig, sample_packets
+    from semoco_generator.sampling import checked_sampling, sample_packets
     from semoco_motion.text.encoders import get_text_encoder
     from semoco_tokenizer.inference import load_codec
 
     if num_samples < 1:
         raise MotionInputError(f"--num-samples must be at least 1, got {num_samples}")
+    settings = checked_sampling(cfg_scale, temperature, top_p)
     model, meta = load_generator(model_dir, device)
     require_task(meta, model_dir, "text-to-motion", "sample")
     if not Path(codec_dir).is_dir():
@@ -230,9 +233,7 @@ def sample_to_dir(
     text, mask = encode_prompts(encoder, prompts, config.max_text_tokens)
     text = text.repeat_interleave(num_samples, dim=0)
     mask = mask.repeat_interleave(num_samples, dim=0)
-    settings = SamplingConfig(
-        cfg_scale=cfg_scale, temperature=temperature, top_p=top_p, max_packets=trained_max
-    )
+    settings = dataclasses.replace(settings, max_packets=trained_max)
     generator = torch.Generator(device=device).manual_seed(int(seed))
     samples = sample_packets(model, text, mask, settings, lengths=lengths, generator=generator)
     anchor = anchor_tensor(meta)

@@ -15,7 +15,6 @@ the observed window plus at least one packet from ``--start``.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,7 +34,7 @@ from semoco_generator.prediction import (
     encode_prefix,
     observe_frames,
 )
-from semoco_generator.sampling import SamplingConfig, sample_packets
+from semoco_generator.sampling import SamplingConfig, checked_sampling, sample_packets
 from semoco_motion.errors import MotionInputError
 from semoco_motion.motion import Motion
 from semoco_motion.stats import NormStats
@@ -112,13 +111,10 @@ def prediction_settings(
     prefix (minADE_K, APD), which greedy decoding would make identical.
 
     Raises:
-        MotionInputError: ``temperature`` not > 0, or ``top_p`` outside ``(0, 1]``.
+        MotionInputError: ``temperature`` not > 0, or ``top_p`` outside ``(0, 1]``
+            (:func:`semoco_generator.sampling.checked_sampling`).
     """
-    if not (math.isfinite(temperature) and temperature > 0):
-        raise MotionInputError(f"--temperature {temperature:g}: must be a positive number")
-    if not (0 < top_p <= 1):
-        raise MotionInputError(f"--top-p {top_p:g}: must be in (0, 1] (1 keeps every code)")
-    return SamplingConfig(cfg_scale=1.0, temperature=float(temperature), top_p=float(top_p))
+    return checked_sampling(1.0, temperature, top_p)
 
 
 @torch.no_grad()

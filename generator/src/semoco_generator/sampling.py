@@ -35,6 +35,7 @@ sampled packet, and the returned packets are the continuation only.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +44,7 @@ import torch
 from torch import Tensor
 
 from semoco_generator.models import DualAxisLM
+from semoco_motion.errors import MotionInputError
 
 #: Evaluation temperatures per codebook (q_sem, q_kin1 .. q_kin15), reference.md.
 EVAL_TEMPERATURES: tuple[float, ...] = (0.9, 0.8, 0.8, 0.75, *([0.7] * 10), 0.6, 0.55)
@@ -90,6 +92,38 @@ class SamplingConfig:
         if not isinstance(d["temperature"], int | float):
             d["temperature"] = list(d["temperature"])
         return d
+
+
+def checked_sampling(
+    cfg_scale: float = SamplingConfig.cfg_scale,
+    temperature: float = SamplingConfig.temperature,
+    top_p: float = SamplingConfig.top_p,
+    **fields: Any,
+) -> SamplingConfig:
+    """The :class:`SamplingConfig` of a command's ``--cfg``, ``--temperature`` and ``--top-p``, checked.
+
+    The one check of every command that samples (``sample``, ``predict``,
+    ``evaluate-prediction``, the ``serve`` page). ``fields`` are the other
+    :class:`SamplingConfig` fields, not checked here.
+
+    Valid: a guidance scale ``s >= 0`` (``uncond + s (cond - uncond)``: 1 is
+    no guidance, above 1 guides, 0 samples the null text alone, between them
+    blends towards it); a temperature ``> 0`` (no greedy decoding from the
+    command line: the K samples of one prompt would all be the same); a top-p
+    in ``(0, 1]`` (1 keeps every code). Every value finite.
+
+    Raises:
+        MotionInputError: a value outside these ranges, named by its option.
+    """
+    if not (math.isfinite(cfg_scale) and cfg_scale >= 0):
+        raise MotionInputError(f"--cfg {cfg_scale:g}: must be a finite number >= 0 (1 = no guidance)")
+    if not (math.isfinite(temperature) and temperature > 0):
+        raise MotionInputError(f"--temperature {temperature:g}: must be a positive number")
+    if not (0 < top_p <= 1):
+        raise MotionInputError(f"--top-p {top_p:g}: must be in (0, 1] (1 keeps every code)")
+    return SamplingConfig(
+        cfg_scale=float(cfg_scale), temperature=float(temperature), top_p=float(top_p), **fields
+    )
 
 
 def filter_logits(logits: Tensor, top_k: int | None, top_p: float) -> Tensor:

@@ -43,7 +43,7 @@ from semoco_generator.generate import (
     seconds_to_packets,
     text_encoder_spec,
 )
-from semoco_generator.sampling import SamplingConfig, sample_packets
+from semoco_generator.sampling import SamplingConfig, checked_sampling, sample_packets
 from semoco_motion.errors import MotionInputError
 from semoco_motion.motion import Motion
 from semoco_motion.viewer.app import MotionViewer, Session
@@ -90,7 +90,7 @@ class Panel:
         with gui.add_folder("Generate"):
             self.prompt = gui.add_text("Prompt", initial_value=DEFAULT_PROMPT)
             self.seconds = gui.add_number("Seconds (0: until EOS)", initial_value=4.0, min=0.0, step=0.08)
-            self.cfg = gui.add_number("CFG scale", initial_value=3.0, min=1.0, max=20.0, step=0.5)
+            self.cfg = gui.add_number("CFG scale", initial_value=3.0, min=0.0, max=20.0, step=0.5)
             self.seed = gui.add_number("Seed", initial_value=0, min=0, step=1)
             self.samples = gui.add_number("Samples", initial_value=1, min=1, max=MAX_SAMPLES, step=1)
             self.generate = gui.add_button("Generate")
@@ -254,8 +254,10 @@ class GeneratorApp:
                 packets = seconds_to_packets(seconds, self.rate, 2, self.max_packets)
             except MotionInputError as e:
                 raise MotionInputError(str(e).replace("--seconds", "seconds")) from None
-        if not cfg >= 1.0:
-            raise MotionInputError(f"CFG scale {cfg:g}: needs at least 1 (1 = no guidance)")
+        try:
+            checked_sampling(cfg)  # the check of `sample --cfg`
+        except MotionInputError as e:
+            raise MotionInputError(str(e).replace("--cfg", "CFG scale")) from None
         if not 1 <= samples <= MAX_SAMPLES:
             raise MotionInputError(f"{samples} samples: 1 to {MAX_SAMPLES}")
         return Request(panel, prompt, packets, cfg, max(0, seed), samples, job=self.generate)
