@@ -383,6 +383,27 @@ def test_corrupt_inputs_are_reported_in_skipped_json(tmp_path):
     assert by_source["amass:amass"]["group"] == "amass:amass/S1/good"
 
 
+def test_bvh_source_reads_our_own_soma77_bvh_without_a_map(tmp_path):
+    """A BVH that ``write_bvh`` wrote (SOMA77 itself) is read as it is, as ``semoco-motion import`` does:
+    no map needed, not retargeted, the corpus clip is the written motion standardised."""
+    from semoco_motion.canonical import standardize
+    from semoco_motion.io.bvh import write_bvh
+
+    clip = random_motion(60, seed=3)
+    bvh = tmp_path / "bvh"
+    bvh.mkdir()
+    write_bvh(clip, bvh / "ours.bvh")
+    (tmp_path / "split.csv").write_text("ours,train\n")
+    out = tmp_path / "c"
+    manifest = build_corpus([f"bvh:{bvh}:split={tmp_path / 'split.csv'}"], out, progress=False)
+    assert manifest["totals"]["motions"] == 1 and not json.loads((out / "skipped.json").read_text())
+    [(_, member)] = all_samples(out)["train"]
+    prov = json.loads(member["json"])["provenance"]
+    assert prov["retarget"] is None and prov["source_skeleton"] == "ours"
+    expected = standardize(clip, 50.0)[0].joints().numpy()
+    assert np.abs(npy(member["joints.npy"]) - expected).max() < 1e-4  # metres
+
+
 def test_amass_with_humanml3d_texts_and_official_split(tmp_path):
     amass, texts = tmp_path / "amass", tmp_path / "hml" / "texts"
     for i, name in enumerate(["S1/a", "S1/b", "S2/c", "S2/d"]):

@@ -62,6 +62,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
@@ -72,6 +73,9 @@ from semoco_motion.kinematics import forward_kinematics, global_to_local
 from semoco_motion.motion import Motion
 from semoco_motion.rotations import axis_angle_to_matrix, skew
 from semoco_motion.skeleton import Skeleton, soma77
+
+if TYPE_CHECKING:
+    from semoco_motion.io.bvh import BVHData
 
 # --- joint maps -------------------------------------------------------------------------
 
@@ -636,6 +640,23 @@ def _side_line(
 DEFAULT_BVH_MAP = "cmu"
 
 
+def soma77_as_is(data: BVHData) -> Motion | None:
+    """A BVH file's motion on SOMA77 when its joints are SOMA77's by name and tree (a file that
+    :func:`~semoco_motion.io.bvh.write_bvh` wrote), else None.
+
+    Such a file is read as it is, not retargeted: retargeting SOMA77 onto itself
+    would only add the solver's error. The one test of "is this our rig" for every
+    BVH reader (:func:`import_bvh`, the corpus's ``bvh:DIR`` source).
+
+    Raises:
+        MotionInputError: SOMA77's joints, but an offset off by more than 0.1 mm
+            (:func:`~semoco_motion.io.bvh.motion_on_skeleton`).
+    """
+    from semoco_motion.io.bvh import has_joints_of, motion_on_skeleton
+
+    return motion_on_skeleton(data, soma77()) if has_joints_of(data, soma77()) else None
+
+
 def import_bvh(
     path: str | Path, joint_map: str | Path | None = None, scale: float = 1.0
 ) -> tuple[Motion, RetargetReport | None]:
@@ -652,12 +673,11 @@ def import_bvh(
     Returns:
         ``(motion, the retarget report, or None when nothing was retargeted)``.
     """
-    from semoco_motion.io.bvh import has_joints_of, motion_on_skeleton, read_bvh_full
+    from semoco_motion.io.bvh import read_bvh_full
 
     data = read_bvh_full(path, scale)
-    if joint_map is None and has_joints_of(data, soma77()):
-        # retargeting SOMA77 onto itself would only add the solver's error
-        return motion_on_skeleton(data, soma77()), None
+    if joint_map is None and (as_is := soma77_as_is(data)) is not None:
+        return as_is, None
     if joint_map == "none":
         return data.to_motion(), None
     return retarget_to_soma77(data.to_motion(), get_joint_map(joint_map or DEFAULT_BVH_MAP))
@@ -673,4 +693,5 @@ __all__ = [
     "load_joint_map",
     "retarget_to_soma77",
     "save_joint_map",
+    "soma77_as_is",
 ]

@@ -8,8 +8,9 @@ Spec grammar (``kind:ARG[:option...]``; options are ``key=value``):
                                      posture style, default 1, 0 for the version-1 clips);
                                      group = ``clip.group``
 ``bvh:DIR[:MAP][:scale=F]``          every ``*.bvh`` under DIR, retargeted to SOMA77 with the
-                                     named or JSON joint map MAP (the first built-in map whose
-                                     joints the file has when absent); ``scale`` = metres per
+                                     named or JSON joint map MAP (when absent: a SOMA77 file as
+                                     it is, any other with the first built-in map whose
+                                     joints the file has); ``scale`` = metres per
                                      file unit (informative: retargeting rescales to the SOMA77
                                      template's leg length anyway);
                                      group = the file (one recording)
@@ -625,15 +626,25 @@ def load_bvh(
     window: float | None,
     overlap: float,
 ) -> LoadResult:
-    """One BVH recording -> SOMA77 clips (whole, by timeline, or by fixed windows)."""
-    from semoco_motion.io.bvh import read_bvh
-    from semoco_motion.retarget import retarget_to_soma77
+    """One BVH recording -> SOMA77 clips (whole, by timeline, or by fixed windows).
+
+    Without a map, a file on SOMA77 itself (what ``write_bvh`` writes) is read as it
+    is (:func:`semoco_motion.retarget.soma77_as_is`, as ``semoco-motion import``
+    does; provenance ``retarget: null``), any other is retargeted with the first
+    built-in map that fits.
+    """
+    from semoco_motion.io.bvh import read_bvh_full
+    from semoco_motion.retarget import retarget_to_soma77, soma77_as_is
 
     root_p = Path(root)
     path = root_p / rel
     result = LoadResult(inputs={rel: file_sha256(path)})
-    source_motion = read_bvh(path, scale=scale)
-    if joint_map is None:
+    data = read_bvh_full(path, scale)
+    source_motion = data.to_motion()
+    as_is = soma77_as_is(data) if joint_map is None else None
+    if as_is is not None:
+        motion, report = as_is, None
+    elif joint_map is None:
         motion, report = _retarget_guessing(source_motion)
     else:
         motion, report = retarget_to_soma77(source_motion, joint_map)
@@ -648,7 +659,7 @@ def load_bvh(
         "source_frames": source_motion.num_frames,
         "source_skeleton": source_motion.skeleton.name,
         "file_scale": scale,
-        "retarget": retarget_summary(report),
+        "retarget": None if report is None else retarget_summary(report),
     }
     _cut(motion, segments, rel, method, "timeline", annotation_file, provenance, result)
     return result
