@@ -10,6 +10,11 @@
 # root-rotation L1 57.3 -> 60.5 / 75.0 (the codec now reproduces any heading; without the
 # root-rotation term it outputs one heading whatever the input). Used here. Mirroring
 # measured neutral (README, "Commands") and stays off.
+# Pose augmentation (issue 9): half the training windows get smooth random upper-body offsets
+# (semoco_motion.pose_jitter). 600 steps, MPJPE-22 on validation, real (the held-out last 6.9 s of
+# CMU 01_01) / synthetic: none 73.1 / 69.6 mm; pose_augment 0.5: 67.1 / 66.4; 1.0: 68.6 / 76.1;
+# 0.5 at angle scale 1.5: 64.0 / 71.5; 0.5 with dropout 0: 65.1 / 65.4 (used here: the tiny codec
+# underfits, so the paper's dropout 0.2 only slows it); 0.5 at width 96: 68.4 / 66.3 (no gain).
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
@@ -28,6 +33,8 @@ model:
     # not the paper's (0): makes the heading learnable under heading_augment (README, "Commands")
     loss:
       root_rotation: 1.0
+    # not the paper's (0.2): see the pose-augmentation note above
+    dropout: 0.0
   teacher_dir: runs/demo/teacher
   lr: 3.0e-3
   weight_decay: 1.0e-4
@@ -47,6 +54,7 @@ data:
   # every heading (a random yaw per window) and the real training recordings 96 windows each
   # per epoch (about 10% of the windows) instead of 4; validation windows are left as they are
   heading_augment: true
+  pose_augment: 0.5
   oversample:
     mocap: 96
 trainer:
