@@ -124,8 +124,10 @@ cat "$DEMO_DIR/reports/generator.md"
 echo "== 6. motion predictor: prediction windows, train (predictor_tiny.yaml), export, evaluate, predict GIFs"
 stage "6. predictor windows (prefix encoded alone)"
 if [ ! -f "$DEMO_DIR/predpackets/meta.json" ]; then
+    # every train and val clip (2,113 training windows): on validation (first 20 clips, 20 samples, ADE-22 from
+    # the clip start + inside the clips) 300 clips gave 1.309 m, all clips 1.210 (600 steps), 1.235 (1,200 steps)
     semoco-generator prepare-prediction --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/predpackets" \
-        --stride 2 --max-future 4 --max-clips "${DEMO_PREDICTOR_CLIPS:-300}"
+        --stride 2 --max-future 4 ${DEMO_PREDICTOR_CLIPS:+--max-clips "$DEMO_PREDICTOR_CLIPS"}
 fi
 stage "6. predictor fit + export"
 if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
