@@ -12,11 +12,14 @@
 # gave 0.254 (FID 0.21), lr 2e-3 x 400 steps 0.282 (FID 0.14); on the earlier codec lr
 # 2e-3 x 300 / 400 / 600 gave 0.278 / 0.321 / 0.292 and lr 1e-3 x 600 0.344. Re-checked with
 # the whole-clip evaluator (tiny_evaluator.yaml; real motion 0.797 on validation) on the final demo
-# codec: lr 2e-3 x 400 0.254, x 800 0.183, lr 1e-3 x 600 0.220, so 400 steps at 2e-3 stay. Speed:
+# codec: lr 2e-3 x 400 0.254, x 800 0.183, lr 1e-3 x 600 0.220. On the codec with pose augmentation
+# (real motion 0.797): lr 2e-3 x 400 0.266, x 600 0.373, x 800 0.342 (R@1 0.197, FID 0.035), batch
+# 32 x 400 0.189; so 600 steps at 2e-3 (warm-up 16 and ramp 20 kept from the 400-step schedule:
+# that is what was measured). Speed:
 # about 15 GFLOP a step (batch 16 of about
 # 76 packets; the depth axis, 16 positions per packet, is two thirds of it); measured
 # 0.77 s a step on one thread of the two shared cores under a load of about 5, so an
-# unloaded machine runs the 400 steps in about 3.5 minutes (the demo: see the README).
+# unloaded machine runs 600 steps in about 3 minutes on two threads (the demo: see the README).
 #   semoco-generator fit --config tiny --data.packet_dir runs/demo/packets \
 #       --data.text_store runs/demo/textfeats
 seed_everything: 3407
@@ -63,7 +66,7 @@ trainer:
   devices: 1
   strategy: auto
   precision: 32-true
-  max_steps: 400
+  max_steps: 600
   gradient_clip_val: 1.0
   val_check_interval: 100
   check_val_every_n_epoch: null
