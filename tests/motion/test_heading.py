@@ -4,7 +4,6 @@ describe the rotated data; the reader's augmented and oversampled windows."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +11,7 @@ import torch
 
 from semoco_motion import Motion
 from semoco_motion.canonical import canonicalize
-from semoco_motion.corpus import CorpusDataset, Source, build_corpus
+from semoco_motion.corpus import CorpusDataset
 from semoco_motion.corpus.reader import dense_window_starts
 from semoco_motion.heading import heading_symmetric_stats, rotate_anchor, rotate_points, rotate_records
 from semoco_motion.mirror import mirror_mixed_stats
@@ -21,7 +20,6 @@ from semoco_motion.stats import NormStats, RunningStats
 from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion
 
 from ..conftest import random_motion
-from .test_corpus import CLIPS, LOADER
 
 
 def _turned(m: Motion, yaw: float) -> Motion:
@@ -72,23 +70,14 @@ def test_dense_window_starts_reach_any_record():
     assert dense_window_starts(50, 7, window=64) == [0]
 
 
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("heading") / "c"
-    clips = [(i, n, g, caps) for i, (n, g, caps) in enumerate(CLIPS) if i in (0, 1, 6, 8)]
-    build_corpus([Source.from_loader("fake", LOADER, clips)], out, split_ratios=(1.0, 0.0, 0.0),
-                 shard_mb=0.6, progress=False)  # fmt: skip
-    return out
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("mirror", [False, True])
-def test_reader_turns_each_window_consistently(corpus, mirror):
-    stats = NormStats.load(corpus / "stats.json")
+def test_reader_turns_each_window_consistently(window_corpus, mirror):
+    stats = NormStats.load(window_corpus / "stats.json")
     stats = heading_symmetric_stats(mirror_mixed_stats(stats, SOMA77_LAYOUT) if mirror else stats)
     kw = dict(mode="windows", stats=stats, shuffle=False, with_joints=True)
-    plain = {(w["key"], w["start"]): w for w in CorpusDataset(corpus, "train", **kw)}
-    turned = list(CorpusDataset(corpus, "train", heading_augment=True, mirror_augment=mirror, **kw))
+    plain = {(w["key"], w["start"]): w for w in CorpusDataset(window_corpus, "train", **kw)}
+    turned = list(CorpusDataset(window_corpus, "train", heading_augment=True, mirror_augment=mirror, **kw))
     assert len(turned) == len(plain)
     yaws = []
     for w in turned:
@@ -114,14 +103,14 @@ def test_reader_turns_each_window_consistently(corpus, mirror):
 
 
 @pytest.mark.slow
-def test_reader_oversamples_a_source(corpus):
+def test_reader_oversamples_a_source(window_corpus):
     kw = dict(mode="windows", shuffle=False)
-    base = list(CorpusDataset(corpus, "train", **kw))
-    dense = list(CorpusDataset(corpus, "train", oversample={"fake": 6}, **kw))
+    base = list(CorpusDataset(window_corpus, "train", **kw))
+    dense = list(CorpusDataset(window_corpus, "train", oversample={"fake": 6}, **kw))
     per_clip = {}
     for w in dense:
         per_clip[w["key"]] = per_clip.get(w["key"], 0) + 1
     assert len(dense) > len(base)
     assert max(per_clip.values()) == 6
     with pytest.raises(ValueError, match="oversample"):
-        CorpusDataset(corpus, "train", oversample={"fake": 0})
+        CorpusDataset(window_corpus, "train", oversample={"fake": 0})

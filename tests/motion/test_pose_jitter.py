@@ -3,14 +3,12 @@ the upper body, stays within its angle limits; its statistics; the reader's jitt
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 
 from semoco_motion.canonical import canonicalize
-from semoco_motion.corpus import CorpusDataset, Source, build_corpus
+from semoco_motion.corpus import CorpusDataset
 from semoco_motion.pose_jitter import (
     UPPER_BODY_LIMITS_DEG,
     jitter_limits,
@@ -26,7 +24,6 @@ from semoco_motion.stats import RunningStats
 from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion
 
 from ..conftest import random_motion
-from .test_corpus import CLIPS, LOADER
 
 
 def _window(seed: int = 3, n: int = 65):
@@ -101,21 +98,12 @@ def test_jittered_stats_mix_the_measured_moments_into_the_changed_channels():
         jittered_stats(stats, [], 0.5)
 
 
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("jitter") / "c"
-    clips = [(i, n, g, caps) for i, (n, g, caps) in enumerate(CLIPS) if i in (0, 1, 6, 8)]
-    build_corpus([Source.from_loader("fake", LOADER, clips)], out, split_ratios=(1.0, 0.0, 0.0),
-                 shard_mb=0.6, progress=False)  # fmt: skip
-    return out
-
-
 @pytest.mark.slow
-def test_reader_jitters_a_share_of_the_windows_reproducibly(corpus):
+def test_reader_jitters_a_share_of_the_windows_reproducibly(window_corpus):
     kw = dict(mode="windows", normalize=False, shuffle=False, with_joints=True)
-    plain = {(w["key"], w["start"]): w for w in CorpusDataset(corpus, "train", **kw)}
-    jittered = list(CorpusDataset(corpus, "train", pose_augment=0.5, **kw))
-    again = list(CorpusDataset(corpus, "train", pose_augment=0.5, **kw))
+    plain = {(w["key"], w["start"]): w for w in CorpusDataset(window_corpus, "train", **kw)}
+    jittered = list(CorpusDataset(window_corpus, "train", pose_augment=0.5, **kw))
+    again = list(CorpusDataset(window_corpus, "train", pose_augment=0.5, **kw))
     changed = torch.from_numpy(jittered_channels())
     moved = []
     skeleton = random_motion(n=10).skeleton
@@ -130,4 +118,4 @@ def test_reader_jitters_a_share_of_the_windows_reproducibly(corpus):
         assert (back.joints() - w["joints"][: n + 1].double()).abs().max() < 1e-3
     assert 0.2 < np.mean(moved) < 0.8
     with pytest.raises(ValueError, match="probability"):
-        CorpusDataset(corpus, "train", pose_augment=1.5)
+        CorpusDataset(window_corpus, "train", pose_augment=1.5)
