@@ -1,4 +1,4 @@
-"""Reading a corpus: a WebDataset pipeline for training and a plain iterator for evaluation.
+"""Reading a corpus: an iterable dataset of WebDataset-layout shards for training and a plain iterator for evaluation.
 
 Training (:class:`CorpusDataset`, a :class:`torch.utils.data.IterableDataset`)::
 
