@@ -4,7 +4,7 @@
 # warm-up + cosine, clip 1.0, seed 3407); smaller widths (temporal 128 x 4 layers,
 # code predictor 64 x 2 layers), batch 16, float32 on the CPU, and the step counts
 # scaled to the run: of the paper's 100,000 steps, 4 % warm up (4,000) and 5 % ramp
-# lambda_code (5,000), so 400 steps warm up for 16 and ramp for 20. The learning rate
+# lambda_code (5,000), so 600 steps warm up for 24 and ramp for 30. The learning rate
 # is 2e-3 instead of 2e-4: a model this small, trained this briefly, needs the larger
 # step (a deviation for the demo only). Steps and rate chosen on the demo's VALIDATION
 # split (37 clips; text-to-motion R@3 in galleries of 32, `evaluate --split val --mode
@@ -14,8 +14,8 @@
 # the whole-clip evaluator (tiny_evaluator.yaml; real motion 0.797 on validation) on the final demo
 # codec: lr 2e-3 x 400 0.254, x 800 0.183, lr 1e-3 x 600 0.220. On the codec with pose augmentation
 # (real motion 0.797): lr 2e-3 x 400 0.266, x 600 0.373, x 800 0.342 (R@1 0.197, FID 0.035), batch
-# 32 x 400 0.189; so 600 steps at 2e-3 (warm-up 16 and ramp 20 kept from the 400-step schedule:
-# that is what was measured). Speed:
+# 32 x 400 0.189 (these with the 400-step warm-up 16 and ramp 20); so 600 steps at 2e-3, warm-up 24
+# and ramp 30 (the paper's shares; with them 0.366 on validation). Speed:
 # about 15 GFLOP a step (batch 16 of about
 # 76 packets; the depth axis, 16 positions per packet, is two thirds of it); measured
 # 0.77 s a step on one thread of the two shared cores under a load of about 5, so an
@@ -42,11 +42,11 @@ model:
     depth_ffn: 128
     null_text_prob: 0.1
   loss:
-    lambda_code_ramp_steps: 20
+    lambda_code_ramp_steps: 30
   lr: 2.0e-3
   weight_decay: 0.01
   betas: [0.9, 0.95]
-  warmup_steps: 16
+  warmup_steps: 24
   min_lr_ratio: 0.05
 data:
   packet_dir: runs/demo/packets
