@@ -185,6 +185,20 @@ def figure_pixels(png: bytes, panel_left: float) -> dict[str, np.ndarray]:
     return {"left": np.argwhere(red)[:, ::-1], "right": np.argwhere(blue)[:, ::-1]}
 
 
+def settled_figures(page, tries: int = 10) -> dict[str, np.ndarray]:
+    """The :func:`figure_pixels` of a screenshot once two screenshots 300 ms apart agree (the
+    camera's framing of a new scene can still be moving; on a loaded machine it was caught mid-way)."""
+    px = figure_pixels(page.screenshot(), panel_left(page))
+    for _ in range(tries):
+        page.wait_for_timeout(300)
+        again = figure_pixels(page.screenshot(), panel_left(page))
+        both, both_again = (np.concatenate([p["left"], p["right"]]) for p in (px, again))
+        if len(both) and len(both_again) and np.abs(both.mean(0) - both_again.mean(0)).max() < 2:
+            return again
+        px = again
+    return px
+
+
 def panel_left(page) -> float:
     return page.get_by_text("Playback", exact=True).bounding_box()["x"] - 12
 
@@ -246,8 +260,7 @@ def test_view_plays_clips_side_by_side_and_scrubs(tmp_path, browser) -> None:
         page.get_by_text(re.compile(r"\(frame 0 of 240\)|\(frame 0 of 150\)")).wait_for()
         page.wait_for_timeout(700)
         before_text = time_text(page)
-        shot = page.screenshot()
-        px = figure_pixels(shot, panel_left(page))
+        px = settled_figures(page)
         assert len(px["left"]) > 30 and len(px["right"]) > 30, {k: len(v) for k, v in px.items()}
         # the figures stand in the middle of the view, the two clips side by side
         both = np.concatenate([px["left"], px["right"]])
