@@ -54,6 +54,9 @@ def build_tiny_generator(root: Path) -> dict[str, Path]:
     assert generator_main(["fit", "--config", "tiny", "--data.packet_dir", str(packets), "--data.text_store",
                            str(feats), "--model.generator", json.dumps(TINY_GENERATOR), "--data.batch_size", "4",
                            "--trainer.max_steps", "2", "--trainer.val_check_interval", "2",
+                           # the schedule pinned, not the demo's (tuned with the demo's steps): the browser
+                           # tests' timing (a request still running when it is cancelled) depends on this model
+                           "--model.warmup_steps", "16", "--model.loss.lambda_code_ramp_steps", "20",
                            "--trainer.default_root_dir", str(gen), "--trainer.logger", _logger(gen)]) == 0  # fmt: skip
     model = root / "model"
     assert generator_main(["export", str(sorted(gen.glob("tiny/version_*/checkpoints/best-*.ckpt"))[-1]),
