@@ -156,9 +156,8 @@ def jitter_window(
     keys = list(joint_role(skeleton, "key"))
     yaw_next = yaw_from_matrix(local[1:, 0])
     moved = jittered_channels(layout, skeleton)[layout.key_displacements]
-    kd = out[:, layout.key_displacements]
+    kd = out[:, layout.key_displacements]  # a view: writing it writes out
     kd[:, moved] = key_displacements(positions[:, keys], yaw_next).numpy()[:, moved]
-    out[:, layout.key_displacements] = kd
     new_anchor = np.array(anchor, dtype=np.float32, copy=True)
     for k, j in enumerate(joints):  # the jittered joints' rotations at the start frame
         new_anchor[3 + 6 * j : 3 + 6 * j + 6] = six_d[0, k]
