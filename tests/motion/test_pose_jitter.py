@@ -1,5 +1,6 @@
 """Pose augmentation: a jittered window is the encoding of the jittered motion, touches only
-the upper body, stays within its angle limits; its statistics; the reader's jittered windows."""
+the upper body (with ``legs`` also the legs and contacts), stays within its angle limits; its
+statistics; the reader's jittered windows."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import torch
 from semoco_motion.canonical import canonicalize
 from semoco_motion.corpus import CorpusDataset
 from semoco_motion.pose_jitter import (
+    LOWER_BODY_LIMITS_DEG,
     UPPER_BODY_LIMITS_DEG,
     jitter_limits,
     jitter_motion,
@@ -36,7 +38,7 @@ def test_jittered_window_is_the_encoding_of_the_jittered_motion():
     m, rec, anchor = _window()
     out, new_anchor, joints = jitter_window(rec, anchor, np.random.default_rng(11))
     # the same draws applied to the motion itself
-    offsets = jitter_offsets(m.num_frames, jitter_limits(m.skeleton), np.random.default_rng(11))
+    offsets = jitter_offsets(m.num_frames, jitter_limits(), np.random.default_rng(11))
     base = materialize_motion(torch.from_numpy(rec), torch.from_numpy(anchor), m.skeleton)
     want = jitter_motion(base, jittered_joints(m.skeleton), offsets)
     back = materialize_motion(torch.from_numpy(out), torch.from_numpy(new_anchor), m.skeleton)
@@ -55,6 +57,37 @@ def test_jittered_window_is_the_encoding_of_the_jittered_motion():
     assert (back.joints()[:, feet] - base.joints()[:, feet]).abs().max() < 1e-5
 
 
+def test_leg_jitter_is_the_encoding_of_the_jittered_motion_contacts_included():
+    m, rec, anchor = _window(seed=4)
+    out, new_anchor, joints = jitter_window(rec, anchor, np.random.default_rng(2), legs=True)
+    offsets = jitter_offsets(m.num_frames, jitter_limits(legs=True), np.random.default_rng(2))
+    base = materialize_motion(torch.from_numpy(rec), torch.from_numpy(anchor), m.skeleton)
+    want = jitter_motion(base, jittered_joints(m.skeleton, legs=True), offsets)
+    back = materialize_motion(torch.from_numpy(out), torch.from_numpy(new_anchor), m.skeleton)
+    assert (back.joints() - want.joints()).abs().max() < 1e-4
+    assert np.abs(joints - want.joints().numpy()).max() < 1e-4
+    changed = jittered_channels(legs=True)
+    encoded = encode_umr(want).records.numpy()
+    assert np.abs(out[:, changed] - encoded[:, changed]).max() < 1e-4
+    assert np.array_equal(out[:, SOMA77_LAYOUT.contacts], encoded[:, SOMA77_LAYOUT.contacts])
+    assert np.array_equal(out[:, ~changed], rec[:, ~changed])  # the root channels are copied
+    feet = [m.skeleton.index(n) for n in ("LeftFoot", "RightToeBase")]
+    assert (back.joints()[:, feet] - base.joints()[:, feet]).norm(dim=-1).mean() > 0.03
+    root = back.joints()[:, 0] - base.joints()[:, 0]
+    assert root.abs().max() < 1e-5  # the pelvis stays where it was
+
+
+def test_leg_channels_add_the_legs_feet_and_contacts_only():
+    layout = SOMA77_LAYOUT
+    upper, both = jittered_channels(), jittered_channels(legs=True)
+    assert (both | upper).tolist() == both.tolist()  # a superset
+    assert both[layout.joint_rotations].sum() == 6 * (len(UPPER_BODY_LIMITS_DEG) + len(LOWER_BODY_LIMITS_DEG))
+    assert both[layout.key_displacements].all() and both[layout.contacts].all()
+    for sl in (layout.root_delta_local, layout.root_delta_world, layout.root_height, layout.root_rotation,
+               layout.root_velocity_short, layout.root_velocity_long):  # fmt: skip
+        assert not both[sl].any()
+
+
 def test_channels_are_the_upper_body_rotations_and_the_key_joints_below_them():
     changed = jittered_channels()
     layout = SOMA77_LAYOUT
@@ -66,7 +99,7 @@ def test_channels_are_the_upper_body_rotations_and_the_key_joints_below_them():
 
 
 def test_offsets_stay_within_their_limits_and_move_smoothly():
-    limits = jitter_limits(random_motion(n=10).skeleton, scale=0.5)
+    limits = jitter_limits(scale=0.5)
     offsets = jitter_offsets(65, limits, np.random.default_rng(0))
     angles = matrix_to_axis_angle(offsets).norm(dim=-1)  # [F, K]
     assert offsets.shape == (65, len(limits), 3, 3)
@@ -96,6 +129,17 @@ def test_jittered_stats_mix_the_measured_moments_into_the_changed_channels():
     assert (half.std[changed] > 2 * stats.std[changed]).any()  # the jitter widens what barely moved
     with pytest.raises(ValueError, match="sample"):
         jittered_stats(stats, [], 0.5)
+    # with the legs, the contacts change in the samples but stay binary in the statistics
+    rngs = [np.random.default_rng(s) for s in range(8)]
+    legs = [jitter_window(rec, anchor, rng, with_joints=False, legs=True)[0] for rng in rngs]
+    mixed = jittered_stats(stats, legs, probability=0.5, legs=True)
+    contacts = SOMA77_LAYOUT.contacts
+    assert np.array_equal(mixed.mean[contacts], stats.mean[contacts])
+    assert np.array_equal(mixed.std[contacts], stats.std[contacts])
+    leg_rot = jittered_channels(legs=True) & ~jittered_channels()
+    leg_rot[contacts] = False
+    assert (mixed.std[leg_rot] >= stats.std[leg_rot]).all()
+    assert (mixed.std[leg_rot] > stats.std[leg_rot]).any()
 
 
 @pytest.mark.slow

@@ -47,3 +47,16 @@ def test_pose_jittered_module_measures_the_jittered_statistics(tiny_corpus):
     assert np.array_equal(dm.stats.std, again.stats.std)
     train, val = dm._dataset("train", True), dm._dataset("val", False)
     assert train.pose_augment == 0.5 and val.pose_augment == 0.0
+
+
+def test_leg_jitter_reaches_the_statistics_and_the_training_reader(tiny_corpus):
+    corpus_stats = NormStats.load(tiny_corpus / "stats.json")
+    dm = CodecDataModule(str(tiny_corpus), batch_size=4, pose_augment=0.5, pose_augment_legs=True,
+                         pose_stats_windows=16)  # fmt: skip
+    legs_only = jittered_channels(legs=True) & ~jittered_channels()
+    legs_only[SOMA77_LAYOUT.contacts] = False
+    assert (dm.stats.std[legs_only] >= corpus_stats.std[legs_only]).all()
+    assert (dm.stats.std[legs_only] > corpus_stats.std[legs_only]).mean() > 0.3  # the legs already move
+    contacts = SOMA77_LAYOUT.contacts
+    assert np.array_equal(dm.stats.std[contacts], corpus_stats.std[contacts])
+    assert dm._dataset("train", True).pose_augment_legs and not dm._dataset("val", False).pose_augment

@@ -1,4 +1,4 @@
-"""Pose augmentation of UMR windows: smooth random rotations of the upper body (issue 9).
+"""Pose augmentation of UMR windows: smooth random rotations of the upper body, optionally the legs (issue 9).
 
 The embedded corpus is synthetic: its spine, neck, arms and hands keep close
 to the synthesizer's relaxed pose, so a codec trained on it reconstructs a
@@ -11,15 +11,21 @@ moves smoothly across the window, in the joint's parent frame,
     R'_j(t) = exp([(1 - s) v0_j + s v1_j]_x) R_j(t),   s = t / (F - 1),
 
 with two random rotation vectors ``v0_j, v1_j`` per joint (uniform axis,
-angle uniform in ``[0, limit_j]``; :data:`UPPER_BODY_LIMITS_DEG`). The legs,
-the root and its trajectory are not touched, so the root channels, the foot
-contacts and the feet's key displacements stay exactly as recorded (they are
-copied, not recomputed: a window's multi-scale velocities and contacts would
-otherwise lose the frames before it), while the joint rotations and the key
-displacements of the chest, head and hands are recomputed from the jittered
-pose by forward kinematics (:func:`semoco_motion.umr.key_displacements`, as
-:func:`~semoco_motion.umr.encode_umr` does). Not in the paper, whose corpus
-is large and real.
+angle uniform in ``[0, limit_j]``; :data:`UPPER_BODY_LIMITS_DEG`). The root
+and its trajectory are never touched, so the root channels stay exactly as
+recorded (they are copied, not recomputed: a window's multi-scale root
+velocities would otherwise lose the frames before it), while the joint
+rotations and the key displacements of the chest, head and hands are
+recomputed from the jittered pose by forward kinematics
+(:func:`semoco_motion.umr.key_displacements`, as
+:func:`~semoco_motion.umr.encode_umr` does). With ``legs`` the hips, knees,
+ankles and toes are turned too (:data:`LOWER_BODY_LIMITS_DEG`), and the
+feet's key displacements and the foot contacts are recomputed (a contact of
+record t reads frames t and t + 1 only, both inside the window, so they are
+exactly what ``encode_umr`` gives for the jittered motion). The pelvis keeps
+its recorded height, so a turned leg lifts its foot (a leg hanging straight
+is its lowest pose): the jittered windows may float, they do not sink far
+below the floor. Not in the paper, whose corpus is large and real.
 
 Statistics. The jitter widens the distribution of the channels it changes;
 :func:`jittered_stats` mixes the corpus statistics with moments measured on
@@ -34,6 +40,7 @@ import functools
 import numpy as np
 import torch
 
+from semoco_motion.contacts import detect_foot_contacts
 from semoco_motion.kinematics import forward_kinematics
 from semoco_motion.motion import Motion
 from semoco_motion.rotations import axis_angle_to_matrix, matrix_to_rotation_6d, yaw_from_matrix
@@ -53,15 +60,29 @@ UPPER_BODY_LIMITS_DEG: dict[str, float] = {
     "LeftHand": 40.0, "RightHand": 40.0,
 }  # fmt: skip
 
+#: Largest offset angle per leg joint (degrees) under ``legs``: the hip joints most (a raised
+#: knee, a stride, a kick), the knees enough for a crouch or a climbing step, the feet least.
+LOWER_BODY_LIMITS_DEG: dict[str, float] = {
+    "LeftLeg": 45.0, "RightLeg": 45.0,
+    "LeftShin": 45.0, "RightShin": 45.0,
+    "LeftFoot": 25.0, "RightFoot": 25.0,
+    "LeftToeBase": 15.0, "RightToeBase": 15.0,
+}  # fmt: skip
 
-def jittered_joints(skeleton: Skeleton) -> list[int]:
-    """Indices of the joints :func:`jitter_window` turns (those of :data:`UPPER_BODY_LIMITS_DEG`)."""
-    return skeleton.indices(list(UPPER_BODY_LIMITS_DEG))
+
+def _limits_deg(legs: bool) -> dict[str, float]:
+    return {**UPPER_BODY_LIMITS_DEG, **LOWER_BODY_LIMITS_DEG} if legs else UPPER_BODY_LIMITS_DEG
 
 
-def jitter_limits(skeleton: Skeleton, scale: float = 1.0) -> np.ndarray:
-    """Largest offset angle ``[K]`` (radians) of each of :func:`jittered_joints`."""
-    return np.radians(np.array(list(UPPER_BODY_LIMITS_DEG.values()))) * scale
+def jittered_joints(skeleton: Skeleton, legs: bool = False) -> list[int]:
+    """Indices of the joints :func:`jitter_window` turns (:data:`UPPER_BODY_LIMITS_DEG`, with
+    ``legs`` also :data:`LOWER_BODY_LIMITS_DEG`)."""
+    return skeleton.indices(list(_limits_deg(legs)))
+
+
+def jitter_limits(scale: float = 1.0, legs: bool = False) -> np.ndarray:
+    """Largest offset angle ``[K]`` (radians) of each of :func:`jittered_joints`, in its order."""
+    return np.radians(np.array(list(_limits_deg(legs).values()))) * scale
 
 
 def jitter_offsets(frames: int, limits: np.ndarray, rng: np.random.Generator) -> torch.Tensor:
@@ -86,10 +107,10 @@ def jitter_motion(motion: Motion, joints: list[int], offsets: torch.Tensor) -> M
 
 
 @functools.lru_cache(maxsize=8)
-def _channels(skeleton_name: str, layout: UMRLayout) -> np.ndarray:
+def _channels(skeleton_name: str, layout: UMRLayout, legs: bool) -> np.ndarray:
     skeleton = get_skeleton(skeleton_name)
     changed = np.zeros(layout.dim, bool)
-    jittered = set(jittered_joints(skeleton))
+    jittered = set(jittered_joints(skeleton, legs))
     start = layout.joint_rotations.start
     for j in jittered:
         changed[start + 6 * (j - 1) : start + 6 * j] = True
@@ -100,14 +121,19 @@ def _channels(skeleton_name: str, layout: UMRLayout) -> np.ndarray:
             p = int(skeleton.parents[p])
         if p >= 0:
             changed[start + 3 * k : start + 3 * k + 3] = True
+    if legs:
+        changed[layout.contacts] = True
     changed.setflags(write=False)
     return changed
 
 
-def jittered_channels(layout: UMRLayout = SOMA77_LAYOUT, skeleton: Skeleton | None = None) -> np.ndarray:
+def jittered_channels(
+    layout: UMRLayout = SOMA77_LAYOUT, skeleton: Skeleton | None = None, legs: bool = False
+) -> np.ndarray:
     """Record channels :func:`jitter_window` may change ``[D]`` bool (read-only): the jittered
-    joints' rotations and the key displacements of the key joints below them."""
-    return _channels((skeleton or _soma77()).name, layout)
+    joints' rotations, the key displacements of the key joints below them and, with ``legs``,
+    the foot contacts."""
+    return _channels((skeleton or _soma77()).name, layout, bool(legs))
 
 
 @functools.lru_cache(maxsize=1)
@@ -122,8 +148,10 @@ def jitter_window(
     skeleton: Skeleton | None = None,
     scale: float = 1.0,
     with_joints: bool = True,
+    legs: bool = False,
+    fps: float = 50.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """A window with its upper body jittered (see the module docstring).
+    """A window with its upper body (and with ``legs`` its legs) jittered (module docstring).
 
     Args:
         records: unnormalised records ``[L, D]`` of a window.
@@ -131,6 +159,8 @@ def jitter_window(
         rng: the source of the offsets.
         scale: multiplies every angle limit.
         with_joints: also return the joint positions.
+        legs: also turn the legs and recompute the foot contacts.
+        fps: the record rate (the contacts' speed threshold is in m/s).
 
     Returns:
         ``(records [L, D], anchor [3 + 6J], joints [L + 1, J, 3] or None)`` float32: the
@@ -144,8 +174,8 @@ def jitter_window(
         torch.from_numpy(np.asarray(anchor, np.float32))[None],
     )  # fmt: skip
     root, local = root[0], local[0].clone()
-    joints = jittered_joints(skeleton)
-    offsets = jitter_offsets(local.shape[0], jitter_limits(skeleton, scale), rng).to(local.dtype)
+    joints = jittered_joints(skeleton, legs)
+    offsets = jitter_offsets(local.shape[0], jitter_limits(scale, legs), rng).to(local.dtype)
     local[:, joints] = offsets @ local[:, joints]
     _, positions = forward_kinematics(skeleton, root, local)
     out = np.array(records, dtype=np.float32, copy=True)
@@ -155,9 +185,12 @@ def jitter_window(
         out[:, start + 6 * (j - 1) : start + 6 * j] = six_d[1:, k]
     keys = list(joint_role(skeleton, "key"))
     yaw_next = yaw_from_matrix(local[1:, 0])
-    moved = jittered_channels(layout, skeleton)[layout.key_displacements]
+    moved = jittered_channels(layout, skeleton, legs)[layout.key_displacements]
     kd = out[:, layout.key_displacements]  # a view: writing it writes out
     kd[:, moved] = key_displacements(positions[:, keys], yaw_next).numpy()[:, moved]
+    if legs:  # record t's contacts are frame t + 1's (as encode_umr computes them)
+        feet = positions[:, list(joint_role(skeleton, "contact"))]
+        out[:, layout.contacts] = detect_foot_contacts(feet, fps)[1:].numpy()
     new_anchor = np.array(anchor, dtype=np.float32, copy=True)
     for k, j in enumerate(joints):  # the jittered joints' rotations at the start frame
         new_anchor[3 + 6 * j : 3 + 6 * j + 6] = six_d[0, k]
@@ -170,6 +203,7 @@ def jittered_stats(
     probability: float,
     layout: UMRLayout = SOMA77_LAYOUT,
     skeleton: Skeleton | None = None,
+    legs: bool = False,
 ) -> NormStats:
     """The statistics of data jittered with ``probability`` (see the module docstring).
 
@@ -177,10 +211,12 @@ def jittered_stats(
         stats: the corpus's statistics (of the data as it is).
         samples: jittered sample windows, unnormalised records ``[L_i, D]`` each.
         probability: the share of training windows that are jittered.
+        legs: the samples were jittered with ``legs`` (the contacts stay binary: not mixed).
     """
     if not samples:
         raise ValueError("jittered_stats needs at least one jittered sample window")
-    changed = jittered_channels(layout, skeleton)
+    changed = jittered_channels(layout, skeleton, legs).copy()
+    changed[layout.contacts] = False  # binary channels keep mean 0 / std 1 (RunningStats.finalize)
     x = np.concatenate([np.asarray(s, np.float64) for s in samples])[:, changed]
     mean, std = stats.mean.astype(np.float64).copy(), stats.std.astype(np.float64).copy()
     second = std[changed] ** 2 + mean[changed] ** 2
@@ -192,5 +228,5 @@ def jittered_stats(
     return NormStats(mean.astype(np.float32), std.astype(np.float32), stats.count)
 
 
-__all__ = ["UPPER_BODY_LIMITS_DEG", "jitter_limits", "jitter_motion", "jitter_offsets", "jitter_window",
+__all__ = ["LOWER_BODY_LIMITS_DEG", "UPPER_BODY_LIMITS_DEG", "jitter_limits", "jitter_motion", "jitter_offsets", "jitter_window",
            "jittered_channels", "jittered_joints", "jittered_stats"]  # fmt: skip

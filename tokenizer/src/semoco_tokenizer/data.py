@@ -180,6 +180,8 @@ class CodecDataModule(L.LightningDataModule):
             statistics mix in moments measured on ``pose_stats_windows`` jittered
             training windows, so that they describe the augmented data.
         pose_augment_scale: multiplies the jitter's angle limits.
+        pose_augment_legs: the jitter turns the legs too (hips, knees, ankles,
+            toes) and recomputes the foot contacts.
         pose_stats_windows: jittered windows the statistics are measured on.
         oversample: ``{source: n}``: training clips of that source give ``n``
             windows per epoch at any start (overlapping) instead of
@@ -211,6 +213,7 @@ class CodecDataModule(L.LightningDataModule):
         mirror_augment: bool = False,
         pose_augment: float = 0.0,
         pose_augment_scale: float = 1.0,
+        pose_augment_legs: bool = False,
         pose_stats_windows: int = 512,
         oversample: dict[str, int] | None = None,
     ) -> None:
@@ -235,11 +238,15 @@ class CodecDataModule(L.LightningDataModule):
         self.heading_augment, self.mirror_augment = heading_augment, mirror_augment
         self.oversample = dict(oversample or {})
         self.pose_augment, self.pose_augment_scale = float(pose_augment), float(pose_augment_scale)
+        self.pose_augment_legs = bool(pose_augment_legs)
         self.stats = NormStats.load(Path(corpus_dir) / "stats.json")
         # the jitter comes first in the reader, then the mirror, then the yaw
         if self.pose_augment > 0:
             self.stats = jittered_stats(
-                self.stats, self._jittered_samples(pose_stats_windows), self.pose_augment
+                self.stats,
+                self._jittered_samples(pose_stats_windows),
+                self.pose_augment,
+                legs=self.pose_augment_legs,
             )
         # the yaw is applied after the mirror, so its symmetrisation comes last
         if mirror_augment:
@@ -258,7 +265,8 @@ class CodecDataModule(L.LightningDataModule):
         """Unnormalised records of the first ``count`` training windows, every one jittered."""
         reader = CorpusDataset(self.corpus_dir, self.train_split, mode="windows", window=self.window,
                                stride=self.stride, max_windows=self.max_windows, normalize=False, seed=self.seed,
-                               shuffle=False, pose_augment=1.0, pose_augment_scale=self.pose_augment_scale)  # fmt: skip
+                               shuffle=False, pose_augment=1.0, pose_augment_scale=self.pose_augment_scale,
+                               pose_augment_legs=self.pose_augment_legs)  # fmt: skip
         samples = []
         for item in reader:
             samples.append(item["records"][: item["length"]].numpy())
@@ -306,6 +314,7 @@ class CodecDataModule(L.LightningDataModule):
             mirror_augment=train and self.mirror_augment,
             pose_augment=self.pose_augment if train else 0.0,
             pose_augment_scale=self.pose_augment_scale,
+            pose_augment_legs=self.pose_augment_legs,
             oversample=self.oversample if train else None,
         )
 

@@ -401,6 +401,8 @@ class CorpusDataset(IterableDataset):
             the yaw; give ``stats`` that describe it
             (:func:`semoco_motion.pose_jitter.jittered_stats`).
         pose_augment_scale: multiplies the jitter's angle limits.
+        pose_augment_legs: the jitter turns the legs too and recomputes the foot
+            contacts (``legs`` of :func:`semoco_motion.pose_jitter.jitter_window`).
         oversample: windows mode: ``{source: n}`` gives each clip whose
             ``meta["source"]`` is ``source`` ``n`` windows per epoch at any start
             (:func:`dense_window_starts`) instead of ``max_windows`` at the stride,
@@ -440,6 +442,7 @@ class CorpusDataset(IterableDataset):
         mirror_augment: bool = False,
         pose_augment: float = 0.0,
         pose_augment_scale: float = 1.0,
+        pose_augment_legs: bool = False,
         oversample: dict[str, int] | None = None,
         repeat: bool = False,
         rank: int | None = None,
@@ -471,6 +474,7 @@ class CorpusDataset(IterableDataset):
         if not 0.0 <= pose_augment <= 1.0:
             raise ValueError(f"pose_augment is a probability in [0, 1], got {pose_augment}")
         self.pose_augment, self.pose_augment_scale = float(pose_augment), float(pose_augment_scale)
+        self.pose_augment_legs = bool(pose_augment_legs)
         self.oversample = dict(oversample or {})
         if any(int(n) < 1 for n in self.oversample.values()):
             raise ValueError(f"oversample counts must be positive, got {self.oversample}")
@@ -543,7 +547,13 @@ class CorpusDataset(IterableDataset):
                         int(_unit(self.seed, epoch, s["key"], start, "jitter") * 2**62)
                     )
                     part, anchor, joints = jitter_window(
-                        part, anchor, rng, scale=self.pose_augment_scale, with_joints=self.with_joints
+                        part,
+                        anchor,
+                        rng,
+                        scale=self.pose_augment_scale,
+                        with_joints=self.with_joints,
+                        legs=self.pose_augment_legs,
+                        fps=float(s["meta"].get("fps", CORPUS_FPS)),
                     )
                 if self.mirror_augment and _unit(self.seed, epoch, s["key"], start, "mirror") < 0.5:
                     mirrored = True

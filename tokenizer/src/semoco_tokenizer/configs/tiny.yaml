@@ -14,7 +14,8 @@
 # (semoco_motion.pose_jitter). 600 steps, MPJPE-22 on validation, real (the held-out last 6.9 s of
 # CMU 01_01) / synthetic: none 73.1 / 69.6 mm; pose_augment 0.5: 67.1 / 66.4; 1.0: 68.6 / 76.1;
 # 0.5 at angle scale 1.5: 64.0 / 71.5; 0.5 with dropout 0: 65.1 / 65.4 (used here: the tiny codec
-# underfits, so the paper's dropout 0.2 only slows it); 0.5 at width 96: 68.4 / 66.3 (no gain).
+# underfits, so the paper's dropout 0.2 only slows it); 0.5 at width 96: 68.4 / 66.3 (no gain);
+# 0.5 with the legs jittered too (pose_augment_legs): 69.0 / 68.5 (off).
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
