@@ -65,6 +65,24 @@ def test_config_round_trip_and_checks():
         GeneratorConfig.from_dict({**c.to_dict(), "wat": 1})
 
 
+def test_dropout_is_off_by_default_and_only_acts_in_training():
+    plain, dropped = tiny_model(seed=4), tiny_model(seed=4, dropout=0.3)
+    # the paper's default holds no dropout module; with it the weights are the same parameters
+    assert not any(isinstance(m, torch.nn.Dropout) for m in plain.modules())
+    assert sum(isinstance(m, torch.nn.Dropout) for m in dropped.modules()) == 2 + 2  # one per block
+    assert plain.state_dict().keys() == dropped.state_dict().keys()
+    codes, code_mask, text, text_mask = batch()
+    ref = plain(codes, code_mask, text, text_mask).semantic_logits
+    torch.testing.assert_close(dropped(codes, code_mask, text, text_mask).semantic_logits, ref)  # eval
+    dropped.train()
+    torch.manual_seed(0)
+    a = dropped(codes, code_mask, text, text_mask).semantic_logits
+    b = dropped(codes, code_mask, text, text_mask).semantic_logits
+    assert not torch.allclose(a, b) and not torch.allclose(a, ref)
+    with pytest.raises(ValueError, match="dropout"):
+        GeneratorConfig.tiny(dropout=1.0)
+
+
 # --- attention ---------------------------------------------------------------------------
 
 

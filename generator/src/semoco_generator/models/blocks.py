@@ -1,9 +1,11 @@
 """Transformer blocks shared by both axes: RMSNorm, RoPE, grouped-query attention with a KV cache, SwiGLU.
 
-Every block is pre-norm, bias-free and dropout-free (docs/reference.md,
-"Dual-axis generator": "pre-norm RMSNorm, SwiGLU, rotary embeddings (base
-1e6), QK-norm (RMSNorm on q and k per head, before RoPE), grouped-query
-attention, no biases, no dropout").
+Every block is pre-norm and bias-free (docs/reference.md, "Dual-axis
+generator": "pre-norm RMSNorm, SwiGLU, rotary embeddings (base 1e6), QK-norm
+(RMSNorm on q and k per head, before RoPE), grouped-query attention, no
+biases, no dropout"). ``dropout`` (default 0, the paper's) drops the attention
+and FFN outputs before each residual add during training only: not in the
+paper, for the tiny demo model, which overfits its few hundred captioned clips.
 
 Attention runs through :func:`torch.nn.functional.scaled_dot_product_attention`.
 The caller passes either a boolean mask ``[B, 1, S_q, S_k]`` (True = may
@@ -139,14 +141,18 @@ class SwiGLU(nn.Module):
 
 
 class TransformerBlock(nn.Module):
-    """Pre-norm block: ``x + attn(norm(x))``, then ``x + ffn(norm(x))``."""
+    """Pre-norm block: ``x + drop(attn(norm(x)))``, then ``x + drop(ffn(norm(x)))``."""
 
-    def __init__(self, width: int, heads: int, kv_heads: int, head_dim: int, ffn: int, eps: float) -> None:
+    def __init__(
+        self, width: int, heads: int, kv_heads: int, head_dim: int, ffn: int, eps: float, dropout: float = 0.0
+    ) -> None:
         super().__init__()
         self.attn_norm = nn.RMSNorm(width, eps=eps)
         self.attn = Attention(width, heads, kv_heads, head_dim, eps)
         self.ffn_norm = nn.RMSNorm(width, eps=eps)
         self.ffn = SwiGLU(width, ffn)
+        # Identity at 0 so that the paper's models hold no extra module
+        self.drop = nn.Dropout(dropout) if dropout > 0 else nn.Identity()
 
     def forward(
         self,
@@ -157,8 +163,8 @@ class TransformerBlock(nn.Module):
         is_causal: bool = False,
         cache: KVCache | None = None,
     ) -> Tensor:
-        x = x + self.attn(self.attn_norm(x), rope, positions, mask, is_causal, cache)
-        return x + self.ffn(self.ffn_norm(x))
+        x = x + self.drop(self.attn(self.attn_norm(x), rope, positions, mask, is_causal, cache))
+        return x + self.drop(self.ffn(self.ffn_norm(x)))
 
 
 def init_weights(module: nn.Module, std: float, num_layers: int) -> None:

@@ -39,7 +39,9 @@ class CodePredictor(nn.Module):
         self.inputs = nn.ModuleList(nn.Embedding(k, d) for k in c.codebook_sizes[: c.num_kinematic])
         self.rope = RotaryEmbedding(c.depth_head_dim, c.num_codes, c.rope_base)
         self.blocks = nn.ModuleList(
-            TransformerBlock(d, c.depth_heads, c.depth_kv_heads, c.depth_head_dim, c.depth_ffn, c.norm_eps)
+            TransformerBlock(
+                d, c.depth_heads, c.depth_kv_heads, c.depth_head_dim, c.depth_ffn, c.norm_eps, c.dropout
+            )
             for _ in range(c.depth_layers)
         )
         self.norm = nn.RMSNorm(d, eps=c.norm_eps)

@@ -51,6 +51,8 @@ class GeneratorConfig:
         null_text_prob: probability with which training replaces a caption by
             the learned null-text token (classifier-free guidance).
         init_std: standard deviation of the weight initialisation.
+        dropout: residual dropout in every block of both axes, training only
+            (the paper: none; see ``blocks.py``).
     """
 
     codebook_sizes: tuple[int, ...] = (1024,) * 16
@@ -73,6 +75,7 @@ class GeneratorConfig:
     norm_eps: float = 1e-6
     null_text_prob: float = 0.1
     init_std: float = 0.02
+    dropout: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "codebook_sizes", tuple(int(k) for k in self.codebook_sizes))
@@ -88,6 +91,8 @@ class GeneratorConfig:
         ):
             if heads % kv:
                 raise ValueError(f"{name}heads={heads} is not a multiple of {name}kv_heads={kv}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if self.depth_width % self.depth_heads:
             raise ValueError(
                 f"depth_width={self.depth_width} is not a multiple of depth_heads={self.depth_heads}"

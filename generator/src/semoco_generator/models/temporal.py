@@ -73,7 +73,7 @@ class TemporalTransformer(nn.Module):
             self.null_text = nn.Parameter(torch.zeros(c.width))
         self.rope = RotaryEmbedding(c.head_dim, c.max_seq_len, c.rope_base)
         self.blocks = nn.ModuleList(
-            TransformerBlock(c.width, c.heads, c.kv_heads, c.head_dim, c.ffn, c.norm_eps)
+            TransformerBlock(c.width, c.heads, c.kv_heads, c.head_dim, c.ffn, c.norm_eps, c.dropout)
             for _ in range(c.layers)
         )
         self.norm = nn.RMSNorm(c.width, eps=c.norm_eps)
