@@ -24,6 +24,15 @@ def test_streaming_stats_equal_batch_stats():
     assert stats.std[5] == pytest.approx(1e-3)  # floored
 
 
+def test_std_floor_raises_only_the_chosen_narrow_channels():
+    stats = NormStats(np.arange(4, dtype=np.float32), np.array([0.01, 0.5, 0.02, 0.003], np.float32), 10)
+    floored = stats.with_std_floor(np.array([True, True, False, True]), 0.1)
+    assert floored.std.tolist() == pytest.approx([0.1, 0.5, 0.02, 0.1])
+    assert np.array_equal(floored.mean, stats.mean) and floored.count == 10
+    assert stats.std[0] == pytest.approx(0.01)  # a new object; the original is untouched
+    assert stats.with_std_floor(slice(1, 3), 0.1).std.tolist() == pytest.approx([0.01, 0.5, 0.1, 0.003])
+
+
 def test_contacts_kept_binary_and_round_trip(tmp_path, motion):
     records = encode_umr(motion).records
     rs = RunningStats(499)

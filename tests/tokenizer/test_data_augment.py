@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from semoco_motion.heading import heading_symmetric_stats
 from semoco_motion.mirror import mirror_mixed_stats
@@ -60,3 +61,17 @@ def test_leg_jitter_reaches_the_statistics_and_the_training_reader(tiny_corpus):
     contacts = SOMA77_LAYOUT.contacts
     assert np.array_equal(dm.stats.std[contacts], corpus_stats.std[contacts])
     assert dm._dataset("train", True).pose_augment_legs and not dm._dataset("val", False).pose_augment
+
+
+def test_rotation_floor_raises_the_rotation_spreads_only(tiny_corpus):
+    plain = CodecDataModule(str(tiny_corpus), batch_size=4, heading_augment=True)
+    floored = CodecDataModule(str(tiny_corpus), batch_size=4, heading_augment=True, rotation_std_floor=0.1)
+    rot = np.zeros(SOMA77_LAYOUT.dim, bool)
+    rot[SOMA77_LAYOUT.root_rotation] = rot[SOMA77_LAYOUT.joint_rotations] = True
+    assert (floored.stats.std[rot] >= 0.1 - 1e-7).all()
+    assert np.array_equal(floored.stats.std[rot], np.maximum(plain.stats.std[rot], np.float32(0.1)))
+    assert (plain.stats.std[rot] < 0.1).any()  # the floor is not a no-op on this corpus
+    assert np.array_equal(floored.stats.std[~rot], plain.stats.std[~rot])
+    assert np.array_equal(floored.stats.mean, plain.stats.mean)
+    with pytest.raises(ValueError, match="rotation_std_floor"):
+        CodecDataModule(str(tiny_corpus), batch_size=4, rotation_std_floor=-1.0)

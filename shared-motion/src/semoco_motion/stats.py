@@ -110,6 +110,19 @@ class NormStats:
     def save(self, path: str | Path) -> None:
         atomic_write_text(path, json.dumps(self.to_dict()))
 
+    def with_std_floor(self, channels: slice | np.ndarray, floor: float) -> NormStats:
+        """These statistics with the spread of ``channels`` raised to at least ``floor``.
+
+        Per-channel z-scores divide a channel the training data barely moves (a
+        neck joint, a finger) by its tiny spread: a recording that moves it
+        lands tens of spreads out at the encoder, and the decoder would have
+        to emit as many to put it back (issue 9). A floor in the channels'
+        own units (6D rotation components lie in [-1, 1]) bounds that.
+        """
+        std = self.std.copy()
+        std[channels] = np.maximum(std[channels], np.float32(floor))
+        return NormStats(self.mean.copy(), std, self.count)
+
     @classmethod
     def load(cls, path: str | Path) -> NormStats:
         path = Path(path)

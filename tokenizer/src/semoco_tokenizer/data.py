@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+import numpy as np
 import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
@@ -183,6 +184,10 @@ class CodecDataModule(L.LightningDataModule):
         pose_augment_legs: the jitter turns the legs too (hips, knees, ankles,
             toes) and recomputes the foot contacts.
         pose_stats_windows: jittered windows the statistics are measured on.
+        rotation_std_floor: raise the normalisation spread of every 6D rotation
+            channel (root and joints) to at least this (0: the paper's plain
+            z-score; :meth:`~semoco_motion.stats.NormStats.with_std_floor`), after
+            the augmentations' statistics. Saved with the codec like the rest.
         oversample: ``{source: n}``: training clips of that source give ``n``
             windows per epoch at any start (overlapping) instead of
             ``max_windows`` at the stride (e.g. ``{"mocap": 48}``: a few real
@@ -215,6 +220,7 @@ class CodecDataModule(L.LightningDataModule):
         pose_augment_scale: float = 1.0,
         pose_augment_legs: bool = False,
         pose_stats_windows: int = 512,
+        rotation_std_floor: float = 0.0,
         oversample: dict[str, int] | None = None,
     ) -> None:
         super().__init__()
@@ -253,6 +259,12 @@ class CodecDataModule(L.LightningDataModule):
             self.stats = mirror_mixed_stats(self.stats, SOMA77_LAYOUT)
         if heading_augment:
             self.stats = heading_symmetric_stats(self.stats)
+        if rotation_std_floor < 0:
+            raise ValueError(f"rotation_std_floor must be >= 0, got {rotation_std_floor}")
+        if rotation_std_floor > 0:
+            rotations = np.zeros(SOMA77_LAYOUT.dim, bool)
+            rotations[SOMA77_LAYOUT.root_rotation] = rotations[SOMA77_LAYOUT.joint_rotations] = True
+            self.stats = self.stats.with_std_floor(rotations, rotation_std_floor)
         self.corpus_manifest_sha256 = manifest_sha256(corpus_dir)
         # this process's reader positions {worker: (epoch, windows consumed)}; resume positions
         self._positions: dict[int, tuple[int, int]] = {}
