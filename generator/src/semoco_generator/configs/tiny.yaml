@@ -15,7 +15,10 @@
 # codec: lr 2e-3 x 400 0.254, x 800 0.183, lr 1e-3 x 600 0.220. On the codec with pose augmentation
 # (real motion 0.797): lr 2e-3 x 400 0.266, x 600 0.373, x 800 0.342 (R@1 0.197, FID 0.035), batch
 # 32 x 400 0.189 (these with the 400-step warm-up 16 and ramp 20); so 600 steps at 2e-3, warm-up 24
-# and ramp 30 (the paper's shares; with them 0.366 on validation). Speed:
+# and ramp 30 (the paper's shares; with them 0.366 on validation). Training noise dominates these
+# single runs: the same config on one thread instead of two (only the float summation order differs)
+# gave 0.222; on one thread, weight decay 0.1 gave 0.203 and residual dropout 0.1 (model.generator.dropout,
+# not in the paper, off here) 0.370. Speed:
 # about 15 GFLOP a step (batch 16 of about
 # 76 packets; the depth axis, 16 positions per packet, is two thirds of it); measured
 # 0.77 s a step on one thread of the two shared cores under a load of about 5, so an

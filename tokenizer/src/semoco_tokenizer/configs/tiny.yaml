@@ -15,7 +15,11 @@
 # CMU 01_01) / synthetic: none 73.1 / 69.6 mm; pose_augment 0.5: 67.1 / 66.4; 1.0: 68.6 / 76.1;
 # 0.5 at angle scale 1.5: 64.0 / 71.5; 0.5 with dropout 0: 65.1 / 65.4 (used here: the tiny codec
 # underfits, so the paper's dropout 0.2 only slows it); 0.5 at width 96: 68.4 / 66.3 (no gain);
-# 0.5 with the legs jittered too (pose_augment_legs): 69.0 / 68.5 (off).
+# 0.5 with the legs jittered too (pose_augment_legs): 69.0 / 68.5 (off); lr 5e-3: 78.6 / 75.1; batch 16
+# x 1,200 steps (the same compute): 70.8 / 64.9; rotation_std_floor 0.05 / 0.1: 65.0 / 65.9, 64.6 / 66.7
+# (neutral, off). Run-to-run noise: these settings on one thread instead of two (only the float
+# summation order differs) gave 69.0 / 66.4, so differences under about 4 mm real / 1 mm synthetic
+# are noise at 600 steps.
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
