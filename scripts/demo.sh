@@ -138,13 +138,14 @@ if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
     semoco-generator export "$best" --out "$DEMO_DIR/predictor"
 fi
 stage "6. predictor evaluate"
-# the demo evaluates the first clips of the test split with 20 samples (--max-clips, --samples; the paper: 50);
-# one intra-op thread: a model this small only loses time to thread hand-offs on a shared CPU.
+# the demo evaluates every clip of the test split with 20 samples (--samples; the paper: 50;
+# DEMO_PREDICTOR_EVAL_CLIPS=N evaluates the first N only: the first 20 once gave a verdict the whole
+# split reversed, README); one intra-op thread: a model this small only loses time to thread hand-offs.
 # Temperature 0.5, chosen on the validation split (first 20 clips, 20 samples, ADE-22 from the clip
 # start + inside the clips: 0.9 -> 1.309, 0.7 -> 1.269, 0.5 -> 1.234, 0.2 -> 1.277 m; README)
 PREDICT_TEMPERATURE=0.5
 OMP_NUM_THREADS=1 semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
-    --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" --max-clips "${DEMO_PREDICTOR_EVAL_CLIPS:-20}" \
+    --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" ${DEMO_PREDICTOR_EVAL_CLIPS:+--max-clips "$DEMO_PREDICTOR_EVAL_CLIPS"} \
     --temperature "$PREDICT_TEMPERATURE" \
     --out "$DEMO_DIR/reports/prediction.json"
 cat "$DEMO_DIR/reports/prediction.md"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -15,6 +16,7 @@ from semoco_generator.evaluate_prediction import window_metrics
 from semoco_generator.export import load_generator
 from semoco_generator.models import DualAxisLM, GeneratorConfig
 from semoco_generator.module import GeneratorModule
+from semoco_generator.predict import sample_continuations_of
 from semoco_generator.prediction import (
     constant_velocity,
     cut_observed,
@@ -198,6 +200,25 @@ def test_sampling_with_a_prefix_is_reproducible_and_cached_equals_uncached():
                            lengths=[5] * 3, batch=3, generator=torch.Generator().manual_seed(7),
                            prefix=(prefix + 1) % 8)  # fmt: skip
     assert not all(torch.equal(x, y) for x, y in zip(a, other, strict=True))
+
+
+def test_windows_sampled_in_one_batch_continue_their_own_prefixes():
+    """evaluate-prediction samples several windows in one batch: no row may see another's prefix."""
+    predictor = SimpleNamespace(model=_predictor_model())
+    g = torch.Generator().manual_seed(3)
+    prefixes = [SimpleNamespace(codes=torch.randint(8, (6, 16), generator=g)) for _ in range(3)]
+    greedy = SamplingConfig(cfg_scale=1.0, temperature=1.0, top_p=1e-6)  # the top token only: no randomness
+
+    def run(ps: list) -> list[list[torch.Tensor]]:
+        return sample_continuations_of(predictor, ps, 4, 2, torch.Generator().manual_seed(0), greedy)
+
+    batched = run(prefixes)
+    assert len(batched) == 3 and all(len(w) == 2 and w[0].shape == (4, 16) for w in batched)
+    for prefix, window in zip(prefixes, batched, strict=True):
+        assert all(torch.equal(a, b) for a, b in zip(window, run([prefix])[0], strict=True))
+    assert not torch.equal(batched[0][0], batched[1][0])  # the prefixes differ, so do their continuations
+    with pytest.raises(ValueError, match="same number of packets"):
+        run([prefixes[0], SimpleNamespace(codes=prefixes[1].codes[:5])])
 
 
 # --- the cache, training, export and the commands -----------------------------------------------------

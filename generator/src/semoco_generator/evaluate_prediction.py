@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from semoco_generator.predict import load_predictor, prediction_settings, sample_continuations
+from semoco_generator.predict import load_predictor, prediction_settings, sample_continuations_of
 from semoco_generator.prediction import (
     JOINT_SETS,
     OBSERVE_SECONDS,
@@ -61,6 +61,9 @@ from semoco_motion.progress import progress
 
 REPORT_FORMAT = "semoco-prediction-eval/1"
 PROTOCOLS = ("clip_start", "inside")
+#: Windows whose samples are drawn in one sampling batch (of WINDOWS_PER_BATCH x samples rows): the
+#: tiny predictor's sampling cost is per step, so 8 windows of 20 samples take about 3x one window's.
+WINDOWS_PER_BATCH = 8
 ROWS = ("model", "zero_velocity", "constant_velocity", "codec_ceiling")
 ROW_LABELS = {"model": "model", "zero_velocity": "zero velocity", "constant_velocity": "constant velocity",
               "codec_ceiling": "codec ceiling"}  # fmt: skip
@@ -136,6 +139,23 @@ def evaluate_prediction(
     codec, stats = predictor.codec, predictor.stats
 
     per: dict[str, dict[str, list]] = {p: defaultdict(list) for p in PROTOCOLS}
+    pending: list[tuple[str, str, int, Any, torch.Tensor, Any]] = []
+
+    def score_pending() -> None:
+        # one sampling batch for the pending windows (the same prefix length), then each window's metrics
+        prefixes = [w[5] for w in pending]
+        all_futures = sample_continuations_of(predictor, prefixes, packets, samples, generator, settings)
+        for (protocol, source, s, motion, joints, prefix), futures in zip(pending, all_futures, strict=True):
+            decoded = decode_continuation(codec, stats, prefix, futures)
+            pred = torch.stack([m.joints()[observed:needed] for m in decoded]).float()
+            truth_codes = future_codes(codec, stats, prefix, motion.slice(s, s + needed))
+            ceiling = decode_continuation(codec, stats, prefix, truth_codes)[0].joints()[observed:needed]
+            m = window_metrics(pred, joints[s + observed : s + needed], joints[s : s + observed],
+                               ceiling.float())  # fmt: skip
+            per[protocol]["overall"].append(m)
+            per[protocol][source].append(m)
+        pending.clear()
+
     clips = skipped = 0
     bar = progress(None, f"evaluate-prediction {split}", "clip")
     with bar:
@@ -150,20 +170,15 @@ def evaluate_prediction(
                 continue
             clips += 1
             motion = clip_motion(sample, codec.config.skeleton)
+            source = str(sample["source"] or "unknown")
             for protocol, points in starts.items():
                 for s in points:
                     prefix = encode_prefix(codec, stats, cut_observed(motion, s, observed))
-                    futures = sample_continuations(predictor, prefix, packets, samples, generator, settings)
-                    decoded = decode_continuation(codec, stats, prefix, futures)
-                    pred = torch.stack([m.joints()[observed:needed] for m in decoded]).float()
-                    truth_codes = future_codes(codec, stats, prefix, motion.slice(s, s + needed))
-                    ceiling = decode_continuation(codec, stats, prefix, truth_codes)[0].joints()[
-                        observed:needed
-                    ]
-                    m = window_metrics(pred, joints[s + observed : s + needed], joints[s : s + observed],
-                                       ceiling.float())  # fmt: skip
-                    per[protocol]["overall"].append(m)
-                    per[protocol][str(sample["source"] or "unknown")].append(m)
+                    pending.append((protocol, source, s, motion, joints, prefix))
+            if len(pending) >= WINDOWS_PER_BATCH:
+                score_pending()
+        if pending:
+            score_pending()
     if not clips:
         raise MotionInputError(
             f"{corpus_dir}: no {split!r} clip holds {needed} frames (observe {observe:g} s + predict {seconds:g} s)"

@@ -127,10 +127,29 @@ def sample_continuations(
     settings: SamplingConfig | None = None,
 ) -> list[Tensor]:
     """``num_samples`` continuations ``[packets, 16]`` of one prefix (forced length, one batch)."""
+    return sample_continuations_of(predictor, [prefix], packets, num_samples, generator, settings)[0]
+
+
+@torch.no_grad()
+def sample_continuations_of(
+    predictor: Predictor,
+    prefixes: list[ObservedPrefix],
+    packets: int,
+    num_samples: int,
+    generator: torch.Generator,
+    settings: SamplingConfig | None = None,
+) -> list[list[Tensor]]:
+    """``num_samples`` continuations ``[packets, 16]`` of each of several prefixes of one length,
+    sampled as one batch of ``len(prefixes) * num_samples`` rows: the sampler's cost is mostly
+    per step, not per row, so an evaluation that batches its windows runs several times faster."""
     s = settings or SamplingConfig(cfg_scale=1.0)
-    codes = prefix.codes[None].expand(num_samples, -1, -1)
-    return sample_packets(predictor.model, None, None, s, lengths=[packets] * num_samples, batch=num_samples,
-                          generator=generator, prefix=codes)  # fmt: skip
+    if len({int(p.codes.shape[0]) for p in prefixes}) != 1:
+        raise ValueError("prefixes of one batch must hold the same number of packets")
+    codes = torch.cat([p.codes[None].expand(num_samples, -1, -1) for p in prefixes])
+    rows = codes.shape[0]
+    futures = sample_packets(predictor.model, None, None, s, lengths=[packets] * rows, batch=rows,
+                             generator=generator, prefix=codes)  # fmt: skip
+    return [futures[i * num_samples : (i + 1) * num_samples] for i in range(len(prefixes))]
 
 
 def load_input_motion(
@@ -258,4 +277,4 @@ def predict_to_dir(
 
 
 __all__ = ["Predictor", "load_input_motion", "load_predictor", "predict_to_dir", "prediction_settings",
-           "render_prediction", "sample_continuations"]  # fmt: skip
+           "render_prediction", "sample_continuations", "sample_continuations_of"]  # fmt: skip
