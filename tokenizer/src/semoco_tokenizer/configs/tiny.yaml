@@ -16,10 +16,16 @@
 # 0.5 at angle scale 1.5: 64.0 / 71.5; 0.5 with dropout 0: 65.1 / 65.4 (used here: the tiny codec
 # underfits, so the paper's dropout 0.2 only slows it); 0.5 at width 96: 68.4 / 66.3 (no gain);
 # 0.5 with the legs jittered too (pose_augment_legs): 69.0 / 68.5 (off); lr 5e-3: 78.6 / 75.1; batch 16
-# x 1,200 steps (the same compute): 70.8 / 64.9; rotation_std_floor 0.05 / 0.1: 65.0 / 65.9, 64.6 / 66.7
-# (neutral, off). Run-to-run noise: these settings on one thread instead of two (only the float
-# summation order differs) gave 69.0 / 66.4, so differences under about 4 mm real / 1 mm synthetic
-# are noise at 600 steps.
+# x 1,200 steps (the same compute): 70.8 / 64.9; rotation_std_floor 0.05 / 0.1: 65.0 / 65.9, 64.6 / 66.7.
+# Run-to-run noise: these settings on one thread instead of two (only the float summation order
+# differs) gave 69.0 / 66.4, so differences under about 4 mm real / 1 mm synthetic are noise there.
+# Normalisation floor (issue 9): the real validation window above comes from the recording the codec
+# trains on, so it cannot show how a recording the codec has never seen fares. Measured instead on a
+# corpus with all of CMU 01_01 in validation and no real motion in training (600 steps, one thread,
+# MPJPE-22 unseen 01_01 / synthetic validation, seeds 3407 and 1): no floor 84.8 / 61.5 and 98.6 / 63.7;
+# rotation_std_floor 0.05: 94.6 / 61.6 (one seed); 0.1: 75.1 / 61.3 and 78.7 / 66.8; 0.2: 71.5 / 63.1
+# and 74.6 / 65.3 (used here: 18.6 mm better on the unseen recording over the two seeds); 0.3: 83.0 /
+# 61.7 (one seed).
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
@@ -60,6 +66,8 @@ data:
   # per epoch (about 10% of the windows) instead of 4; validation windows are left as they are
   heading_augment: true
   pose_augment: 0.5
+  # the spread of every 6D rotation channel at least 0.2 (not the paper's plain z-score: see above)
+  rotation_std_floor: 0.2
   oversample:
     mocap: 96
 trainer:
