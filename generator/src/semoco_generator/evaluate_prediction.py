@@ -143,7 +143,7 @@ def evaluate_prediction(
 
     def score_pending() -> None:
         # one sampling batch for the pending windows (the same prefix length), then each window's metrics
-        prefixes = [w[5] for w in pending]
+        prefixes = [prefix for *_, prefix in pending]
         all_futures = sample_continuations_of(predictor, prefixes, packets, samples, generator, settings)
         for (protocol, source, s, motion, joints, prefix), futures in zip(pending, all_futures, strict=True):
             decoded = decode_continuation(codec, stats, prefix, futures)

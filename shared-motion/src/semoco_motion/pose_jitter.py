@@ -228,5 +228,5 @@ def jittered_stats(
     return NormStats(mean.astype(np.float32), std.astype(np.float32), stats.count)
 
 
-__all__ = ["LOWER_BODY_LIMITS_DEG", "UPPER_BODY_LIMITS_DEG", "jitter_limits", "jitter_motion", "jitter_offsets", "jitter_window",
-           "jittered_channels", "jittered_joints", "jittered_stats"]  # fmt: skip
+__all__ = ["LOWER_BODY_LIMITS_DEG", "UPPER_BODY_LIMITS_DEG", "jitter_limits", "jitter_motion", "jitter_offsets",
+           "jitter_window", "jittered_channels", "jittered_joints", "jittered_stats"]  # fmt: skip

@@ -240,6 +240,8 @@ class CodecDataModule(L.LightningDataModule):
             raise MotionInputError(
                 f"{corpus_dir}: no such corpus directory (make one with `semoco-motion corpus build`)"
             )
+        if rotation_std_floor < 0:  # before the jittered statistics' windows are read, not after
+            raise ValueError(f"rotation_std_floor must be >= 0, got {rotation_std_floor}")
         self.manifest = load_manifest(corpus_dir)
         self.heading_augment, self.mirror_augment = heading_augment, mirror_augment
         self.oversample = dict(oversample or {})
@@ -259,8 +261,6 @@ class CodecDataModule(L.LightningDataModule):
             self.stats = mirror_mixed_stats(self.stats, SOMA77_LAYOUT)
         if heading_augment:
             self.stats = heading_symmetric_stats(self.stats)
-        if rotation_std_floor < 0:
-            raise ValueError(f"rotation_std_floor must be >= 0, got {rotation_std_floor}")
         if rotation_std_floor > 0:
             rotations = np.zeros(SOMA77_LAYOUT.dim, bool)
             rotations[SOMA77_LAYOUT.root_rotation] = rotations[SOMA77_LAYOUT.joint_rotations] = True
