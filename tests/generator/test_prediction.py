@@ -28,7 +28,7 @@ from semoco_generator.prediction import (
     to_prefix_frame,
     zero_velocity,
 )
-from semoco_generator.prediction_data import PredictionDataModule
+from semoco_generator.prediction_data import PredictionDataModule, iter_prediction_shard
 from semoco_generator.sampling import SamplingConfig, sample_packets
 from semoco_motion import Motion, soma77
 from semoco_motion.canonical import canonicalize
@@ -259,6 +259,27 @@ def test_prepare_prediction_reads_train_and_val_only(predpackets, codec):
     assert p == 6 and not batch["loss_mask"][:, :p].any() and batch["loss_mask"][0, p]
     assert not batch["eos_mask"][:, :p].any() and batch["eos_mask"][:, p].all()
     assert torch.equal(batch["loss_mask"], batch["code_mask"] & (torch.arange(batch["codes"].shape[1]) >= p))
+
+
+@pytest.mark.slow
+def test_source_stride_densifies_the_train_split_only(predpackets, corpus, codec_dir, tmp_path):
+    out = tmp_path / "dense"
+    base = ["prepare-prediction", "--codec", str(codec_dir), "--corpus", str(corpus), "--stride", "2",
+            "--max-future", "3"]  # fmt: skip
+    assert main([*base, "--out", str(out), "--source-stride", "synthetic=0.5"]) == 0
+    plain, dense = (json.loads((d / "meta.json").read_text()) for d in (predpackets, out))
+    assert dense["source_stride_seconds"] == {"synthetic": 0.5}
+    # the train clips start a window every 0.5 s instead of 2 s; validation keeps the plain stride
+    assert dense["counts"]["train"]["windows"] > 2 * plain["counts"]["train"]["windows"]
+    assert dense["counts"]["val"] == plain["counts"]["val"]
+    starts = sorted(int(info["start_frame"]) for _, _, _, info in iter_prediction_shard(
+        str(out / dense["shards"]["train"][0]["path"])))  # fmt: skip
+    assert 25 in starts and 50 in starts  # 0.5 s and 1 s: never starts of the 2 s stride
+    for bad in ("synthetic=0", "synthetic=-1"):
+        assert main([*base, "--out", str(tmp_path / "bad"), "--source-stride", bad]) == 2
+    with pytest.raises(SystemExit) as exit_info:  # argparse: not SOURCE=SECONDS
+        main([*base, "--out", str(tmp_path / "bad"), "--source-stride", "mocap"])
+    assert exit_info.value.code == 2 and not (tmp_path / "bad").exists()
 
 
 @pytest.fixture(scope="module")

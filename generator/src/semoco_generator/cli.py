@@ -102,12 +102,23 @@ def add_sample_command(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=_sample)
 
 
+def _source_seconds(text: str) -> tuple[str, float]:
+    """``SOURCE=SECONDS`` (``--source-stride mocap=0.08``) -> ``("mocap", 0.08)``."""
+    source, sep, value = text.partition("=")
+    try:
+        if not sep or not source:
+            raise ValueError
+        return source, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected SOURCE=SECONDS, e.g. mocap=0.08") from None
+
+
 def _prepare_prediction(a: argparse.Namespace) -> int:
     from semoco_generator.prediction_data import prepare_prediction
 
     meta = prepare_prediction(a.codec, a.corpus, a.out, splits=tuple(a.splits), observe_seconds=a.observe,
-                              stride_seconds=a.stride, max_future_seconds=a.max_future, max_clips=a.max_clips,
-                              shard_mb=a.shard_mb, overwrite=a.overwrite, device=a.device)  # fmt: skip
+                              stride_seconds=a.stride, source_strides=dict(a.source_stride),
+                              max_future_seconds=a.max_future, max_clips=a.max_clips, shard_mb=a.shard_mb, overwrite=a.overwrite, device=a.device)  # fmt: skip
     _print({"out": str(a.out), "codec_id": meta["codec"]["id"], "counts": meta["counts"]})
     return 0
 
@@ -155,6 +166,15 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--splits", nargs="+", default=["train", "val"], help="splits to prepare (never test)")
     p.add_argument("--observe", type=float, default=0.5, help="observed seconds (1 + 4k frames)")
     p.add_argument("--stride", type=float, default=1.0, help="seconds between window starts")
+    p.add_argument(
+        "--source-stride",
+        type=_source_seconds,
+        action="append",
+        default=[],
+        metavar="SOURCE=S",
+        help="the clips of SOURCE (meta source, e.g. mocap) start a window every S seconds instead; "
+        "repeatable",
+    )
     p.add_argument("--max-future", type=float, default=None, help="cap the future at this many seconds")
     p.add_argument("--max-clips", type=int, default=None, help="at most this many clips per split")
     p.add_argument("--shard-mb", type=float, default=64.0)

@@ -114,6 +114,7 @@ def prepare_prediction(
     splits: tuple[str, ...] = ("train", "val"),
     observe_seconds: float = OBSERVE_SECONDS,
     stride_seconds: float = STRIDE_SECONDS,
+    source_strides: dict[str, float] | None = None,
     max_future_seconds: float | None = None,
     max_clips: int | None = None,
     shard_mb: float = 64.0,
@@ -121,6 +122,13 @@ def prepare_prediction(
     device: str = "cpu",
 ) -> dict[str, Any]:
     """Write the prediction cache (see the module docstring); return its meta.
+
+    ``source_strides`` (``{source: seconds}``) gives the clips of a source their own stride: a
+    few real recordings cut every packet instead of every ``stride_seconds`` give the predictor
+    as many real prefixes as their length allows (each start a different phase of the motion),
+    so that they weigh beside hundreds of synthetic clips. Only the train split: validation
+    keeps ``stride_seconds``, so that its loss (which picks the checkpoint) weighs the sources
+    as the corpus does, as the codec's oversampling leaves validation alone.
 
     Raises:
         MotionInputError: the test split asked for, a missing codec or corpus, an output that
@@ -135,8 +143,14 @@ def prepare_prediction(
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise MotionInputError(f"{out}: exists; use --overwrite to replace it")
-    if stride_seconds <= 0:
-        raise MotionInputError(f"--stride {stride_seconds:g}: must be positive")
+    source_strides = dict(source_strides or {})
+    checked = [
+        ("--stride", stride_seconds),
+        *((f"--source-stride {k}", v) for k, v in source_strides.items()),
+    ]
+    for name, value in checked:
+        if not value > 0:
+            raise MotionInputError(f"{name} {value:g}: must be positive")
     if not Path(codec_dir).is_dir():
         raise MotionInputError(f"{codec_dir}: no such codec directory")
     codec, stats, codec_meta = load_codec(codec_dir, device)
@@ -148,6 +162,7 @@ def prepare_prediction(
     if max_future_seconds is not None:
         cap = min(cap, max(1, int(max_future_seconds * fps) // down))
     stride = max(1, round(stride_seconds * fps))
+    strides = {k: max(1, round(v * fps)) for k, v in source_strides.items()}
     manifest = load_manifest(corpus_dir)
     todo = {s: corpus_shards(corpus_dir, s) for s in splits if manifest.get("shards", {}).get(s)}
     if "train" not in todo:
@@ -169,7 +184,13 @@ def prepare_prediction(
                     if max_clips is not None and n_clips >= max_clips:
                         break
                     motion = clip_motion(sample, config.skeleton)
-                    starts = window_starts(motion.num_frames, observed, stride, down)
+                    source = str(sample["meta"].get("source", ""))
+                    starts = window_starts(
+                        motion.num_frames,
+                        observed,
+                        strides.get(source, stride) if split == "train" else stride,
+                        down,
+                    )
                     if not starts:
                         skipped.append({"split": split, "key": sample["key"], "frames": motion.num_frames,
                                         "reason": f"shorter than {observed} observed frames + one packet"})  # fmt: skip
@@ -185,7 +206,7 @@ def prepare_prediction(
                         info = {"format": PREDICTION_SAMPLE_FORMAT, "key": key, "clip": sample["key"],
                                 "start_frame": start, "observed_frames": observed, "prefix_packets": prefix.packets,
                                 "future_packets": int(codes.shape[0]), "truncated": future < whole,
-                                "source": sample["meta"].get("source", ""), "group": sample["meta"].get("group", ""),
+                                "source": source, "group": sample["meta"].get("group", ""),
                                 "split": split, "codec_id": codec_meta["codec_id"],
                                 "canonical": prefix.canonical.to_dict()}  # fmt: skip
                         writer.write(key, {"prefix.npy": npy_bytes(prefix.codes.numpy().astype(np.int16)),
@@ -212,6 +233,7 @@ def prepare_prediction(
             "dtype": "int16",
             "observe": {"seconds": float(observe_seconds), "frames": observed, "packets": prefix_packets},
             "stride_seconds": float(stride_seconds),
+            "source_stride_seconds": {k: float(v) for k, v in source_strides.items()},
             "max_future_packets": cap,
             "rule": "prefix cut, canonicalised and encoded alone; window moved by the prefix's "
             "canonicalisation and encoded in one piece, packets after the prefix = future",
