@@ -11,8 +11,10 @@ import torch
 import yaml
 
 from semoco_motion.schedules import warmup_cosine
-from semoco_tokenizer.data import CodecDataModule, teacher_inputs
+from semoco_motion.skeleton import get_skeleton
+from semoco_tokenizer.data import CodecDataModule, target_joints, teacher_inputs
 from semoco_tokenizer.lightning_cli import BUILTIN_CONFIGS, config_path
+from semoco_tokenizer.losses import CodecLoss
 from semoco_tokenizer.models import CodecConfig, SeMoCo
 from semoco_tokenizer.module import SeMoCoModule, build_codec_config
 
@@ -97,6 +99,26 @@ def test_teacher_reads_the_64_frames_the_records_describe(tiny_corpus):
     assert torch.all(weight == (batch["lengths"] == 64).float())
     # frame `start` (not fed to the teacher) is the window origin
     assert torch.allclose(batch["joints"][:, 0, 0, [0, 2]], torch.zeros(4, 2))
+
+
+def test_the_loss_takes_the_batch_joints_as_its_target(tiny_corpus):
+    # augmented windows too: the reader's joints of a jittered, turned window are the loss's target
+    dm = CodecDataModule(str(tiny_corpus), batch_size=8, with_joints=True, heading_augment=True, pose_augment=1.0,
+                         rotation_std_floor=0.2)  # fmt: skip
+    batch = next(iter(dm.train_dataloader()))
+    loss = CodecLoss(dm.stats, get_skeleton("soma77"))
+    frames = batch["mask"].float()[..., None]
+    err = ((loss.joints(batch["records"]) - target_joints(batch)).norm(dim=-1) * frames).amax()
+    assert err < 1e-5  # metres
+    noise = torch.randn(batch["records"].shape, generator=torch.Generator().manual_seed(0))
+    recon = batch["records"] + 0.1 * noise
+    fk = loss(recon, batch["records"], batch["mask"])
+    reused = loss(recon, batch["records"], batch["mask"], target_joints=target_joints(batch))
+    for name, value in fk.items():
+        assert torch.allclose(value, reused[name], rtol=1e-4, atol=1e-6), name
+    with pytest.raises(ValueError, match="target joints"):
+        loss(recon, batch["records"], batch["mask"], target_joints=target_joints(batch)[:, 1:])
+    assert target_joints({"records": batch["records"]}) is None
 
 
 def test_training_loss_falls_and_the_step_calls_the_module(tiny_corpus, monkeypatch):

@@ -90,6 +90,19 @@ def teacher_inputs(batch: dict[str, Any], frames: int = TEACHER_FRAMES) -> tuple
     return joints[:, 1 : frames + 1], weight
 
 
+def target_joints(batch: dict[str, Any]) -> Tensor | None:
+    """The loss's target joints ``[B, W, J, 3]`` (frames start + 1 .. start + W, planar root of the
+    start frame at the origin) from a window batch's ``joints``, or None when it has none."""
+    joints = batch.get("joints")
+    if joints is None:
+        return None
+    if joints.shape[1] != batch["records"].shape[1] + 1:
+        raise ValueError(
+            f"joints of {joints.shape[1]} frames for windows of {batch['records'].shape[1]} records"
+        )
+    return joints[:, 1:]
+
+
 class WindowStream(IterableDataset):
     """Endless, resumable batches of training windows (see the module docstring).
 

@@ -128,6 +128,7 @@ class CodecLoss(nn.Module):
         mask: Tensor | None = None,
         commitment: Tensor | None = None,
         semantic: Tensor | None = None,
+        target_joints: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """All loss terms.
 
@@ -137,6 +138,10 @@ class CodecLoss(nn.Module):
             mask: ``[B, T]`` bool, true at real frames.
             commitment: scalar L_VQ from the codec (``CodecOutput.commitment``).
             semantic: scalar L_sem (``semantic_loss``), when the caller has a teacher.
+            target_joints: ``[B, T, J, 3]`` the target's joints of frames 1..T with the planar
+                root of frame 0 at the origin, when the caller has them (a window batch's
+                ``joints[:, 1:]``, the reader's own frames): they replace the target's
+                materialisation and FK, a sixth of a tiny training step (the two agree to 2 um).
 
         Returns:
             ``{name: scalar}`` for the names in :data:`LOSS_TERMS` (commitment
@@ -150,7 +155,14 @@ class CodecLoss(nn.Module):
             frame = torch.ones(b, t, device=target.device) if mask is None else mask.to(target.device).float()
             pred = self.joints(reconstruction)
             with torch.no_grad():
-                tgt = self.joints(target)
+                if target_joints is None:
+                    tgt = self.joints(target)
+                elif target_joints.shape != (b, t, *pred.shape[2:]):
+                    raise ValueError(
+                        f"target joints {tuple(target_joints.shape)}; expected {tuple(pred.shape)}"
+                    )
+                else:
+                    tgt = target_joints.to(device=pred.device, dtype=pred.dtype)
                 contacts = self.denormalize(target)[..., self.layout.contacts] > 0.5  # [B, T, C]
             terms: dict[str, Tensor] = {"joints_m": _masked_l1(pred, tgt, frame)}
             v_pred, v_tgt = pred[:, 1:] - pred[:, :-1], tgt[:, 1:] - tgt[:, :-1]

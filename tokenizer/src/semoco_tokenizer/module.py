@@ -48,7 +48,7 @@ from semoco_motion.training import (
     set_rng_state,
     this_rank_rng,
 )
-from semoco_tokenizer.data import teacher_inputs
+from semoco_tokenizer.data import target_joints, teacher_inputs
 from semoco_tokenizer.export import packet_codebooks
 from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss
 from semoco_tokenizer.models import CodecConfig, CodecOutput, SeMoCo, semantic_loss
@@ -200,7 +200,7 @@ class SeMoCoModule(L.LightningModule):
         if self.needs_teacher:
             target, weight = self._teacher_descriptors(batch)
             sem = semantic_loss(out.semantic_descriptor, target, weight)
-        terms = self.loss_fn(out.reconstruction, records, mask, out.commitment, sem)
+        terms = self.loss_fn(out.reconstruction, records, mask, out.commitment, sem, target_joints(batch))
         return terms, out
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
@@ -250,7 +250,8 @@ class SeMoCoModule(L.LightningModule):
         assert self.loss_fn is not None
         with torch.no_grad():
             pred = self.loss_fn.joints(out.reconstruction)
-            tgt = self.loss_fn.joints(batch["records"])
+            tgt = target_joints(batch)
+            tgt = self.loss_fn.joints(batch["records"]) if tgt is None else tgt.to(pred)
             # pelvis-aligned per-joint error (mm) on real frames, as in the evaluation protocol
             err = ((pred - pred[..., :1, :]) - (tgt - tgt[..., :1, :])).norm(dim=-1) * 1000.0
             frames = batch["mask"].to(err.dtype)[..., None]

@@ -35,6 +35,11 @@ seed_everything: 3407
 # Where the step went (one thread, 25 steps): 0.29 s = 0.16 backward + 0.12 forward + 0.02 data
 # (Lightning's simple profiler); the PyTorch profiler put about 0.1 s of it in the backward of the
 # forward kinematics' per-joint indexing, gone since FK runs a tree depth at a time (semoco_motion.kinematics).
+# The loss takes its target joints from the batch (the reader's joints of the window, equal to 2 um) instead of
+# materialising the target: two threads, batch 32, median of 10 alternating steps, 0.230 -> 0.197 s of compute.
+# The reader then adds 0.15 s a batch in the same process (its pose jitter: 6 ms a window, half of it the
+# window's materialisation and FK); one worker with one compute thread hid none of it (150 steps: 57 s
+# against 60 s with two threads and no worker).
 threads: 2
 model:
   preset: tiny
