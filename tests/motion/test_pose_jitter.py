@@ -17,6 +17,7 @@ from semoco_motion.pose_jitter import (
     jitter_motion,
     jitter_offsets,
     jitter_window,
+    jitter_windows,
     jittered_channels,
     jittered_joints,
     jittered_stats,
@@ -96,6 +97,21 @@ def test_channels_are_the_upper_body_rotations_and_the_key_joints_below_them():
     assert changed[layout.key_displacements].reshape(8, 3).all(axis=1).tolist() == [True] * 4 + [False] * 4
     for sl in (layout.root_delta_local, layout.root_rotation, layout.root_height, layout.contacts):
         assert not changed[sl].any()
+
+
+@pytest.mark.parametrize("legs", [False, True])
+def test_windows_jittered_together_are_each_as_jittered_alone(legs):
+    # windows of different lengths in one pass (the reader's batches): each as jitter_window gives it
+    windows = [_window(seed=s, n=n)[1:] for s, n in ((3, 65), (4, 40), (5, 65), (6, 9))]
+    together = jitter_windows([r for r, _ in windows], [a for _, a in windows],
+                              [np.random.default_rng(10 + i) for i in range(4)], legs=legs)  # fmt: skip
+    for i, ((rec, anchor), got) in enumerate(zip(windows, together, strict=True)):
+        alone = jitter_window(rec, anchor, np.random.default_rng(10 + i), legs=legs)
+        for a, b in zip(alone, got, strict=True):
+            assert a.shape == b.shape and np.allclose(a, b, atol=1e-6)
+    assert jitter_windows([], [], []) == []
+    with pytest.raises(ValueError, match="windows"):
+        jitter_windows([windows[0][0]], [], [])
 
 
 def test_offsets_stay_within_their_limits_and_move_smoothly():

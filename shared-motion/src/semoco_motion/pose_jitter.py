@@ -85,15 +85,19 @@ def jitter_limits(scale: float = 1.0, legs: bool = False) -> np.ndarray:
     return np.radians(np.array(list(_limits_deg(legs).values()))) * scale
 
 
-def jitter_offsets(frames: int, limits: np.ndarray, rng: np.random.Generator) -> torch.Tensor:
-    """Rotation offsets ``[F, K, 3, 3]`` (float64) blending two random rotation vectors per joint."""
+def jitter_vectors(frames: int, limits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Rotation vectors ``[F, K, 3]`` (float64) blending two random rotation vectors per joint."""
     K = limits.shape[0]
     axes = rng.normal(size=(2, K, 3))
     axes /= np.linalg.norm(axes, axis=-1, keepdims=True).clip(min=1e-12)
     vectors = axes * (rng.uniform(size=(2, K, 1)) * limits[None, :, None])
     s = np.linspace(0.0, 1.0, frames)[:, None, None] if frames > 1 else np.zeros((1, 1, 1))
-    blend = (1.0 - s) * vectors[0] + s * vectors[1]  # [F, K, 3]
-    return axis_angle_to_matrix(torch.from_numpy(blend))
+    return (1.0 - s) * vectors[0] + s * vectors[1]
+
+
+def jitter_offsets(frames: int, limits: np.ndarray, rng: np.random.Generator) -> torch.Tensor:
+    """Rotation offsets ``[F, K, 3, 3]`` (float64): :func:`jitter_vectors` as matrices."""
+    return axis_angle_to_matrix(torch.from_numpy(jitter_vectors(frames, limits, rng)))
 
 
 def jitter_motion(motion: Motion, joints: list[int], offsets: torch.Tensor) -> Motion:
@@ -166,35 +170,75 @@ def jitter_window(
         ``(records [L, D], anchor [3 + 6J], joints [L + 1, J, 3] or None)`` float32: the
         jittered window and the world joint positions of its frames (the teacher's input).
     """
+    return jitter_windows([records], [anchor], [rng], skeleton, scale, with_joints, legs, fps)[0]
+
+
+def jitter_windows(
+    records: list[np.ndarray],
+    anchors: list[np.ndarray],
+    rngs: list[np.random.Generator],
+    skeleton: Skeleton | None = None,
+    scale: float = 1.0,
+    with_joints: bool = True,
+    legs: bool = False,
+    fps: float = 50.0,
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    """:func:`jitter_window` of several windows (of any lengths) in one pass.
+
+    One materialisation and one forward kinematics for all of them: for a 64-record
+    window the per-call overhead of the dozen tree levels is most of the cost, so a
+    reader that jitters a batch of windows at once spends a fraction of the time.
+    Window ``i`` draws its offsets from ``rngs[i]`` alone and gets what
+    :func:`jitter_window` gives it.
+    """
+    if not (len(records) == len(anchors) == len(rngs)):
+        raise ValueError(f"{len(records)} windows, {len(anchors)} anchors, {len(rngs)} generators")
+    if not records:
+        return []
     skeleton = skeleton or _soma77()
     layout = UMRLayout.for_skeleton(skeleton)
+    lengths = [int(r.shape[0]) for r in records]
+    n, longest = len(records), max(lengths)
+    # shorter windows repeat their last record: materialisation runs forward in time, so the
+    # padding only makes frames that are cut off again (and never a degenerate 6D rotation)
+    padded = np.stack(
+        [np.asarray(r, np.float32)[np.minimum(np.arange(longest), len(r) - 1)] for r in records]
+    )
     # the root and the rotations of frames 0..L as materialize_motion recovers them (eq. umr-materialization)
     root, local = materialize_root_and_rotations(
-        torch.from_numpy(np.asarray(records, np.float32))[None], layout,
-        torch.from_numpy(np.asarray(anchor, np.float32))[None],
+        torch.from_numpy(padded), layout, torch.from_numpy(np.stack([np.asarray(a, np.float32) for a in anchors]))
     )  # fmt: skip
-    root, local = root[0], local[0].clone()
     joints = jittered_joints(skeleton, legs)
-    offsets = jitter_offsets(local.shape[0], jitter_limits(scale, legs), rng).to(local.dtype)
-    local[:, joints] = offsets @ local[:, joints]
-    _, positions = forward_kinematics(skeleton, root, local)
-    out = np.array(records, dtype=np.float32, copy=True)
+    limits = jitter_limits(scale, legs)
+    vectors = np.zeros((n, longest + 1, len(joints), 3))  # a zero vector is the identity (the padding)
+    for i, (length, rng) in enumerate(zip(lengths, rngs, strict=True)):
+        vectors[i, : length + 1] = jitter_vectors(length + 1, limits, rng)
+    offsets = axis_angle_to_matrix(torch.from_numpy(vectors)).to(local.dtype)
+    local[:, :, joints] = offsets @ local[:, :, joints]
+    _, positions = forward_kinematics(skeleton, root, local)  # [N, L + 1, J, 3]
     start = layout.joint_rotations.start
-    six_d = matrix_to_rotation_6d(local[:, joints]).numpy()  # [L + 1, K, 6]
-    for k, j in enumerate(joints):
-        out[:, start + 6 * (j - 1) : start + 6 * j] = six_d[1:, k]
+    six_d = matrix_to_rotation_6d(local[:, :, joints]).flatten(-2).numpy()  # [N, L + 1, 6K]
+    # the 6D channels of the jittered joints in the records and in the anchor (joint j's six)
+    record_columns = np.concatenate([np.arange(start + 6 * (j - 1), start + 6 * j) for j in joints])
+    anchor_columns = np.concatenate([np.arange(3 + 6 * j, 3 + 6 * j + 6) for j in joints])
     keys = list(joint_role(skeleton, "key"))
-    yaw_next = yaw_from_matrix(local[1:, 0])
+    feet = list(joint_role(skeleton, "contact"))
+    yaw_next = yaw_from_matrix(local[:, 1:, 0])  # [N, L]
     moved = jittered_channels(layout, skeleton, legs)[layout.key_displacements]
-    kd = out[:, layout.key_displacements]  # a view: writing it writes out
-    kd[:, moved] = key_displacements(positions[:, keys], yaw_next).numpy()[:, moved]
-    if legs:  # record t's contacts are frame t + 1's (as encode_umr computes them)
-        feet = positions[:, list(joint_role(skeleton, "contact"))]
-        out[:, layout.contacts] = detect_foot_contacts(feet, fps)[1:].numpy()
-    new_anchor = np.array(anchor, dtype=np.float32, copy=True)
-    for k, j in enumerate(joints):  # the jittered joints' rotations at the start frame
-        new_anchor[3 + 6 * j : 3 + 6 * j + 6] = six_d[0, k]
-    return out, new_anchor, positions.numpy() if with_joints else None
+    contacts = detect_foot_contacts(positions[:, :, feet], fps).numpy() if legs else None
+    out: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
+    for i, length in enumerate(lengths):
+        rec = np.array(records[i], dtype=np.float32, copy=True)
+        rec[:, record_columns] = six_d[i, 1 : length + 1]
+        kd = rec[:, layout.key_displacements]  # a view: writing it writes rec
+        pos = positions[i, : length + 1]
+        kd[:, moved] = key_displacements(pos[:, keys], yaw_next[i, :length]).numpy()[:, moved]
+        if contacts is not None:  # record t's contacts are frame t + 1's (as encode_umr computes them)
+            rec[:, layout.contacts] = contacts[i, 1 : length + 1]
+        anchor = np.array(anchors[i], dtype=np.float32, copy=True)
+        anchor[anchor_columns] = six_d[i, 0]  # the jittered joints' rotations at the start frame
+        out.append((rec, anchor, pos.numpy() if with_joints else None))
+    return out
 
 
 def jittered_stats(
@@ -229,4 +273,4 @@ def jittered_stats(
 
 
 __all__ = ["LOWER_BODY_LIMITS_DEG", "UPPER_BODY_LIMITS_DEG", "jitter_limits", "jitter_motion", "jitter_offsets",
-           "jitter_window", "jittered_channels", "jittered_joints", "jittered_stats"]  # fmt: skip
+           "jitter_vectors", "jitter_window", "jitter_windows", "jittered_channels", "jittered_joints", "jittered_stats"]  # fmt: skip

@@ -51,7 +51,7 @@ from semoco_motion.corpus.shards import DamagedShardError, DamageLog, handle_dam
 from semoco_motion.errors import MotionInputError
 from semoco_motion.heading import rotate_anchor, rotate_points, rotate_records
 from semoco_motion.mirror import mirror_anchor, mirror_points, mirror_records
-from semoco_motion.pose_jitter import jitter_window
+from semoco_motion.pose_jitter import jitter_windows
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout
 
@@ -61,6 +61,8 @@ MAX_WINDOWS = 4
 #: Shortest clip (in records) worth a padded window: two 4-record packets.
 MIN_RECORDS = 8
 CORPUS_FPS = 50.0
+#: Training windows augmented together (one batched pose jitter, :meth:`CorpusDataset._augmented`).
+AUGMENT_CHUNK = 32
 
 
 # --- shard lists and splitting ----------------------------------------------------------
@@ -538,33 +540,84 @@ class CorpusDataset(IterableDataset):
             )
         for start in starts:
             length = min(self.window, n - start)
-            anchor = window_anchor(rec, s["anchor"], start)
-            yaw, mirrored, joints = 0.0, False, None
-            if norm is None:
-                part = rec[start : start + length]
-                if self.pose_augment and _unit(self.seed, epoch, s["key"], start, "pose") < self.pose_augment:
-                    rng = np.random.default_rng(
-                        int(_unit(self.seed, epoch, s["key"], start, "jitter") * 2**62)
-                    )
-                    part, anchor, joints = jitter_window(
-                        part,
-                        anchor,
-                        rng,
-                        scale=self.pose_augment_scale,
-                        with_joints=self.with_joints,
-                        legs=self.pose_augment_legs,
-                        fps=float(s["meta"].get("fps", CORPUS_FPS)),
-                    )
-                if self.mirror_augment and _unit(self.seed, epoch, s["key"], start, "mirror") < 0.5:
-                    mirrored = True
+            item = {"key": s["key"], "start": start, "length": length,
+                    "anchor": window_anchor(rec, s["anchor"], start)}  # fmt: skip
+            if norm is not None:
+                item["records"] = norm[start : start + length]
+                if self.with_joints:
+                    item["joints"] = self._window_joints(s["joints"], start, length)
+                yield item
+                continue
+            # augmented: planned here, carried out in chunks by _augmented (after the shuffle)
+            item["raw"] = rec[start : start + length]
+            item["fps"] = float(s["meta"].get("fps", CORPUS_FPS))
+            if self.with_joints:
+                item["clip_joints"] = s["joints"][start : start + length + 1].copy()
+            if self.pose_augment and _unit(self.seed, epoch, s["key"], start, "pose") < self.pose_augment:
+                item["jitter"] = int(_unit(self.seed, epoch, s["key"], start, "jitter") * 2**62)
+            item["mirrored"] = bool(
+                self.mirror_augment and _unit(self.seed, epoch, s["key"], start, "mirror") < 0.5
+            )
+            item["yaw"] = (
+                2.0 * np.pi * _unit(self.seed, epoch, s["key"], start, "yaw") if self.heading_augment else 0.0
+            )
+            yield item
+
+    def _augmented(self, items: Iterable[dict]) -> Iterator[dict]:
+        """Windows as the model reads them: augmentations carried out, normalised, padded.
+
+        The pose jitter runs on :data:`AUGMENT_CHUNK` consecutive windows at once
+        (:func:`~semoco_motion.pose_jitter.jitter_windows`: one materialisation and one
+        FK instead of one per window); each window's offsets, mirror and yaw come from
+        its own (seed, epoch, key, start) as planned by :meth:`_windows`, so a window is
+        the same whatever it is batched with.
+        """
+        chunk: list[dict] = []
+        for item in items:
+            chunk.append(item)
+            if len(chunk) == AUGMENT_CHUNK:
+                yield from self._finish(chunk)
+                chunk = []
+        if chunk:
+            yield from self._finish(chunk)
+
+    def _jittered(self, items: list[dict]) -> dict[int, tuple]:
+        """``{id(item): (records, anchor, joints)}`` for the items with a planned jitter, jittered
+        together (per frame rate: the contacts' speed threshold is in m/s)."""
+        by_fps: dict[float, list[dict]] = {}
+        for item in items:
+            if "jitter" in item:
+                by_fps.setdefault(item["fps"], []).append(item)
+        out: dict[int, tuple] = {}
+        for fps, group in by_fps.items():
+            results = jitter_windows(
+                [item["raw"] for item in group],
+                [item["anchor"] for item in group],
+                [np.random.default_rng(item["jitter"]) for item in group],
+                scale=self.pose_augment_scale,
+                with_joints=self.with_joints,
+                legs=self.pose_augment_legs,
+                fps=fps,
+            )
+            out.update({id(item): result for item, result in zip(group, results, strict=True)})
+        return out
+
+    def _finish(self, chunk: list[dict]) -> Iterator[dict]:
+        jittered = self._jittered(chunk)
+        for item in chunk:
+            length = item["length"]
+            part, anchor, joints = item.get("records"), item["anchor"], item.get("joints")
+            if "raw" in item:  # augmented: jitter, then mirror, then yaw, then normalise
+                part, anchor, joints = jittered.get(id(item), (item["raw"], anchor, None))
+                if item["mirrored"]:
                     part, anchor = mirror_records(part, SOMA77_LAYOUT), mirror_anchor(anchor)
-                if self.heading_augment:
-                    yaw = 2.0 * np.pi * _unit(self.seed, epoch, s["key"], start, "yaw")
-                    part, anchor = rotate_records(part, yaw), rotate_anchor(anchor, yaw)
-                part, anchor = self._normalise(part), anchor.astype(np.float32)
-            else:
-                part = norm[start : start + length]
-            r = np.zeros((self.window, rec.shape[1]), np.float32)
+                if item["yaw"]:
+                    part, anchor = rotate_records(part, item["yaw"]), rotate_anchor(anchor, item["yaw"])
+                part = self._normalise(part)
+                if self.with_joints:  # the jittered window's own frames, else the clip's
+                    frames = item["clip_joints"] if joints is None else joints
+                    joints = self._window_joints(frames, 0, length, item["yaw"], item["mirrored"])
+            r = np.zeros((self.window, part.shape[1]), np.float32)
             r[:length] = part
             mask = np.zeros(self.window, bool)
             mask[:length] = True
@@ -572,14 +625,12 @@ class CorpusDataset(IterableDataset):
                 "records": torch.from_numpy(r),
                 "mask": torch.from_numpy(mask),
                 "length": length,
-                "anchor": torch.from_numpy(anchor),
-                "key": s["key"],
-                "start": start,
+                "anchor": torch.from_numpy(np.asarray(anchor, np.float32)),
+                "key": item["key"],
+                "start": item["start"],
             }
-            if self.with_joints and joints is not None:  # the jittered window's own frames
-                out["joints"] = self._window_joints(joints, 0, length, yaw, mirrored)
-            elif self.with_joints:
-                out["joints"] = self._window_joints(s["joints"], start, length, yaw, mirrored)
+            if joints is not None:
+                out["joints"] = joints
             yield out
 
     def _window_joints(
@@ -671,6 +722,8 @@ class CorpusDataset(IterableDataset):
         )
         items = (x for s in decoded for x in expand(s, epoch))
         items = self._shuffled(items, rng)
+        if self.mode == "windows":
+            items = self._augmented(items)
         if self.batch_size is not None:
             items = self._batched(items, rng)
         yield from items

@@ -37,9 +37,10 @@ seed_everything: 3407
 # forward kinematics' per-joint indexing, gone since FK runs a tree depth at a time (semoco_motion.kinematics).
 # The loss takes its target joints from the batch (the reader's joints of the window, equal to 2 um) instead of
 # materialising the target: two threads, batch 32, median of 10 alternating steps, 0.230 -> 0.197 s of compute.
-# The reader then adds 0.15 s a batch in the same process (its pose jitter: 6 ms a window, half of it the
-# window's materialisation and FK); one worker with one compute thread hid none of it (150 steps: 57 s
-# against 60 s with two threads and no worker).
+# The reader adds its time in the same process (one worker with one compute thread hid none of it: 150 steps,
+# 57 s against 60 s with two threads and no worker): 0.137 s a batch with the pose jitter window by window
+# (6 ms a window, most of it the per-call overhead of materialisation and FK), 0.064 s since it jitters 32
+# windows in one pass (semoco_motion.pose_jitter.jitter_windows; the same batches bit for bit).
 threads: 2
 model:
   preset: tiny
