@@ -160,6 +160,7 @@ def test_bad_fit_config_is_a_one_line_user_error(
     cases = [
         (["--config", str(tmp_path / "bad.yaml")], ("bad.yaml: not YAML",)),
         (["--config", "tiny", "--set", "optim.lr=-1"], ("optim.lr -1",)),
+        (["--config", "tiny", "--set", "optim.betas=[a,b]"], ("optim.betas", "two numbers")),
         (["--config", "tiny", "--set", "trainer.profiler=nonsense"], ("trainer section", "profiler")),
         (["--config", "tiny", "--set", "trainer.nope=1"], ("trainer section", "'nope'")),
     ]

@@ -4,6 +4,8 @@ ablation, help texts."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -76,6 +78,24 @@ def test_bad_fit_arguments_are_one_line_user_errors(tiny_corpus, tmp_path, capsy
         assert len(err) == 1 and err[0].startswith("semoco-tokenizer: error: "), (args, err)
         assert all(e in err[0] for e in expected), (expected, err[0])
         assert not root.exists(), args
+    # validate checks its checkpoint the same way
+    assert main(["validate", *run, "--ckpt_path", str(tmp_path / "none.ckpt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "none.ckpt: no such checkpoint" in err[0] and not root.exists(), err
+
+
+def test_a_bad_fit_argument_is_the_only_line_a_real_process_prints(tiny_corpus, tmp_path):
+    # in a process of its own Lightning's log handlers write to the real stderr (capsys misses them):
+    # no "Seed set to 3407" line before the error
+    root = tmp_path / "run"
+    args = ["fit", "--config", "tiny", "--data.corpus_dir", str(tiny_corpus), "--model.lr", "-1",
+            "--trainer.default_root_dir", str(root)]  # fmt: skip
+    run = subprocess.run(
+        [sys.executable, "-m", "semoco_tokenizer.cli", *args], capture_output=True, text=True
+    )
+    lines = [line for line in run.stderr.splitlines() if line.strip()]
+    assert run.returncode == 2 and len(lines) == 1 and "model.lr -1" in lines[0], run.stderr
+    assert not root.exists()
 
 
 def test_export_cache_evaluate_commands(tiny_run, tiny_corpus, tmp_path, capsys):

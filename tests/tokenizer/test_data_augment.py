@@ -67,7 +67,10 @@ def test_rotation_floor_raises_the_rotation_spreads_only(tiny_corpus):
     plain = CodecDataModule(str(tiny_corpus), batch_size=4, heading_augment=True)
     floored = CodecDataModule(str(tiny_corpus), batch_size=4, heading_augment=True, rotation_std_floor=0.1)
     rot = np.zeros(SOMA77_LAYOUT.dim, bool)
-    rot[SOMA77_LAYOUT.root_rotation] = rot[SOMA77_LAYOUT.joint_rotations] = True
+    rot[SOMA77_LAYOUT.rotations] = True
+    both = np.zeros(SOMA77_LAYOUT.dim, bool)
+    both[SOMA77_LAYOUT.root_rotation] = both[SOMA77_LAYOUT.joint_rotations] = True
+    assert np.array_equal(rot, both)  # the root's and the joints' 6D channels, nothing else
     assert (floored.stats.std[rot] >= 0.1 - 1e-7).all()
     assert np.array_equal(floored.stats.std[rot], np.maximum(plain.stats.std[rot], np.float32(0.1)))
     assert (plain.stats.std[rot] < 0.1).any()  # the floor is not a no-op on this corpus

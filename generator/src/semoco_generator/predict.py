@@ -35,6 +35,7 @@ from semoco_generator.prediction import (
     observe_frames,
 )
 from semoco_generator.sampling import SamplingConfig, checked_sampling, sample_packets
+from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.errors import MotionInputError
 from semoco_motion.motion import Motion
 from semoco_motion.stats import NormStats
@@ -153,7 +154,7 @@ def sample_continuations_of(
 
 
 def load_input_motion(
-    path: str | Path, joint_map: str | None = None, scale: float = 1.0, fps: float = 50.0
+    path: str | Path, joint_map: str | None = None, scale: float = 1.0, fps: float = CORPUS_FPS
 ) -> Motion:
     """A ``.npz`` motion or a ``.bvh`` file on SOMA77 at ``fps``, in its own world placement (not canonicalised).
 

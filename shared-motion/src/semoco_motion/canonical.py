@@ -64,6 +64,10 @@ def canonicalize(
     return out, anchor
 
 
-def standardize(motion: Motion, fps: float = 50.0) -> tuple[Motion, CanonicalAnchor]:
+#: The frame rate every corpus clip is resampled to, and so the rate of UMR records (architecture.md).
+CORPUS_FPS = 50.0
+
+
+def standardize(motion: Motion, fps: float = CORPUS_FPS) -> tuple[Motion, CanonicalAnchor]:
     """Resample to ``fps`` then canonicalise: what every corpus clip goes through."""
     return canonicalize(resample(motion, fps))

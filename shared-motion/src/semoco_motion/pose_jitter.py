@@ -40,6 +40,7 @@ import functools
 import numpy as np
 import torch
 
+from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.contacts import detect_foot_contacts
 from semoco_motion.kinematics import forward_kinematics
 from semoco_motion.motion import Motion
@@ -153,7 +154,7 @@ def jitter_window(
     scale: float = 1.0,
     with_joints: bool = True,
     legs: bool = False,
-    fps: float = 50.0,
+    fps: float = CORPUS_FPS,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """A window with its upper body (and with ``legs`` its legs) jittered (module docstring).
 
@@ -181,7 +182,7 @@ def jitter_windows(
     scale: float = 1.0,
     with_joints: bool = True,
     legs: bool = False,
-    fps: float = 50.0,
+    fps: float = CORPUS_FPS,
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
     """:func:`jitter_window` of several windows (of any lengths) in one pass.
 

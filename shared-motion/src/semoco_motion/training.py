@@ -22,6 +22,7 @@ This module imports neither package: the arrows run shared <- tokenizer <- gener
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
 import random
@@ -100,7 +101,10 @@ def check_adamw_settings(
     if not (math.isfinite(number(weight_decay)) and number(weight_decay) >= 0):
         raise MotionInputError(f"{section}.weight_decay {weight_decay}: must be a number >= 0")
     if max_steps is not None and int(max_steps) <= 0:
-        raise MotionInputError("set trainer.max_steps: the cosine schedule needs the step budget")
+        given = "" if int(max_steps) == -1 else f" (got {max_steps})"  # -1: Lightning's "unset"
+        raise MotionInputError(
+            f"set trainer.max_steps to a positive number of steps{given}: the cosine schedule needs the step budget"
+        )
 
 
 # --- exact resume --------------------------------------------------------------------------
@@ -301,7 +305,24 @@ def run_lightning_cli(
                 parser.link_arguments(source, target, apply_on="instantiate")
 
         def before_instantiate_classes(self) -> None:
-            threads = self.config[self.subcommand].get("threads")
+            config = self.config[self.subcommand]
+            # refused from the parsed config, before anything is built: configure_optimizers reads
+            # the AdamW settings only once fit has begun (after the run's config.yaml is written),
+            # Lightning opens a missing checkpoint only inside the run (a traceback), and both
+            # would come after the Trainer's device lines instead of being the only line printed
+            model = config.get("model")
+            if self.subcommand == "fit" and model is not None and "lr" in model:
+                check_adamw_settings(
+                    model.get("lr"), model.get("betas"), model.get("weight_decay"),
+                    config.get("trainer", {}).get("max_steps"),
+                )  # fmt: skip
+            ckpt = config.get("ckpt_path")
+            special = (
+                ckpt in ("last", "best", "hpc") or "://" in str(ckpt) or str(ckpt).startswith("registry")
+            )
+            if ckpt is not None and not special and not Path(ckpt).is_file():
+                raise MotionInputError(f"{ckpt}: no such checkpoint (--ckpt_path)")
+            threads = config.get("threads")
             if threads:
                 torch.set_num_threads(int(threads))
 
@@ -318,24 +339,15 @@ def run_lightning_cli(
             with argument_errors(command):
                 super().instantiate_classes()
 
-        def before_fit(self) -> None:
-            # configure_optimizers reads these once fit has begun, after the run's config.yaml is
-            # written: refuse bad ones first, so that nothing is written
-            m = self.model
-            check_adamw_settings(m.lr, m.betas, m.weight_decay, self.trainer.max_steps)
-            ckpt = self.config[self.subcommand].get("ckpt_path")
-            special = (
-                ckpt in ("last", "best", "hpc") or "://" in str(ckpt) or str(ckpt).startswith("registry")
-            )
-            if ckpt is not None and not special and not Path(ckpt).is_file():
-                raise MotionInputError(f"{ckpt}: no such checkpoint (--ckpt_path)")
-
     # the console script passes its own argv on as `args`; LightningCLI warns about exactly that
     warnings.filterwarnings(
         "ignore", message=".*LightningCLI's args parameter is intended to run from within Python"
     )
     # parse errors raise (parse_arguments turns them into one line) instead of printing the whole usage
     raising = {"exit_on_error": False}
+    # Lightning logs "Seed set to N" while the CLI is built, before any one-line error of the
+    # arguments would print; the seed is in the run's config.yaml
+    logging.getLogger("lightning.fabric.utilities.seed").setLevel(logging.WARNING)
     return SeMoCoCLI(
         model_class,
         datamodule_class,

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.contacts import detect_foot_contacts
 from semoco_motion.errors import MotionInputError
 from semoco_motion.motion import Motion
@@ -87,6 +88,11 @@ class UMRLayout:
     @property
     def joint_rotations(self) -> slice:
         return slice(15, 15 + 6 * (self.num_joints - 1))
+
+    @property
+    def rotations(self) -> slice:
+        """Every 6D rotation channel: the root's, then the joints' (adjacent in the record)."""
+        return slice(self.root_rotation.start, self.joint_rotations.stop)
 
     @property
     def key_displacements(self) -> slice:
@@ -196,7 +202,7 @@ def materialize_motion(
     records: Tensor,
     anchor: Tensor,
     skeleton: Skeleton,
-    fps: float = 50.0,
+    fps: float = CORPUS_FPS,
     layout: UMRLayout | None = None,
 ) -> Motion:
     """Records ``[N-1, D]`` + anchor ``[3 + 6J]`` -> Motion of N frames (paper eq. umr-materialization).

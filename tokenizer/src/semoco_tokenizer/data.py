@@ -44,7 +44,6 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
-import numpy as np
 import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
@@ -275,9 +274,7 @@ class CodecDataModule(L.LightningDataModule):
         if heading_augment:
             self.stats = heading_symmetric_stats(self.stats)
         if rotation_std_floor > 0:
-            rotations = np.zeros(SOMA77_LAYOUT.dim, bool)
-            rotations[SOMA77_LAYOUT.root_rotation] = rotations[SOMA77_LAYOUT.joint_rotations] = True
-            self.stats = self.stats.with_std_floor(rotations, rotation_std_floor)
+            self.stats = self.stats.with_std_floor(SOMA77_LAYOUT.rotations, rotation_std_floor)
         self.corpus_manifest_sha256 = manifest_sha256(corpus_dir)
         # this process's reader positions {worker: (epoch, windows consumed)}; resume positions
         self._positions: dict[int, tuple[int, int]] = {}

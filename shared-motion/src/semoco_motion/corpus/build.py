@@ -58,7 +58,7 @@ import torch
 
 import semoco_motion
 from semoco_motion.atomic import atomic_write_text
-from semoco_motion.canonical import standardize
+from semoco_motion.canonical import CORPUS_FPS, standardize
 from semoco_motion.corpus.shards import ShardInfo, ShardWriter, json_bytes, npy_bytes
 from semoco_motion.corpus.sources import LoadResult, RawClip, Source, WorkItem, call_loader, parse_source
 from semoco_motion.errors import MotionInputError
@@ -71,7 +71,6 @@ SAMPLE_FORMAT = "semoco-corpus-sample/1"
 DEFAULT_SEED = 20260717
 SPLITS = ("train", "val", "test")
 DEFAULT_RATIOS = (0.80, 0.05, 0.15)
-CORPUS_FPS = 50.0
 #: Quantum of the content hash: records and anchor are rounded to this before hashing.
 HASH_QUANTUM = 1e-3
 MANIFEST = "manifest.json"

@@ -47,6 +47,7 @@ from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
 from semoco_motion.atomic import read_json
+from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.corpus.shards import DamagedShardError, DamageLog, handle_damage, iter_shard
 from semoco_motion.errors import MotionInputError
 from semoco_motion.heading import rotate_anchor, rotate_points, rotate_records
@@ -60,7 +61,6 @@ STRIDE = 32
 MAX_WINDOWS = 4
 #: Shortest clip (in records) worth a padded window: two 4-record packets.
 MIN_RECORDS = 8
-CORPUS_FPS = 50.0
 #: Training windows augmented together (one batched pose jitter, :meth:`CorpusDataset._augmented`).
 AUGMENT_CHUNK = 32
 

@@ -12,11 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.corpus.reader import iter_corpus_samples
 from semoco_motion.errors import MotionInputError
-
-#: The corpus's frame rate (architecture.md: every clip is resampled to 50 fps).
-CORPUS_FPS = 50.0
 
 
 def _normalise(sample: dict) -> dict:

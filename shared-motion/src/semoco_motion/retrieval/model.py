@@ -33,6 +33,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 
 from semoco_motion.atomic import atomic_path, atomic_write_text, read_json
+from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.errors import MotionInputError
 from semoco_motion.exports import file_sha256
 from semoco_motion.retrieval.features import (
@@ -277,7 +278,7 @@ class RetrievalModel(nn.Module):
         self,
         joints: Sequence[Tensor | np.ndarray] | Tensor | np.ndarray,
         lengths: Sequence[int] | Tensor | None = None,
-        fps: float = 50.0,
+        fps: float = CORPUS_FPS,
     ) -> Tensor:
         """Evaluator role: unit motion embeddings ``[B, D]``.
 
@@ -308,7 +309,7 @@ class RetrievalModel(nn.Module):
             mu, _ = self.encode_text(features, mask.to(self.device).bool())
         return F.normalize(mu, dim=-1)
 
-    def window_descriptor(self, joints: Tensor, fps: float = 50.0) -> Tensor:
+    def window_descriptor(self, joints: Tensor, fps: float = CORPUS_FPS) -> Tensor:
         """Teacher role: unit descriptors ``[B, D]`` of windows ``[B, 64, 77, 3]`` (metres, 50 fps).
 
         Frozen and deterministic: eval mode, posterior mean, no gradient

@@ -42,7 +42,10 @@ class OptimConfig:
             )
         data = dict(data)
         if "betas" in data:
-            data["betas"] = tuple(float(b) for b in data["betas"])
+            try:
+                data["betas"] = tuple(float(b) for b in data["betas"])
+            except (TypeError, ValueError):
+                pass  # not numbers: check_adamw_settings names the value
         config = cls(**data)
         check_adamw_settings(config.lr, config.betas, config.weight_decay, section="optim")
         return config
