@@ -5,7 +5,10 @@ takes about 0.75 s on 2 CPU cores, so the reader must supply at least
 32 / 0.75 = 43 windows per second to keep it busy. This builds a small
 synthetic corpus in a temporary folder (unless ``--corpus`` names one),
 reads its train split with 0 and 2 DataLoader workers, and prints both
-numbers and their ratio.
+numbers and their ratio. Then the same with the augmentations of the demo's
+tiny codec (a random yaw per window, pose jitter on half of them, joints for
+the teacher), whose steps take about 0.2 s: the jitter of 32 windows in one
+pass (the reader's ``AUGMENT_CHUNK``) against window by window.
 
 Run: ``python -m benchmarks bench_reader`` or ``python -m benchmarks.bench_reader [--corpus DIR]``.
 """
@@ -20,12 +23,15 @@ from pathlib import Path
 
 from torch.utils.data import DataLoader
 
-from semoco_motion.corpus import CorpusDataset, Source, build_corpus, collate
+from semoco_motion.corpus import CorpusDataset, Source, build_corpus, collate, reader
 from semoco_motion.corpus.sources import LoadResult, RawClip
 
 BATCH = 32
 STEP_S = 0.75  # reference.md: width-512 codec step, batch 32 x 64 frames, 2 CPU cores
 NEEDED = BATCH / STEP_S
+TINY_STEP_S = 0.2  # the demo's tiny codec step on two threads (tiny.yaml's comment: 0.197 s)
+#: the augmentations of tokenizer/configs/tiny.yaml, as the reader sees them
+TINY_AUGMENT = {"heading_augment": True, "pose_augment": 0.5, "with_joints": True}
 
 
 def _random_clip(i: int) -> LoadResult:
@@ -58,9 +64,9 @@ def build_bench_corpus(out: Path, clips: int) -> Path:
     return out
 
 
-def windows_per_second(corpus: Path, num_workers: int, batches: int) -> float:
+def windows_per_second(corpus: Path, num_workers: int, batches: int, **augment: object) -> float:
     """Windows/s of a DataLoader over the train split (after 2 warm-up batches)."""
-    ds = CorpusDataset(corpus, "train", repeat=True)
+    ds = CorpusDataset(corpus, "train", repeat=True, **augment)  # type: ignore[arg-type]
     loader = DataLoader(ds, batch_size=BATCH, collate_fn=collate, num_workers=num_workers)
     it = iter(loader)
     for _ in range(2):
@@ -90,6 +96,18 @@ def main(argv: list[str] | None = None) -> None:
             print(
                 f"reader, {workers} workers: {rate:8.1f} windows/s  ({rate / NEEDED:5.1f}x the codec's need)"
             )
+        tiny_need = BATCH / TINY_STEP_S
+        print(f"with tiny.yaml's augmentations, one tiny step consumes {BATCH} windows in {TINY_STEP_S} s: "
+              f"{tiny_need:.1f} windows/s needed")  # fmt: skip
+        chunk = reader.AUGMENT_CHUNK
+        try:
+            for size in (1, chunk):
+                reader.AUGMENT_CHUNK = size
+                rate = windows_per_second(corpus, 0, args.batches, **TINY_AUGMENT)
+                print(f"augmented reader, 0 workers, {size:2d} windows a jitter pass: {rate:8.1f} windows/s  "
+                      f"({rate / tiny_need:5.1f}x the tiny codec's need)")  # fmt: skip
+        finally:
+            reader.AUGMENT_CHUNK = chunk
 
 
 if __name__ == "__main__":
