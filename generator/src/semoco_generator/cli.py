@@ -118,7 +118,8 @@ def _prepare_prediction(a: argparse.Namespace) -> int:
 
     meta = prepare_prediction(a.codec, a.corpus, a.out, splits=tuple(a.splits), observe_seconds=a.observe,
                               stride_seconds=a.stride, source_strides=dict(a.source_stride),
-                              max_future_seconds=a.max_future, max_clips=a.max_clips, shard_mb=a.shard_mb, overwrite=a.overwrite, device=a.device)  # fmt: skip
+                              max_future_seconds=a.max_future, max_clips=a.max_clips, shard_mb=a.shard_mb,
+                              overwrite=a.overwrite, device=a.device)  # fmt: skip
     _print({"out": str(a.out), "codec_id": meta["codec"]["id"], "counts": meta["counts"]})
     return 0
 

@@ -551,10 +551,10 @@ class CorpusDataset(IterableDataset):
             # augmented: planned here, carried out in chunks by _augmented (after the shuffle)
             item["raw"] = rec[start : start + length]
             item["fps"] = float(s["meta"].get("fps", CORPUS_FPS))
-            if self.with_joints:
-                item["clip_joints"] = s["joints"][start : start + length + 1].copy()
             if self.pose_augment and _unit(self.seed, epoch, s["key"], start, "pose") < self.pose_augment:
                 item["jitter"] = int(_unit(self.seed, epoch, s["key"], start, "jitter") * 2**62)
+            elif self.with_joints:  # a jittered window gets its joints from the jitter's own FK
+                item["clip_joints"] = s["joints"][start : start + length + 1].copy()
             item["mirrored"] = bool(
                 self.mirror_augment and _unit(self.seed, epoch, s["key"], start, "mirror") < 0.5
             )
