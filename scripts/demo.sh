@@ -6,21 +6,13 @@ BVH_DIR=/usr/share/assimp/models/BVH
 mkdir -p "$DEMO_DIR"
 export HF_HUB_OFFLINE=1
 
-# Wall time of every stage: `stage NAME` closes the previous one; the table is printed at the end
-# and written to $DEMO_DIR/reports/timings.md.
-STAGE_NAMES=()
-STAGE_SECONDS=()
-STAGE=""
-STAGE_T0=0
+# Wall time of every stage (scripts/lanes.sh): `stage NAME` closes the previous one; the table is
+# printed at the end and written to $DEMO_DIR/reports/timings.md. Stages that read only what is
+# already built run side by side in two lanes, one thread each (the retrieval models; after the
+# tokenizer, the generator and the motion predictor), their output prefixed by the lane's tag.
+source "$(dirname "$0")/lanes.sh"
 DEMO_T0=$(date +%s)
-stage() {
-    if [ -n "$STAGE" ]; then
-        STAGE_NAMES+=("$STAGE")
-        STAGE_SECONDS+=($(($(date +%s) - STAGE_T0)))
-    fi
-    STAGE=${1:-}
-    STAGE_T0=$(date +%s)
-}
+timings_init "$DEMO_DIR/reports/.timings.tsv"
 
 echo "== 1. representation: CMU 01_01 -> SOMA77 / UMR499 -> back, side by side"
 stage "1. representation (import, UMR round trip, GIF)"
@@ -56,17 +48,21 @@ semoco-motion corpus info "$DEMO_DIR/corpus"
 echo "== 3. text features and the retrieval models (semantic teacher, evaluator)"
 stage "3. text cache (MiniLM)"
 semoco-motion text cache --corpus "$DEMO_DIR/corpus" --encoder minilm --out "$DEMO_DIR/textfeats"
-# the teacher (tiny.yaml, 2 s crops: it describes 64-frame windows) and the evaluator (tiny_evaluator.yaml,
-# whole clips, another seed, two threads)
-for role in teacher evaluator; do
-    stage "3. retrieval fit + export: $role"
-    if [ ! -f "$DEMO_DIR/$role/model.safetensors" ]; then
-        config=$([ "$role" = teacher ] && echo tiny || echo tiny_evaluator)
-        semoco-motion retrieval fit --config "$config" --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" \
-            --out "$DEMO_DIR/runs/$role"
-        semoco-motion retrieval export "$DEMO_DIR/runs/$role/checkpoints/best.ckpt" --out "$DEMO_DIR/$role"
+# the teacher (tiny.yaml, 2 s crops: it describes 64-frame windows, one thread) and the evaluator
+# (tiny_evaluator.yaml, whole clips, another seed), side by side on one thread each
+retrieval_model() {  # ROLE CONFIG
+    stage "3. retrieval fit + export: $1"
+    if [ ! -f "$DEMO_DIR/$1/model.safetensors" ]; then
+        semoco-motion retrieval fit --config "$2" --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" \
+            --set threads=1 --out "$DEMO_DIR/runs/$1"
+        semoco-motion retrieval export "$DEMO_DIR/runs/$1/checkpoints/best.ckpt" --out "$DEMO_DIR/$1"
     fi
-done
+}
+teacher_lane() { retrieval_model teacher tiny; }
+evaluator_lane() { retrieval_model evaluator tiny_evaluator; }
+lane teacher teacher_lane
+lane evaluator evaluator_lane
+join_lanes "3. retrieval fits, side by side (wall)"
 stage "3. retrieval evaluate (evaluator, teacher)"
 mkdir -p "$DEMO_DIR/reports"
 semoco-motion retrieval evaluate --model "$DEMO_DIR/evaluator" --corpus "$DEMO_DIR/corpus" --split test \
@@ -103,74 +99,75 @@ if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
         --max-frames 500 --out "$DEMO_DIR/cmu_01_01_codec.gif"
 fi
 
-echo "== 5. dual-axis generator: train (tiny.yaml), export, sample prompts, evaluate text-to-motion"
-stage "5. generator fit + export"
-if [ ! -f "$DEMO_DIR/model/model.safetensors" ]; then
-    semoco-generator fit --config tiny --data.packet_dir "$DEMO_DIR/packets" --data.text_store "$DEMO_DIR/textfeats" \
-        --trainer.default_root_dir "$DEMO_DIR/generator" --trainer.logger.init_args.save_dir "$DEMO_DIR/generator" \
-        ${DEMO_GENERATOR_STEPS:+--trainer.max_steps "$DEMO_GENERATOR_STEPS"}
-    best=$(ls -t "$DEMO_DIR"/generator/tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
-    semoco-generator export "$best" --out "$DEMO_DIR/model"
-fi
-stage "5. generator sample"
-semoco-generator sample --threads 1 --model "$DEMO_DIR/model" --codec "$DEMO_DIR/codec" --prompts scripts/demo_prompts.txt \
-    --seconds 6 --seed 7 --out "$DEMO_DIR/samples"
-stage "5. generator evaluate"
-semoco-generator evaluate --threads 1 --model "$DEMO_DIR/model" --codec "$DEMO_DIR/codec" --evaluator "$DEMO_DIR/evaluator" \
-    --packets "$DEMO_DIR/packets" --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" --split test \
-    --mode once --captions-per-clip 1 --batch-size 64 --repeats 30 --out "$DEMO_DIR/reports/generator.json"
-cat "$DEMO_DIR/reports/generator.md"
-
-echo "== 6. motion predictor: prediction windows, train (predictor_tiny.yaml), export, evaluate, predict GIFs"
-stage "6. predictor windows (prefix encoded alone)"
-if [ ! -f "$DEMO_DIR/predpackets/meta.json" ]; then
-    # every train and val clip: on validation (first 20 clips, 20 samples, ADE-22 from the clip start + inside
-    # the clips) 300 clips gave 1.309 m, all clips 1.210 (600 steps), 1.235 (1,200 steps). The real training
-    # recordings start a window every packet (0.08 s: 188 windows instead of 8, README): on the whole validation
-    # split, two seeds, the same sum 1.147 -> 1.046 m, the real windows from the start 1.058 / 0.916 -> 0.273 / 0.239
-    semoco-generator prepare-prediction --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/predpackets" \
-        --stride 2 --source-stride mocap=0.08 --max-future 4 ${DEMO_PREDICTOR_CLIPS:+--max-clips "$DEMO_PREDICTOR_CLIPS"}
-fi
-stage "6. predictor fit + export"
-if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
-    semoco-generator fit --config predictor_tiny --data.prediction_dir "$DEMO_DIR/predpackets" \
-        --trainer.default_root_dir "$DEMO_DIR/predictor_run" --trainer.logger.init_args.save_dir "$DEMO_DIR/predictor_run" \
-        ${DEMO_PREDICTOR_STEPS:+--trainer.max_steps "$DEMO_PREDICTOR_STEPS"}
-    best=$(ls -t "$DEMO_DIR"/predictor_run/predictor_tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
-    semoco-generator export "$best" --out "$DEMO_DIR/predictor"
-fi
-stage "6. predictor evaluate"
-# the demo evaluates every clip of the test split with 20 samples (--samples; the paper: 50;
-# DEMO_PREDICTOR_EVAL_CLIPS=N evaluates the first N only: the first 20 once gave a verdict the whole
-# split reversed, README); one intra-op thread: a model this small only loses time to thread hand-offs.
-# Temperature 0.5, chosen on the validation split (first 20 clips, 20 samples, ADE-22 from the clip
-# start + inside the clips: 0.9 -> 1.309, 0.7 -> 1.269, 0.5 -> 1.234, 0.2 -> 1.277 m; README)
-PREDICT_TEMPERATURE=0.5
-OMP_NUM_THREADS=1 semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
-    --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" ${DEMO_PREDICTOR_EVAL_CLIPS:+--max-clips "$DEMO_PREDICTOR_EVAL_CLIPS"} \
-    --temperature "$PREDICT_TEMPERATURE" \
-    --out "$DEMO_DIR/reports/prediction.json"
-cat "$DEMO_DIR/reports/prediction.md"
-stage "6. predictor GIFs"
-# a real recording (CMU 01_01, retargeted in stage 1), observed from 0 s and from 4 s
-if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
-    for start in 0 4; do
-        OMP_NUM_THREADS=1 semoco-generator predict --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" \
-            --motion "$DEMO_DIR/cmu_01_01.npz" --start "$start" --num-samples 3 --seed 7 --temperature "$PREDICT_TEMPERATURE" \
-            --out "$DEMO_DIR/predictions/cmu_01_01_from_${start}s"
-    done
-fi
+# The generator and the motion predictor read only the codec, the packets and the corpus: side by
+# side, one thread each (the generator's tiny.yaml asks for two threads when it runs alone)
+generator_lane() {
+    echo "== 5. dual-axis generator: train (tiny.yaml), export, sample prompts, evaluate text-to-motion"
+    stage "5. generator fit + export"
+    if [ ! -f "$DEMO_DIR/model/model.safetensors" ]; then
+        semoco-generator fit --config tiny --threads 1 --data.packet_dir "$DEMO_DIR/packets" --data.text_store "$DEMO_DIR/textfeats" \
+            --trainer.default_root_dir "$DEMO_DIR/generator" --trainer.logger.init_args.save_dir "$DEMO_DIR/generator" \
+            ${DEMO_GENERATOR_STEPS:+--trainer.max_steps "$DEMO_GENERATOR_STEPS"}
+        best=$(ls -t "$DEMO_DIR"/generator/tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
+        semoco-generator export "$best" --out "$DEMO_DIR/model"
+    fi
+    stage "5. generator sample"
+    semoco-generator sample --threads 1 --model "$DEMO_DIR/model" --codec "$DEMO_DIR/codec" --prompts scripts/demo_prompts.txt \
+        --seconds 6 --seed 7 --out "$DEMO_DIR/samples"
+    stage "5. generator evaluate"
+    semoco-generator evaluate --threads 1 --model "$DEMO_DIR/model" --codec "$DEMO_DIR/codec" --evaluator "$DEMO_DIR/evaluator" \
+        --packets "$DEMO_DIR/packets" --corpus "$DEMO_DIR/corpus" --text-store "$DEMO_DIR/textfeats" --split test \
+        --mode once --captions-per-clip 1 --batch-size 64 --repeats 30 --out "$DEMO_DIR/reports/generator.json"
+    cat "$DEMO_DIR/reports/generator.md"
+}
+predictor_lane() {
+    export OMP_NUM_THREADS=1
+    echo "== 6. motion predictor: prediction windows, train (predictor_tiny.yaml), export, evaluate, predict GIFs"
+    stage "6. predictor windows (prefix encoded alone)"
+    if [ ! -f "$DEMO_DIR/predpackets/meta.json" ]; then
+        # every train and val clip: on validation (first 20 clips, 20 samples, ADE-22 from the clip start + inside
+        # the clips) 300 clips gave 1.309 m, all clips 1.210 (600 steps), 1.235 (1,200 steps). The real training
+        # recordings start a window every packet (0.08 s: 188 windows instead of 8, README): on the whole validation
+        # split, two seeds, the same sum 1.147 -> 1.046 m, the real windows from the start 1.058 / 0.916 -> 0.273 / 0.239
+        semoco-generator prepare-prediction --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/predpackets" \
+            --stride 2 --source-stride mocap=0.08 --max-future 4 ${DEMO_PREDICTOR_CLIPS:+--max-clips "$DEMO_PREDICTOR_CLIPS"}
+    fi
+    stage "6. predictor fit + export"
+    if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
+        semoco-generator fit --config predictor_tiny --data.prediction_dir "$DEMO_DIR/predpackets" \
+            --trainer.default_root_dir "$DEMO_DIR/predictor_run" --trainer.logger.init_args.save_dir "$DEMO_DIR/predictor_run" \
+            ${DEMO_PREDICTOR_STEPS:+--trainer.max_steps "$DEMO_PREDICTOR_STEPS"}
+        best=$(ls -t "$DEMO_DIR"/predictor_run/predictor_tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
+        semoco-generator export "$best" --out "$DEMO_DIR/predictor"
+    fi
+    stage "6. predictor evaluate"
+    # the demo evaluates every clip of the test split with 20 samples (--samples; the paper: 50;
+    # DEMO_PREDICTOR_EVAL_CLIPS=N evaluates the first N only: the first 20 once gave a verdict the whole
+    # split reversed, README); one intra-op thread: a model this small only loses time to thread hand-offs.
+    # Temperature 0.5, chosen on the validation split (first 20 clips, 20 samples, ADE-22 from the clip
+    # start + inside the clips: 0.9 -> 1.309, 0.7 -> 1.269, 0.5 -> 1.234, 0.2 -> 1.277 m; README)
+    PREDICT_TEMPERATURE=0.5
+    OMP_NUM_THREADS=1 semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
+        --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" ${DEMO_PREDICTOR_EVAL_CLIPS:+--max-clips "$DEMO_PREDICTOR_EVAL_CLIPS"} \
+        --temperature "$PREDICT_TEMPERATURE" \
+        --out "$DEMO_DIR/reports/prediction.json"
+    cat "$DEMO_DIR/reports/prediction.md"
+    stage "6. predictor GIFs"
+    # a real recording (CMU 01_01, retargeted in stage 1), observed from 0 s and from 4 s
+    if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
+        for start in 0 4; do
+            OMP_NUM_THREADS=1 semoco-generator predict --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" \
+                --motion "$DEMO_DIR/cmu_01_01.npz" --start "$start" --num-samples 3 --seed 7 --temperature "$PREDICT_TEMPERATURE" \
+                --out "$DEMO_DIR/predictions/cmu_01_01_from_${start}s"
+        done
+    fi
+}
+lane generator generator_lane
+lane predictor predictor_lane
+join_lanes "5. + 6. generator beside predictor (wall)"
 
 stage ""
-{
-    echo "| stage | seconds |"
-    echo "|---|---|"
-    for i in "${!STAGE_NAMES[@]}"; do
-        echo "| ${STAGE_NAMES[$i]} | ${STAGE_SECONDS[$i]} |"
-    done
-    echo "| total | $(($(date +%s) - DEMO_T0)) |"
-} > "$DEMO_DIR/reports/timings.md.tmp"
-mv "$DEMO_DIR/reports/timings.md.tmp" "$DEMO_DIR/reports/timings.md"
+timings_table "$DEMO_DIR/reports/timings.md" $(($(date +%s) - DEMO_T0))
 echo "== stage timings (wall seconds; also in $DEMO_DIR/reports/timings.md; a stage whose outputs"
 echo "   already existed was skipped and shows its check only)"
 column -t -s '|' "$DEMO_DIR/reports/timings.md" 2>/dev/null | grep -v -- '^ *---' || cat "$DEMO_DIR/reports/timings.md"
