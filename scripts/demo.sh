@@ -126,11 +126,13 @@ predictor_lane() {
     stage "6. predictor windows (prefix encoded alone)"
     if [ ! -f "$DEMO_DIR/predpackets/meta.json" ]; then
         # every train and val clip: on validation (first 20 clips, 20 samples, ADE-22 from the clip start + inside
-        # the clips) 300 clips gave 1.309 m, all clips 1.210 (600 steps), 1.235 (1,200 steps). The real training
-        # recordings start a window every packet (0.08 s: 188 windows instead of 8, README): on the whole validation
-        # split, two seeds, the same sum 1.147 -> 1.046 m, the real windows from the start 1.058 / 0.916 -> 0.273 / 0.239
+        # the clips) 300 clips gave 1.309 m, all clips 1.210 (600 steps). The real training recordings start a
+        # window every packet (0.08 s: 188 windows instead of 8, README): on the whole validation split, two seeds,
+        # the same sum 1.147 -> 1.046 m, the real windows from the start 1.058 / 0.916 -> 0.273 / 0.239. A window
+        # every 1 s instead of 2 s (4,056 training windows instead of 2,293; whole validation split, seeds 3407 / 1,
+        # 600 steps): 1.213 / 1.240 -> 1.198 / 1.194 m (predictor_tiny.yaml has the step count)
         semoco-generator prepare-prediction --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/predpackets" \
-            --stride 2 --source-stride mocap=0.08 --max-future 4 ${DEMO_PREDICTOR_CLIPS:+--max-clips "$DEMO_PREDICTOR_CLIPS"}
+            --stride 1 --source-stride mocap=0.08 --max-future 4 ${DEMO_PREDICTOR_CLIPS:+--max-clips "$DEMO_PREDICTOR_CLIPS"}
     fi
     stage "6. predictor fit + export"
     if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
