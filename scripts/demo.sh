@@ -146,9 +146,10 @@ predictor_lane() {
     # the demo evaluates every clip of the test split with 20 samples (--samples; the paper: 50;
     # DEMO_PREDICTOR_EVAL_CLIPS=N evaluates the first N only: the first 20 once gave a verdict the whole
     # split reversed, README); one intra-op thread: a model this small only loses time to thread hand-offs.
-    # Temperature 0.5, chosen on the validation split (first 20 clips, 20 samples, ADE-22 from the clip
-    # start + inside the clips: 0.9 -> 1.309, 0.7 -> 1.269, 0.5 -> 1.234, 0.2 -> 1.277 m; README)
-    PREDICT_TEMPERATURE=0.5
+    # Temperature 0.3, chosen on the validation split (every clip, 20 samples, ADE-22 from the clip start +
+    # inside the clips, this config's two seeds 3407 / 1: 0.7 -> 1.222 / -, 0.5 -> 1.213 / 1.089, 0.4 -> 1.166 /
+    # 1.095, 0.3 -> 1.171 / 1.059 m; the 600-step models of the runs before preferred 0.5, README)
+    PREDICT_TEMPERATURE=0.3
     OMP_NUM_THREADS=1 semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
         --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" ${DEMO_PREDICTOR_EVAL_CLIPS:+--max-clips "$DEMO_PREDICTOR_EVAL_CLIPS"} \
         --temperature "$PREDICT_TEMPERATURE" \

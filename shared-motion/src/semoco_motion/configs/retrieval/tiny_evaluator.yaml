@@ -8,7 +8,10 @@
 # run: best R-sum 6.29. A step at 10 s crops: 0.97 s on one thread, 0.60 s on two (idle cores);
 # 250 steps keep the demo's teacher and evaluator together within 4 minutes.
 seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the teacher's
-threads: 2   # 0.60 s a step instead of 0.97 on idle cores; on a busy CPU two threads cost a lot
+# 0.60 s a step instead of 0.97 on idle cores; on a busy CPU two threads cost a lot. make demo runs it
+# with --set threads=1 beside the teacher (one thread each: both in 263 s instead of 76 + 272 one after
+# the other, the same test report to the last digit)
+threads: 2
 
 model:
   latent_dim: 64
