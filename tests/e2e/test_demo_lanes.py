@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal as signal_module
 import subprocess
 import time
 from pathlib import Path
@@ -93,7 +94,14 @@ long() {{ sleep 3; touch {marker}; }}
 lane long long
 join_lanes "long"
 """)
-    p = subprocess.Popen(["bash", str(script)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # as from a terminal: a shell started with a signal ignored (pytest run as a background job of a
+    # non-interactive shell ignores SIGINT) can neither trap nor receive it
+    p = subprocess.Popen(
+        ["bash", str(script)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=lambda: signal_module.signal(signal_module.SIGINT, signal_module.SIG_DFL),
+    )
     time.sleep(0.5)
     subprocess.run(["kill", f"-{signal}", str(p.pid)], check=True)
     p.wait(timeout=10)
