@@ -17,6 +17,7 @@
 _STAGE=""
 _STAGE_T0=0
 _STAGE_FILE=""
+_BLOCK_T0=0
 _LANE_TAGS=()
 _LANE_PIDS=()
 
@@ -24,7 +25,6 @@ timings_init() {
     _STAGE_FILE=$1
     mkdir -p "$(dirname "$_STAGE_FILE")"
     : > "$_STAGE_FILE"
-    _BLOCK_T0=$(date +%s)
 }
 
 stage() {
@@ -59,7 +59,8 @@ lane() {
     _LANE_TAGS+=("$tag")
     _LANE_PIDS+=($!)
     # a script's background jobs ignore Ctrl-C: stop the lanes when the script stops
-    trap '_kill_lanes; exit 130' INT TERM
+    trap '_kill_lanes; exit 130' INT
+    trap '_kill_lanes; exit 143' TERM
     trap _kill_lanes EXIT
 }
 

@@ -104,6 +104,6 @@ join_lanes "long"
     )
     time.sleep(0.5)
     subprocess.run(["kill", f"-{signal}", str(p.pid)], check=True)
-    p.wait(timeout=10)
+    assert p.wait(timeout=10) == {"TERM": 143, "INT": 130}[signal]
     time.sleep(3.5)
     assert not marker.exists()
