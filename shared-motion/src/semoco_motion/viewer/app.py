@@ -28,6 +28,10 @@ from semoco_motion.viewer.clips import ViewClip
 SPACING = 1.2  # metres between clips standing side by side
 VIEW_SHIFT = 0.7  # metres the camera looks to the clips' left on screen, away from the control panel
 TICK_S = 1.0 / 30.0
+#: For this long after the camera is placed, a camera state the browser reports that differs from the
+#: one set (a report it sent before it applied the placement) is overwritten again: otherwise the stale
+#: report wins and the clips stand under the control panel (seen on a loaded machine).
+CAMERA_SETTLE_S = 2.0
 SPEEDS = ("0.25", "0.5", "1", "1.5", "2")
 
 
@@ -73,6 +77,8 @@ class Session:
         self._alive = True
         self._dirty = True
         self._camera_placed = False
+        self._camera_pose: tuple[np.ndarray, np.ndarray] | None = None  # (position, look_at) last set
+        self._camera_settle_until = 0.0
         gui = client.gui
         if viewer.extra_gui is not None:
             viewer.extra_gui(self)
@@ -175,6 +181,8 @@ class Session:
                 else:
                     frame = playable - 1  # wait for generation
                     self.clock = float(frame)
+            if self._camera_placed and time.perf_counter() < self._camera_settle_until:
+                self._keep_camera()
             if frame == self.shown_frame and not self._dirty and self._camera_placed:
                 return  # (until the camera is placed, every tick tries again)
             self._draw(frame)
@@ -216,12 +224,26 @@ class Session:
         """Start 4.2 m in front of the clips (which start facing the camera), eyes at 1.5 m; looking 0.7 m to
         their left on screen so that the control panel (top right) does not cover them."""
         camera = self.client.camera
+        position = np.array([root[0] + VIEW_SHIFT, root[1] - 4.2, 1.5])
+        look_at = np.array([root[0] + VIEW_SHIFT, root[1], 0.9])
         try:
-            camera.position = (root[0] + VIEW_SHIFT, root[1] - 4.2, 1.5)
-            camera.look_at = (root[0] + VIEW_SHIFT, root[1], 0.9)
+            camera.position = position
+            camera.look_at = look_at
         except AssertionError:  # the browser has not reported its camera yet: next frame
             return
         self._camera_placed = True
+        self._camera_pose = (position, look_at)
+        self._camera_settle_until = time.perf_counter() + CAMERA_SETTLE_S
+
+    def _keep_camera(self) -> None:
+        """Set the last camera pose again if the browser reported another one since (see CAMERA_SETTLE_S)."""
+        camera = self.client.camera
+        position, look_at = self._camera_pose
+        if np.abs(np.asarray(camera.position) - position).max() > 0.05 or (
+            np.abs(np.asarray(camera.look_at) - look_at).max() > 0.05
+        ):
+            camera.position = position
+            camera.look_at = look_at
 
     def _follow(self, root: np.ndarray) -> None:
         camera = self.client.camera
@@ -232,6 +254,7 @@ class Session:
         target = np.array([root[0] + VIEW_SHIFT, root[1], 0.9])
         if np.abs(target - look_at).max() > 1e-3:
             camera.position = np.asarray(camera.position) + (target - look_at)
+            self._camera_pose = (np.asarray(camera.position), target)
 
     def set_status(self, suffix: str) -> None:
         """Text appended to the time line; written by the playback thread after the next frame it draws."""
