@@ -121,7 +121,7 @@ generator_lane() {
     cat "$DEMO_DIR/reports/generator.md"
 }
 predictor_lane() {
-    export OMP_NUM_THREADS=1
+    export OMP_NUM_THREADS=1  # every command of this lane on one thread
     echo "== 6. motion predictor: prediction windows, train (predictor_tiny.yaml), export, evaluate, predict GIFs"
     stage "6. predictor windows (prefix encoded alone)"
     if [ ! -f "$DEMO_DIR/predpackets/meta.json" ]; then
@@ -150,7 +150,7 @@ predictor_lane() {
     # inside the clips, this config's two seeds 3407 / 1: 0.7 -> 1.222 / -, 0.5 -> 1.213 / 1.089, 0.4 -> 1.166 /
     # 1.095, 0.3 -> 1.171 / 1.059 m; the 600-step models of the runs before preferred 0.5, README)
     PREDICT_TEMPERATURE=0.3
-    OMP_NUM_THREADS=1 semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
+    semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
         --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" ${DEMO_PREDICTOR_EVAL_CLIPS:+--max-clips "$DEMO_PREDICTOR_EVAL_CLIPS"} \
         --temperature "$PREDICT_TEMPERATURE" \
         --out "$DEMO_DIR/reports/prediction.json"
@@ -159,7 +159,7 @@ predictor_lane() {
     # a real recording (CMU 01_01, retargeted in stage 1), observed from 0 s and from 4 s
     if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
         for start in 0 4; do
-            OMP_NUM_THREADS=1 semoco-generator predict --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" \
+            semoco-generator predict --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" \
                 --motion "$DEMO_DIR/cmu_01_01.npz" --start "$start" --num-samples 3 --seed 7 --temperature "$PREDICT_TEMPERATURE" \
                 --out "$DEMO_DIR/predictions/cmu_01_01_from_${start}s"
         done

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import signal as signal_module
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -83,8 +83,8 @@ echo "not reached"
     assert (tmp_path / "good.out").read_text() == "done\n"
 
 
-@pytest.mark.parametrize("signal", ["TERM", "INT"])
-def test_stopping_the_script_stops_its_lanes(tmp_path: Path, signal: str) -> None:
+@pytest.mark.parametrize("sig", ["TERM", "INT"])
+def test_stopping_the_script_stops_its_lanes(tmp_path: Path, sig: str) -> None:
     script = tmp_path / "demo.sh"
     marker = tmp_path / "survived"
     script.write_text(f"""set -euo pipefail
@@ -100,10 +100,10 @@ join_lanes "long"
         ["bash", str(script)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        preexec_fn=lambda: signal_module.signal(signal_module.SIGINT, signal_module.SIG_DFL),
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     time.sleep(0.5)
-    subprocess.run(["kill", f"-{signal}", str(p.pid)], check=True)
-    assert p.wait(timeout=10) == {"TERM": 143, "INT": 130}[signal]
+    subprocess.run(["kill", f"-{sig}", str(p.pid)], check=True)
+    assert p.wait(timeout=10) == {"TERM": 143, "INT": 130}[sig]
     time.sleep(3.5)
     assert not marker.exists()

@@ -76,7 +76,6 @@ class Session:
         self.panel = None  # what ``extra_gui`` attaches (the generator's panel)
         self._alive = True
         self._dirty = True
-        self._camera_placed = False
         self._camera_pose: tuple[np.ndarray, np.ndarray] | None = None  # (position, look_at) last set
         self._camera_settle_until = 0.0
         gui = client.gui
@@ -223,17 +222,23 @@ class Session:
     def _place_camera(self, root: np.ndarray) -> None:
         """Start 4.2 m in front of the clips (which start facing the camera), eyes at 1.5 m; looking 0.7 m to
         their left on screen so that the control panel (top right) does not cover them."""
-        camera = self.client.camera
         position = np.array([root[0] + VIEW_SHIFT, root[1] - 4.2, 1.5])
         look_at = np.array([root[0] + VIEW_SHIFT, root[1], 0.9])
         try:
-            camera.position = position
-            camera.look_at = look_at
+            self._set_camera(position, look_at)
         except AssertionError:  # the browser has not reported its camera yet: next frame
             return
-        self._camera_placed = True
-        self._camera_pose = (position, look_at)
         self._camera_settle_until = time.perf_counter() + CAMERA_SETTLE_S
+
+    @property
+    def _camera_placed(self) -> bool:
+        return self._camera_pose is not None
+
+    def _set_camera(self, position: np.ndarray, look_at: np.ndarray) -> None:
+        camera = self.client.camera
+        camera.position = position  # viser moves look_at with it: set look_at after
+        camera.look_at = look_at
+        self._camera_pose = (position, look_at)
 
     def _keep_camera(self) -> None:
         """Set the last camera pose again if the browser reported another one since (see CAMERA_SETTLE_S)."""
@@ -242,8 +247,7 @@ class Session:
         if np.abs(np.asarray(camera.position) - position).max() > 0.05 or (
             np.abs(np.asarray(camera.look_at) - look_at).max() > 0.05
         ):
-            camera.position = position
-            camera.look_at = look_at
+            self._set_camera(position, look_at)
 
     def _follow(self, root: np.ndarray) -> None:
         camera = self.client.camera
