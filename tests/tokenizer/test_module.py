@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import lightning as L
@@ -18,7 +23,9 @@ from semoco_tokenizer.losses import CodecLoss
 from semoco_tokenizer.models import CodecConfig, SeMoCo
 from semoco_tokenizer.module import SeMoCoModule, build_codec_config
 
-from .conftest import TEACHER_WIDTH
+from .conftest import FAST, TEACHER_WIDTH, tiny_logger
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_build_codec_config_presets_and_overrides():
@@ -190,3 +197,34 @@ def test_resume_state_is_in_the_checkpoint(tiny_run):
     assert any(k.endswith("cluster_size") for k in ckpt["state_dict"])
     assert not any("teacher" in k for k in ckpt["state_dict"])
     assert math.isfinite(float(tiny_run["cli"].trainer.callback_metrics["val_loss"]))
+
+
+@pytest.mark.slow
+def test_ddp_two_cpu_processes_validate_with_uneven_shards(tiny_corpus, tiny_teacher, tmp_path):
+    # one validation shard: rank 1 has no validation batch at all, rank 0 has them all. With DDP's
+    # per-forward buffer broadcast on, rank 0's first validation forward waited for rank 1 forever.
+    corpus = tmp_path / "corpus"
+    shutil.copytree(tiny_corpus, corpus)
+    manifest = json.loads((corpus / "manifest.json").read_text())
+    keep, *drop = manifest["shards"]["val"]
+    for shard in drop:
+        (corpus / shard["path"]).unlink()
+    manifest["shards"]["val"] = [keep]
+    (corpus / "manifest.json").write_text(json.dumps(manifest))
+    assert len(manifest["shards"]["train"]) >= 2
+    root = tmp_path / "ddp"
+    codec = json.dumps({"semantic_dim": TEACHER_WIDTH})
+    cmd = [sys.executable, "-m", "semoco_tokenizer.cli", "fit", "--config", "tiny.yaml", "--threads", "1",
+           "--data.corpus_dir", str(corpus), "--model.teacher_dir", str(tiny_teacher), "--model.codec", codec,
+           "--trainer.max_steps", "6", "--trainer.default_root_dir", str(root), "--trainer.logger", tiny_logger(root),
+           *FAST, "--trainer.strategy", "ddp", "--trainer.devices", "2"]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "distributed_backend=gloo" in proc.stdout + proc.stderr
+    ckpt = torch.load(next(root.rglob("last.ckpt")), map_location="cpu", weights_only=True)
+    assert ckpt["global_step"] == 6 and len(ckpt["semoco"]["rng"]) == 2
+    metrics = next(root.rglob("metrics.csv")).read_text().splitlines()
+    column = metrics[0].split(",").index("val_loss")
+    val = [float(row.split(",")[column]) for row in metrics[1:] if row.split(",")[column]]
+    assert len(val) == 2 and all(math.isfinite(v) for v in val)  # steps 3 and 6

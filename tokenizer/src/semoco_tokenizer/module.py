@@ -20,7 +20,12 @@ DDP: Lightning calls :meth:`training_step` from inside the
 DistributedDataParallel wrapper's forward, so the codec call below runs in
 the wrapped forward and its gradients are all-reduced (reference.md,
 "Pitfalls": never reach past the wrapper to an inner module in the step).
-The codebooks all-reduce their EMA statistics themselves.
+The codebooks all-reduce their EMA statistics themselves and broadcast
+rank 0's random draws, so every rank's codebooks stay equal without DDP's
+buffer broadcast, which :meth:`setup` turns off: that broadcast is a
+collective in every forward, validation's included, and the ranks hold
+different numbers of validation batches (one validation shard: rank 1 has
+none), so the first validation would hang.
 
 Exact resume: parameters, codebook buffers (EMA counts, sums, initialised
 flags), optimiser and schedule are in the Lightning checkpoint; this module
@@ -35,6 +40,7 @@ from typing import Any
 
 import lightning as L
 import torch
+from lightning.pytorch.strategies import DDPStrategy
 from torch import Tensor
 
 from semoco_motion.errors import MotionInputError
@@ -166,6 +172,10 @@ class SeMoCoModule(L.LightningModule):
                 dm.with_joints = True
         if self.needs_teacher and stage in ("fit", "validate"):
             self.load_teacher()
+        strategy = self.trainer.strategy if self._trainer is not None else None
+        if isinstance(strategy, DDPStrategy):
+            # read by the strategy when it wraps the module, after this hook (see the module docstring)
+            strategy._ddp_kwargs["broadcast_buffers"] = False
 
     def on_fit_start(self) -> None:
         if self.trainer.world_size > 1:
