@@ -21,6 +21,7 @@ from semoco_motion.retrieval.losses import (
     normalize_caption,
     tmr_loss,
 )
+from semoco_motion.retrieval.model import length_groups
 from tests.motion.test_retrieval_data import synth_joints
 
 TINY = {
@@ -157,6 +158,33 @@ def test_embed_motion_list_equals_padded(windows: torch.Tensor) -> None:
         torch.randn(2, 4, 16), torch.tensor([[1, 1, 0, 0], [1, 1, 1, 1]], dtype=torch.bool)
     )
     assert torch.allclose(text.norm(dim=-1), torch.ones(2), atol=1e-5)
+
+
+def test_length_groups_compute_what_the_whole_padded_batch_computes() -> None:
+    model = _model().eval()
+    lengths = [40, 7, 64, 23, 64, 1, 50, 12, 33]
+    g = torch.Generator().manual_seed(5)
+    mask = torch.arange(64)[None] < torch.tensor(lengths)[:, None]
+    x = torch.randn(len(lengths), 64, 186, generator=g) * mask[..., None]
+    groups = length_groups(mask, 4)
+    assert sorted(torch.cat([rows for rows, _ in groups]).tolist()) == list(range(len(lengths)))
+    for rows, frames in groups:  # each run is cut to its own longest row, and runs grow in length
+        assert frames == max(lengths[i] for i in rows.tolist())
+    assert [f for _, f in groups] == sorted(f for _, f in groups) and groups[0][1] < 64
+    with torch.no_grad():
+        mu, logvar = model.encode_motion(x, mask)
+        whole = model.motion_encoder(x, mask)
+        assert torch.allclose(mu, whole[0], atol=1e-5) and torch.allclose(logvar, whole[1], atol=1e-5)
+        z = torch.randn(len(lengths), 32, generator=g)
+        decoded = model.decode(z, mask)
+        assert decoded.shape == x.shape and torch.allclose(decoded, model.motion_decoder(z, mask), atol=1e-5)
+        assert not decoded[~mask].any()
+    # gradients reach every row through the regrouping
+    model.train()
+    x.requires_grad_(True)
+    # (a random readout: the sum of a layer norm's outputs has no gradient)
+    (model.encode_motion(x, mask)[0] * torch.randn(len(lengths), 32, generator=g)).sum().backward()
+    assert all(x.grad[i, :n].abs().sum() > 0 for i, n in enumerate(lengths))
 
 
 def test_save_load_identical_and_roles(tmp_path: Path, windows: torch.Tensor) -> None:

@@ -112,6 +112,32 @@ def _set_attention_dropout(layer: nn.Module, cfg: RetrievalConfig) -> None:
             module.dropout = float(cfg.attention_dropout)
 
 
+#: a padded motion batch runs through the motion encoder and decoder in this many runs of rows of
+#: similar length (:func:`length_groups`)
+LENGTH_GROUPS = 4
+
+
+def length_groups(mask: Tensor, groups: int = LENGTH_GROUPS) -> list[tuple[Tensor, int]]:
+    """A padded batch's rows, sorted by length, in ``groups`` runs: ``[(row indices, frames)]``.
+
+    ``frames`` is the run's last valid frame + 1 (at least 1), so ``x[rows, :frames]`` drops
+    only padding. Masked frames change no valid output of the encoder or decoder, so running
+    each run cut to its own length gives the same outputs as the whole padded batch, for less:
+    attention costs the square of the padded length (demo clips of 2.5 - 10 s, batches padded
+    to the longest, paid for about twice their frames).
+    """
+    t = mask.shape[1]
+    frames = (mask * torch.arange(1, t + 1, device=mask.device)).amax(dim=1).clamp_min(1)
+    order = frames.argsort(stable=True)
+    return [(rows, int(frames[rows].max())) for rows in order.chunk(max(1, min(groups, len(order))))]
+
+
+def _restore_order(parts: list[Tensor], groups: list[tuple[Tensor, int]]) -> Tensor:
+    """Rows computed run by run (``parts``, in :func:`length_groups` order) back in batch order."""
+    inverse = torch.cat([rows for rows, _ in groups]).argsort()
+    return torch.cat(parts)[inverse]
+
+
 class ActorEncoder(nn.Module):
     """Sequence ``[B, T, in_dim]`` + mask -> Gaussian ``(mu, logvar)``, each ``[B, latent]``.
 
@@ -213,7 +239,11 @@ class RetrievalModel(nn.Module):
 
     def encode_motion(self, features: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
         """Normalised features ``[B, T, 186]``, mask ``[B, T]`` -> ``(mu, logvar)`` ``[B, D]``."""
-        return self.motion_encoder(features, mask)
+        groups = length_groups(mask)
+        parts = [self.motion_encoder(features[rows, :n], mask[rows, :n]) for rows, n in groups]
+        return _restore_order([mu for mu, _ in parts], groups), _restore_order(
+            [lv for _, lv in parts], groups
+        )
 
     def encode_text(self, features: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
         """Token features ``[B, L, C]``, mask ``[B, L]`` -> ``(mu, logvar)`` ``[B, D]``."""
@@ -226,7 +256,10 @@ class RetrievalModel(nn.Module):
 
     def decode(self, z: Tensor, mask: Tensor) -> Tensor:
         """Latent ``[B, D]`` -> normalised features ``[B, T, 186]`` (zero where mask is False)."""
-        return self.motion_decoder(z, mask)
+        groups = length_groups(mask)
+        t = mask.shape[1]
+        parts = [F.pad(self.motion_decoder(z[rows], mask[rows, :n]), (0, 0, 0, t - n)) for rows, n in groups]
+        return _restore_order(parts, groups)
 
     # --- frozen roles ------------------------------------------------------------
 
