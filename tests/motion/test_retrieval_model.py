@@ -171,6 +171,8 @@ def test_length_groups_compute_what_the_whole_padded_batch_computes() -> None:
     for rows, frames in groups:  # each run is cut to its own longest row, and runs grow in length
         assert frames == max(lengths[i] for i in rows.tolist())
     assert [f for _, f in groups] == sorted(f for _, f in groups) and groups[0][1] < 64
+    full = length_groups(torch.ones(9, 64, dtype=torch.bool), 4)  # nothing to cut: one run
+    assert len(full) == 1 and full[0][0].tolist() == list(range(9)) and full[0][1] == 64
     with torch.no_grad():
         mu, logvar = model.encode_motion(x, mask)
         whole = model.motion_encoder(x, mask)

@@ -128,6 +128,8 @@ def length_groups(mask: Tensor, groups: int = LENGTH_GROUPS) -> list[tuple[Tenso
     """
     t = mask.shape[1]
     frames = (mask * torch.arange(1, t + 1, device=mask.device)).amax(dim=1).clamp_min(1)
+    if int(frames.min()) == t:  # nothing padded (the teacher's fixed windows): one run
+        return [(torch.arange(len(frames), device=mask.device), t)]
     order = frames.argsort(stable=True)
     return [(rows, int(frames[rows].max())) for rows in order.chunk(max(1, min(groups, len(order))))]
 
