@@ -2,9 +2,14 @@
 # Same topology, objective, optimiser and schedule as semoco.yaml (16 codes per
 # packet, stride 4, dilated residual blocks, EMA codebooks, quantizer dropout
 # 0.2, AdamW (0.9, 0.95) with warm-up + cosine, clip 1.0, seed 3407); smaller
-# width (64), codebooks of 64 entries, batch 32, 2,000 steps, float32 on the CPU.
-# The demo trains 2,000 steps (README, "What make demo does", has the measured figures; train-split
-# and validation figures close to the test figures: the tiny codec underfits).
+# width (64), codebooks of 64 entries, batch 32, 1,600 steps, float32 on the CPU.
+# Steps: as many as keep the demo's tokenizer stage (fit + export) within its 10 minutes on two cores:
+# the last 2,000-step demo run took 693 s for it (0.32 - 0.34 s a step measured, the machine's speed
+# varies by a quarter from run to run; 0.25 s of compute + 0.07 s of data read in the same process,
+# Lightning's simple profiler; a DataLoader worker beside one compute thread, or two DDP processes of
+# one thread each, train no faster on two cores). 1,600 steps: about 560 s. README, "What make demo
+# does", has the measured figures and what the 400 steps cost (train-split and validation figures
+# close to the test figures: the tiny codec underfits).
 # Augmentation (issue 9), 600 steps, one seed, MPJPE-22 on the validation clips as they
 # are / turned by a random yaw: none 57.3 / 194.8 mm; heading + real windows oversampled +
 # root-rotation L1 57.3 -> 60.5 / 75.0 (the codec now reproduces any heading; without the
@@ -81,7 +86,7 @@ trainer:
   devices: 1
   strategy: auto
   precision: 32-true
-  max_steps: 2000
+  max_steps: 1600
   gradient_clip_val: 1.0
   val_check_interval: 100
   check_val_every_n_epoch: null

@@ -6,7 +6,10 @@
 # steps: 0.247 (the earlier demo's evaluator); 10 s crops, 160 steps at lr 2e-3: 0.302; 10 s crops,
 # 300 steps at lr 1e-3: 0.494, validation R-sum 4.63 / 7.38 / 7.73 at steps 100 / 200 / 300; a 200-step
 # run: best R-sum 6.29. A step at 10 s crops: 0.97 s on one thread, 0.60 s on two (idle cores);
-# 250 steps keep the demo's teacher and evaluator together within 4 minutes.
+# since the motion encoder and decoder run each batch in four runs of similar length (the same
+# outputs; retrieval.model.length_groups) 0.66 s on one thread instead of 0.91 (the batches are
+# padded to about 295 frames for a mean of about 190). 250 steps keep the demo's teacher and
+# evaluator together within 4 minutes.
 seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the teacher's
 # 0.60 s a step instead of 0.97 on idle cores; on a busy CPU two threads cost a lot. make demo runs it
 # with --set threads=1 beside the teacher (one thread each: both in 263 s instead of 76 + 272 one after
