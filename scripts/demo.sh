@@ -58,17 +58,24 @@ retrieval_model() {  # ROLE CONFIG
         semoco-motion retrieval export "$DEMO_DIR/runs/$1/checkpoints/best.ckpt" --out "$DEMO_DIR/$1"
     fi
 }
-teacher_lane() { retrieval_model teacher tiny; }
-evaluator_lane() { retrieval_model evaluator tiny_evaluator; }
+retrieval_report() {  # ROLE REPORT_NAME
+    stage "3. retrieval evaluate: $1"
+    mkdir -p "$DEMO_DIR/reports"
+    OMP_NUM_THREADS=1 semoco-motion retrieval evaluate --model "$DEMO_DIR/$1" --corpus "$DEMO_DIR/corpus" --split test \
+        --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/$2.json"
+}
+# (one command per line, not `a && b`: set -e does not stop inside a function run left of &&)
+teacher_lane() {
+    retrieval_model teacher tiny
+    retrieval_report teacher retrieval_teacher
+}
+evaluator_lane() {
+    retrieval_model evaluator tiny_evaluator
+    retrieval_report evaluator retrieval
+}
 lane teacher teacher_lane
 lane evaluator evaluator_lane
-join_lanes "3. retrieval fits, side by side (wall)"
-stage "3. retrieval evaluate (evaluator, teacher)"
-mkdir -p "$DEMO_DIR/reports"
-semoco-motion retrieval evaluate --model "$DEMO_DIR/evaluator" --corpus "$DEMO_DIR/corpus" --split test \
-    --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/retrieval.json"
-semoco-motion retrieval evaluate --model "$DEMO_DIR/teacher" --corpus "$DEMO_DIR/corpus" --split test \
-    --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/retrieval_teacher.json"
+join_lanes "3. retrieval fits + test reports, side by side (wall)"
 
 echo "== 4. SeMoCo tokenizer: train (tiny.yaml), export, cache packets, evaluate reconstruction"
 stage "4. tokenizer fit + export"
@@ -84,24 +91,31 @@ if [ ! -f "$DEMO_DIR/codec/model.safetensors" ]; then
 fi
 stage "4. tokenizer packet cache"
 semoco-tokenizer cache --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/packets" --overwrite
-stage "4. tokenizer evaluate"
-semoco-tokenizer evaluate --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --split test \
-    --teacher "$DEMO_DIR/teacher" --out "$DEMO_DIR/reports/tokenizer.json"
-# tokenize one motion file and look at what the codes give back, level by level
-stage "4. encode / decode CMU 01_01, GIF"
-if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
-    semoco-tokenizer encode "$DEMO_DIR/cmu_01_01.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.packets.npz"
-    semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.codec.npz"
-    semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --levels 0 \
-        --out "$DEMO_DIR/cmu_01_01.semantic_only.npz"
-    semoco-motion render "$DEMO_DIR/cmu_01_01.npz" "$DEMO_DIR/cmu_01_01.codec.npz" "$DEMO_DIR/cmu_01_01.semantic_only.npz" \
-        --labels "CMU 01_01" "SeMoCo, 16 codes" "semantic code only" --title "SeMoCo reconstruction" \
-        --max-frames 500 --out "$DEMO_DIR/cmu_01_01_codec.gif"
-fi
+# The tokenizer's test report and its CMU 01_01 GIF run in the generator's lane (it ends minutes
+# before the predictor's), on one thread like the rest of that lane
+tokenizer_report() {
+    echo "== 4. SeMoCo tokenizer: test reconstruction report, CMU 01_01 encoded and decoded"
+    stage "4. tokenizer evaluate"
+    OMP_NUM_THREADS=1 semoco-tokenizer evaluate --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --split test \
+        --teacher "$DEMO_DIR/teacher" --out "$DEMO_DIR/reports/tokenizer.json"
+    # tokenize one motion file and look at what the codes give back, level by level
+    stage "4. encode / decode CMU 01_01, GIF"
+    if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
+        export OMP_NUM_THREADS=1
+        semoco-tokenizer encode "$DEMO_DIR/cmu_01_01.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.packets.npz"
+        semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.codec.npz"
+        semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --levels 0 \
+            --out "$DEMO_DIR/cmu_01_01.semantic_only.npz"
+        semoco-motion render "$DEMO_DIR/cmu_01_01.npz" "$DEMO_DIR/cmu_01_01.codec.npz" "$DEMO_DIR/cmu_01_01.semantic_only.npz" \
+            --labels "CMU 01_01" "SeMoCo, 16 codes" "semantic code only" --title "SeMoCo reconstruction" \
+            --max-frames 500 --out "$DEMO_DIR/cmu_01_01_codec.gif"
+    fi
+}
 
 # The generator and the motion predictor read only the codec, the packets and the corpus: side by
 # side, one thread each (the generator's tiny.yaml asks for two threads when it runs alone)
 generator_lane() {
+    tokenizer_report
     echo "== 5. dual-axis generator: train (tiny.yaml), export, sample prompts, evaluate text-to-motion"
     stage "5. generator fit + export"
     if [ ! -f "$DEMO_DIR/model/model.safetensors" ]; then
