@@ -77,7 +77,7 @@ lane teacher teacher_lane
 lane evaluator evaluator_lane
 join_lanes "3. retrieval fits + test reports, side by side (wall)"
 
-echo "== 4. SeMoCo tokenizer: train (tiny.yaml), export, cache packets, evaluate reconstruction"
+echo "== 4. SeMoCo tokenizer: train (tiny.yaml), export, cache packets (its test report runs in the generator's lane)"
 stage "4. tokenizer fit + export"
 if [ ! -f "$DEMO_DIR/codec/model.safetensors" ]; then
     semoco-tokenizer fit --config tiny --data.corpus_dir "$DEMO_DIR/corpus" --model.teacher_dir "$DEMO_DIR/teacher" \
