@@ -7,9 +7,11 @@
 # the last 2,000-step demo run took 693 s for it (0.32 - 0.34 s a step measured, the machine's speed
 # varies by a quarter from run to run; 0.25 s of compute + 0.07 s of data read in the same process,
 # Lightning's simple profiler; a DataLoader worker beside one compute thread, or two DDP processes of
-# one thread each, train no faster on two cores). 1,600 steps: about 560 s. README, "What make demo
-# does", has the measured figures and what the 400 steps cost (train-split and validation figures
-# close to the test figures: the tiny codec underfits).
+# one thread each, train no faster on two cores). 1,600 steps: 538 s in the demo, and every split's
+# MPJPE as at 2,000 (validation synthetic / real 50.5 / 60.1 mm against 51.2 / 60.8; README, "What
+# make demo does"). Bigger codecs at 1,600 steps, one thread, one seed, validation: width 96 51.1 /
+# 55.3, width 128 53.6 / 58.4, latent and code width 128 54.5 / 59.3, 256 63.2 / 65.2 (this lr and
+# schedule): none pays in this budget, so width 64 and latent 64 stay.
 # Augmentation (issue 9), 600 steps, one seed, MPJPE-22 on the validation clips as they
 # are / turned by a random yaw: none 57.3 / 194.8 mm; heading + real windows oversampled +
 # root-rotation L1 57.3 -> 60.5 / 75.0 (the codec now reproduces any heading; without the
