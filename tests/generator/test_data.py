@@ -168,7 +168,9 @@ def test_refuses_the_test_split_and_too_few_shards(packets, text_store, tmp_path
     with pytest.raises(MotionInputError, match="test split"):
         PacketDataModule(str(packets), str(text_store), val_split="test")
     dm = PacketDataModule(str(packets), str(text_store), num_workers=3)
-    with pytest.raises(MotionInputError, match="2 'train' packet shards for 3 readers"):
+    with pytest.raises(
+        MotionInputError, match="2 'train' packet shards for 3 readers.*semoco-tokenizer cache --shard-mb"
+    ):
         dm.setup("fit")
     empty = tmp_path / "nometa"
     shutil.copytree(packets, empty)

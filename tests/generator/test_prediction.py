@@ -262,6 +262,15 @@ def test_prepare_prediction_reads_train_and_val_only(predpackets, codec):
 
 
 @pytest.mark.slow
+def test_too_few_window_shards_name_the_command_that_writes_them(predpackets):
+    shards = len(list((predpackets / "train").glob("*.tar")))
+    dm = PredictionDataModule(str(predpackets), num_workers=shards + 1)
+    with pytest.raises(
+        MotionInputError, match=f"{shards} 'train' packet shards .*prepare-prediction --shard-mb"
+    ):
+        dm.setup("fit")
+
+
 def test_source_stride_densifies_the_train_split_only(predpackets, corpus, codec_dir, tmp_path):
     out = tmp_path / "dense"
     base = ["prepare-prediction", "--codec", str(codec_dir), "--corpus", str(corpus), "--stride", "2",

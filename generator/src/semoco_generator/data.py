@@ -409,6 +409,9 @@ class PacketDataModule(L.LightningDataModule):
     (the store's width), ``max_text_tokens``.
     """
 
+    #: the command (and option) that writes the folder in smaller shards, for the too-few-shards error
+    SHARDS_HINT = "`semoco-tokenizer cache --shard-mb`"
+
     def __init__(
         self,
         packet_dir: str,
@@ -501,7 +504,7 @@ class PacketDataModule(L.LightningDataModule):
             raise MotionInputError(
                 f"{self.packet_dir}: {len(shards)} {self.train_split!r} packet shards for {readers} readers "
                 f"({world} processes x {max(1, self.num_workers)} workers): every reader needs one; use fewer "
-                "workers or cache the packets into smaller shards (`semoco-tokenizer cache --shard-mb`)"
+                f"workers or write the packets into smaller shards ({self.SHARDS_HINT})"
             )
 
     def train_dataloader(self) -> DataLoader:

@@ -331,6 +331,8 @@ class PredictionDataModule(PacketDataModule):
         train_split, val_split: split names (never the test split).
     """
 
+    SHARDS_HINT = "`semoco-generator prepare-prediction --shard-mb`"
+
     def __init__(
         self,
         prediction_dir: str,
