@@ -10,7 +10,10 @@
 # Steps, chosen on the validation split (ADE-22 from the clip start + inside the clips, 20
 # samples at temperature 0.5, seeds 3407 / 1, the demo's windows cut every 1 s, README):
 # 600 steps 1.198 / 1.194 m (validation loss 11.3), 1,200 steps 1.214 / 1.089 (9.64);
-# with windows every 2 s, 600 steps: 1.213 / 1.240.
+# with windows every 2 s, 600 steps: 1.213 / 1.240. On the 1,600-step codec at temperature 0.3:
+# 1,200 steps 1.139 / 1.227, 2,400 steps 1.145 / 1.048 (and on test the second seed then ahead of
+# zero velocity inside the clips): longer pays, but 2,400 steps take the predictor's lane, and so
+# make demo, past 30 minutes, so the demo keeps 1,200 (README, "Motion prediction").
 #   semoco-generator prepare-prediction --codec runs/demo/codec --corpus runs/demo/corpus \
 #       --out runs/demo/predpackets
 #   semoco-generator fit --config predictor_tiny --data.prediction_dir runs/demo/predpackets
