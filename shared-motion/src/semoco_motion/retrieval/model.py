@@ -243,9 +243,9 @@ class RetrievalModel(nn.Module):
         """Normalised features ``[B, T, 186]``, mask ``[B, T]`` -> ``(mu, logvar)`` ``[B, D]``."""
         groups = length_groups(mask)
         parts = [self.motion_encoder(features[rows, :n], mask[rows, :n]) for rows, n in groups]
-        return _restore_order([mu for mu, _ in parts], groups), _restore_order(
-            [lv for _, lv in parts], groups
-        )
+        mu = _restore_order([mu for mu, _ in parts], groups)
+        logvar = _restore_order([logvar for _, logvar in parts], groups)
+        return mu, logvar
 
     def encode_text(self, features: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
         """Token features ``[B, L, C]``, mask ``[B, L]`` -> ``(mu, logvar)`` ``[B, D]``."""

@@ -13,7 +13,8 @@
 seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the teacher's
 # 0.60 s a step instead of 0.97 on idle cores; on a busy CPU two threads cost a lot. make demo runs it
 # with --set threads=1 beside the teacher (one thread each: both in 263 s instead of 76 + 272 one after
-# the other, the same test report to the last digit)
+# the other, the same test report to the last digit; 209 s with their test reports since the length-
+# grouped batches)
 threads: 2
 
 model:
