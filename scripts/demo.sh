@@ -92,16 +92,15 @@ fi
 stage "4. tokenizer packet cache"
 semoco-tokenizer cache --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/packets" --overwrite
 # The tokenizer's test report and its CMU 01_01 GIF run in the generator's lane (it ends minutes
-# before the predictor's), on one thread like the rest of that lane
+# before the predictor's), on that lane's one thread
 tokenizer_report() {
     echo "== 4. SeMoCo tokenizer: test reconstruction report, CMU 01_01 encoded and decoded"
     stage "4. tokenizer evaluate"
-    OMP_NUM_THREADS=1 semoco-tokenizer evaluate --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --split test \
+    semoco-tokenizer evaluate --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --split test \
         --teacher "$DEMO_DIR/teacher" --out "$DEMO_DIR/reports/tokenizer.json"
     # tokenize one motion file and look at what the codes give back, level by level
     stage "4. encode / decode CMU 01_01, GIF"
     if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
-        export OMP_NUM_THREADS=1
         semoco-tokenizer encode "$DEMO_DIR/cmu_01_01.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.packets.npz"
         semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --out "$DEMO_DIR/cmu_01_01.codec.npz"
         semoco-tokenizer decode "$DEMO_DIR/cmu_01_01.packets.npz" --codec "$DEMO_DIR/codec" --levels 0 \
@@ -115,6 +114,7 @@ tokenizer_report() {
 # The generator and the motion predictor read only the codec, the packets and the corpus: side by
 # side, one thread each (the generator's tiny.yaml asks for two threads when it runs alone)
 generator_lane() {
+    export OMP_NUM_THREADS=1  # every command of this lane on one thread
     tokenizer_report
     echo "== 5. dual-axis generator: train (tiny.yaml), export, sample prompts, evaluate text-to-motion"
     stage "5. generator fit + export"
