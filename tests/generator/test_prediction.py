@@ -18,6 +18,8 @@ from semoco_generator.models import DualAxisLM, GeneratorConfig
 from semoco_generator.module import GeneratorModule
 from semoco_generator.predict import sample_continuations_of
 from semoco_generator.prediction import (
+    JOINT_SETS,
+    consensus_sample,
     constant_velocity,
     cut_observed,
     decode_continuation,
@@ -164,6 +166,32 @@ def test_min_over_k_never_exceeds_the_mean_and_apd_measures_spread():
         assert rows["codec_ceiling"][f"ADE_{js}"] == 0.0
     same = window_metrics(truth.expand(4, -1, -1, -1), truth, observed, truth)
     assert same["model"]["APD_all77"] == 0.0 and same["model"]["ADE_all77"] == 0.0
+
+
+def test_the_consensus_is_the_medoid_and_needs_no_ground_truth():
+    g = torch.Generator().manual_seed(1)
+    truth = torch.randn(100, 77, 3, generator=g)
+    # four samples near one future and one far off: the consensus is one of the four, the one nearest the others
+    near = truth + 0.05 * torch.randn(4, 100, 77, 3, generator=g)
+    near[2] = truth  # at the centre of the others
+    samples = torch.cat([truth[None] + 3.0, near])
+    assert consensus_sample(samples) == 3
+    assert consensus_sample(samples[:1]) == 0
+    # on the body joints only: moving the fingers of one sample far away does not change the choice
+    fingers = [j for j in range(77) if j not in JOINT_SETS["smpl22"]]
+    moved = samples.clone()
+    moved[3][:, fingers] += 10.0
+    assert consensus_sample(moved) == 3
+    rows = window_metrics(samples, truth, truth[:OBS], truth)
+    m, c = rows["model"], rows["model_consensus"]
+    assert c["ADE_smpl22"] == pytest.approx(0.0, abs=1e-6)
+    # a single sample's figure, never below the best of the K
+    assert m["minADE_K_smpl22"] <= c["ADE_smpl22"] < m["ADE_smpl22"]
+    # the ground truth plays no part: another truth, the same sample chosen
+    other = window_metrics(samples, truth + 1.0, truth[:OBS], truth)
+    assert other["model_consensus"]["ADE_smpl22"] == pytest.approx(
+        float((samples[3] - truth - 1.0)[:, list(JOINT_SETS["smpl22"])].norm(dim=-1).mean()), rel=1e-5
+    )
 
 
 # --- sampling with a prefix ----------------------------------------------------------------------
@@ -331,6 +359,7 @@ def test_predict_and_evaluate_prediction(predictor_export, codec_dir, corpus, tm
     index = json.loads((out / "index.json").read_text())
     assert index["observed_frames"] == 25 and index["predicted_packets"] == 12 and index["start_frame"] == 25
     assert (index["sampling"]["temperature"], index["sampling"]["top_p"]) == (0.7, 0.95)
+    assert index["consensus"] in (0, 1)
     for stem in ("sample-00", "sample-01"):
         assert all((out / f"{stem}{ext}").is_file() for ext in (".npz", ".bvh", ".gif"))
     assert (out / "samples.gif").is_file()
@@ -342,7 +371,7 @@ def test_predict_and_evaluate_prediction(predictor_export, codec_dir, corpus, tm
         report["split"] == "test" and report["sampling"]["temperature"] == report["sampling"]["top_p"] == 0.9
     )
     block = report["results"]["clip_start"]["overall"]
-    for row in ("model", "zero_velocity", "constant_velocity", "codec_ceiling"):
+    for row in ("model", "model_consensus", "zero_velocity", "constant_velocity", "codec_ceiling"):
         assert math.isfinite(block[row]["ADE_smpl22"]) and math.isfinite(block[row]["FDE_all77"])
     assert block["model"]["minADE_K_all77"] <= block["model"]["ADE_all77"]
     assert "zero velocity" in report_path.with_suffix(".md").read_text()

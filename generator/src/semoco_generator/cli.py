@@ -132,20 +132,20 @@ def _predict(a: argparse.Namespace) -> int:
                            temperature=a.temperature, top_p=a.top_p, device=a.device)  # fmt: skip
     for e in index["samples"]:
         print(f"{a.out}/{e['files']['gif']}: {e['observed_frames']} + {e['predicted_frames']} frames")
-    print(f"{a.out}/{index['gif']}: the samples side by side")
+    print(
+        f"{a.out}/{index['gif']}: the samples side by side (sample {index['consensus']}, the consensus, first)"
+    )
     return 0
 
 
 def _evaluate_prediction(a: argparse.Namespace) -> int:
-    from semoco_generator.evaluate_prediction import evaluate_prediction
+    from semoco_generator.evaluate_prediction import ROWS, evaluate_prediction
 
     report = evaluate_prediction(a.model, a.codec, a.corpus, a.out, split=a.split, samples=a.samples,
                                  observe=a.observe, seconds=a.seconds, start_every=a.start_every,
                                  max_clips=a.max_clips, seed=a.seed, temperature=a.temperature, top_p=a.top_p,
                                  device=a.device)  # fmt: skip
-    overall = {p: {r: v["overall"][r].get("ADE_smpl22") for r in ("model", "zero_velocity", "constant_velocity",
-                                                                   "codec_ceiling")}
-               for p, v in report["results"].items()}  # fmt: skip
+    overall = {p: {r: v["overall"][r].get("ADE_smpl22") for r in ROWS} for p, v in report["results"].items()}
     _print({"out": str(a.out), "split": report["split"], "clips": report["clips"],
             "temperature": report["sampling"]["temperature"], "top_p": report["sampling"]["top_p"],
             "ADE_smpl22_m": overall})  # fmt: skip

@@ -14,6 +14,9 @@ same windows:
                        ADE / FDE = the mean over the samples (what one sample scores),
                        minADE_K / minFDE_K = the best sample per window, each minimum on its own
                        (semoco_motion.metrics), APD = mean pairwise distance of the K samples
+    model consensus    the medoid of the K samples (prediction.consensus_sample: SMPL-22 joints,
+                       predicted frames): one prediction per window, a real sample
+                       chosen without the ground truth
     zero velocity      hold the last observed pose and position
     constant velocity  continue every joint's last observed velocity
     codec ceiling      the ground-truth future encoded with the prefix (in the prefix frame) and
@@ -43,6 +46,7 @@ from semoco_generator.prediction import (
     PREDICT_SECONDS,
     START_EVERY_SECONDS,
     average_pairwise_distance,
+    consensus_sample,
     constant_velocity,
     cut_observed,
     decode_continuation,
@@ -64,9 +68,9 @@ PROTOCOLS = ("clip_start", "inside")
 #: Windows whose samples are drawn in one sampling batch (of WINDOWS_PER_BATCH x samples rows): the
 #: tiny predictor's sampling cost is per step, so 8 windows of 20 samples take about 3x one window's.
 WINDOWS_PER_BATCH = 8
-ROWS = ("model", "zero_velocity", "constant_velocity", "codec_ceiling")
-ROW_LABELS = {"model": "model", "zero_velocity": "zero velocity", "constant_velocity": "constant velocity",
-              "codec_ceiling": "codec ceiling"}  # fmt: skip
+ROWS = ("model", "model_consensus", "zero_velocity", "constant_velocity", "codec_ceiling")
+ROW_LABELS = {"model": "model (a sample)", "model_consensus": "model (consensus of K)", "zero_velocity": "zero velocity",
+              "constant_velocity": "constant velocity", "codec_ceiling": "codec ceiling"}  # fmt: skip
 
 
 def start_points(frames: int, needed: int, every: int) -> dict[str, list[int]]:
@@ -81,9 +85,11 @@ def window_metrics(samples: torch.Tensor, truth: torch.Tensor, observed: torch.T
     ``observed [N_obs, 77, 3]``, ``ceiling [T, 77, 3]`` -> ``{row: {metric: value}}``."""
     t = truth.shape[0]
     rows: dict[str, dict[str, float]] = {r: {} for r in ROWS}
-    baselines = {"zero_velocity": zero_velocity(observed, t), "constant_velocity": constant_velocity(observed, t),
-                 "codec_ceiling": ceiling}  # fmt: skip
     k = samples.shape[0]
+    # one prediction per window: the model's consensus sample, then the baselines
+    single = {"model_consensus": samples[consensus_sample(samples)],
+              "zero_velocity": zero_velocity(observed, t), "constant_velocity": constant_velocity(observed, t),
+              "codec_ceiling": ceiling}  # fmt: skip
     for js in JOINT_SETS:
         y = select_joints(truth, js)
         p = select_joints(samples, js)
@@ -92,7 +98,7 @@ def window_metrics(samples: torch.Tensor, truth: torch.Tensor, observed: torch.T
         rows["model"][f"minADE_K_{js}"] = best_of_k_ade_m(p, y)
         rows["model"][f"minFDE_K_{js}"] = best_of_k_fde_m(p, y)
         rows["model"][f"APD_{js}"] = average_pairwise_distance(p)
-        for name, pred in baselines.items():
+        for name, pred in single.items():
             b = select_joints(pred, js)
             rows[name][f"ADE_{js}"] = ade_m(b, y)
             rows[name][f"FDE_{js}"] = fde_m(b, y)
@@ -251,6 +257,7 @@ def markdown_table(report: dict[str, Any]) -> str:
 __all__ = [
     "PROTOCOLS",
     "REPORT_FORMAT",
+    "ROWS",
     "evaluate_prediction",
     "markdown_table",
     "start_points",

@@ -29,6 +29,7 @@ from semoco_generator.prediction import (
     OBSERVE_SECONDS,
     PREDICT_SECONDS,
     ObservedPrefix,
+    consensus_sample,
     cut_observed,
     decode_continuation,
     encode_prefix,
@@ -192,7 +193,12 @@ def load_input_motion(
 
 
 def render_prediction(
-    motions: list[Motion], observed_frames: int, out_path: Path, truth: Motion | None = None, title: str = ""
+    motions: list[Motion],
+    observed_frames: int,
+    out_path: Path,
+    truth: Motion | None = None,
+    title: str = "",
+    labels: list[str] | None = None,
 ) -> None:
     """Samples side by side (observed frames grey, prediction coloured), ground truth first when given."""
     from semoco_motion.render import RenderClip, render_motions
@@ -202,7 +208,8 @@ def render_prediction(
         clips.append(RenderClip.from_motion(truth, caption="", label="ground truth", color=GROUND_TRUTH_COLOR,
                                             observed_frames=observed_frames))  # fmt: skip
     for i, m in enumerate(motions):
-        clips.append(RenderClip.from_motion(m, caption="", label=f"sample {i}", color=SAMPLE_COLOR,
+        label = labels[i] if labels is not None else f"sample {i}"
+        clips.append(RenderClip.from_motion(m, caption="", label=label, color=SAMPLE_COLOR,
                                             observed_frames=observed_frames))  # fmt: skip
     render_motions(clips, out_path, title=title, size=(240, 240))
 
@@ -250,6 +257,9 @@ def predict_to_dir(
     motions = decode_continuation(predictor.codec, predictor.stats, prefix, futures)
     end = first + observed + predictor.downsample * packets
     truth = motion.slice(first, min(end, motion.num_frames)) if motion.num_frames > first + observed else None
+    # the medoid of the samples (as evaluate-prediction's consensus row): shown first in samples.gif
+    consensus = consensus_sample(torch.stack([m.joints()[observed:].float() for m in motions]))
+    shown = [consensus, *(i for i in range(len(motions)) if i != consensus)][:4]
 
     entries = []
     with staged_dir(out_dir) as staging:
@@ -264,15 +274,17 @@ def predict_to_dir(
             entries.append({"sample": i, "frames": m.num_frames, "observed_frames": observed,
                             "predicted_frames": m.num_frames - observed,
                             "files": {k: f"{stem}{ext}" for k, ext in (("motion", ".npz"), ("bvh", ".bvh"), ("gif", ".gif"))}})  # fmt: skip
-        render_prediction(motions[:4], observed, staging / "samples.gif", truth=truth,
-                          title=f"{Path(motion_path).name} from {start:g} s: observed (grey) and predicted")  # fmt: skip
+        render_prediction([motions[i] for i in shown], observed, staging / "samples.gif", truth=truth,
+                          title=f"{Path(motion_path).name} from {start:g} s: observed (grey) and predicted",
+                          labels=[f"sample {i}" + (" (consensus)" if i == consensus else "") for i in shown])  # fmt: skip
         index = {"format": "semoco-prediction-samples/1", "model_id": predictor.meta["model_id"],
                  "codec_id": predictor.codec_meta["codec_id"], "motion": str(motion_path), "start_s": float(start),
                  "start_frame": first, "observe_s": float(observe), "observed_frames": observed,
                  "predicted_packets": packets, "seed": int(seed), "sampling": settings.to_dict(),
                  "frames_note": "frames 0 .. observed-1 are the codec's decoding of the observed prefix, the rest "
                                 "the prediction; world frame of the input file", "samples": entries,
-                 "gif": "samples.gif"}  # fmt: skip
+                 "consensus": consensus, "consensus_note": "the medoid of the samples (SMPL-22 joints, predicted "
+                 "frames): the one to take when a single prediction is wanted", "gif": "samples.gif"}  # fmt: skip
         atomic_write_text(staging / "index.json", json.dumps(index, indent=1) + "\n")
     return index
 

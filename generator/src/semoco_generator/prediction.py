@@ -70,6 +70,8 @@ PREDICT_SECONDS = 2.0
 START_EVERY_SECONDS = 2.5
 #: Joint subsets the errors are reported on.
 JOINT_SETS: dict[str, tuple[int, ...] | None] = {"smpl22": SMPL22_IN_SOMA77, "all77": None}
+#: The joints on which :func:`consensus_sample` compares samples: the body (the fingers follow the wrists).
+CONSENSUS_JOINTS = "smpl22"
 
 
 def observe_frames(seconds: float, fps: float, downsample: int = 4) -> int:
@@ -243,6 +245,12 @@ def constant_velocity(observed_joints: Tensor, frames: int) -> Tensor:
     return last[None] + k * velocity[None]
 
 
+def pairwise_distances(samples: Tensor) -> Tensor:
+    """Mean joint distance (metres, over frames and joints) between every two samples: ``[K, T, J, 3] -> [K, K]``."""
+    x = samples.double()
+    return (x[:, None] - x[None]).norm(dim=-1).mean(dim=(-2, -1))
+
+
 def average_pairwise_distance(samples: Tensor) -> float:
     """APD in metres: the mean over sample pairs ``i != j`` of their mean joint distance, ``[K, T, J, 3]``.
 
@@ -253,9 +261,22 @@ def average_pairwise_distance(samples: Tensor) -> float:
     k = samples.shape[0]
     if k < 2:
         return 0.0
-    x = samples.double()
-    d = (x[:, None] - x[None]).norm(dim=-1).mean(dim=(-2, -1))  # [K, K]
-    return float(d.sum() / (k * (k - 1)))
+    return float(pairwise_distances(samples).sum() / (k * (k - 1)))
+
+
+def consensus_sample(samples: Tensor) -> int:
+    """Index of the medoid of ``samples [K, T, 77, 3]``: the sample whose summed distance to the others
+    (:func:`pairwise_distances` on the :data:`CONSENSUS_JOINTS`) is smallest; the lowest index on a
+    tie, 0 for one sample.
+
+    The model's single prediction when one is wanted: a real sample (a motion the model drew, not an
+    average of poses), chosen from the samples alone, without the ground truth. Where the future is
+    open (which action, which direction), a random sample pays for the spread of the K futures;
+    the medoid sits where most of them agree.
+    """
+    if samples.shape[0] < 2:
+        return 0
+    return int(pairwise_distances(select_joints(samples, CONSENSUS_JOINTS)).sum(dim=1).argmin())
 
 
 def select_joints(joints: Tensor, subset: str) -> Tensor:
@@ -264,7 +285,7 @@ def select_joints(joints: Tensor, subset: str) -> Tensor:
     return joints if idx is None else joints[..., list(idx), :]
 
 
-__all__ = ["JOINT_SETS", "OBSERVE_SECONDS", "PREDICT_SECONDS", "START_EVERY_SECONDS", "ObservedPrefix",
-           "average_pairwise_distance", "constant_velocity", "cut_observed", "decode_continuation",
-           "encode_prefix", "future_codes", "joints_to_world", "observe_frames", "records_to_world",
+__all__ = ["CONSENSUS_JOINTS", "JOINT_SETS", "OBSERVE_SECONDS", "PREDICT_SECONDS", "START_EVERY_SECONDS", "ObservedPrefix",
+           "average_pairwise_distance", "consensus_sample", "constant_velocity", "cut_observed", "decode_continuation",
+           "encode_prefix", "future_codes", "joints_to_world", "observe_frames", "pairwise_distances", "records_to_world",
            "select_joints", "to_prefix_frame", "to_world", "zero_velocity"]  # fmt: skip
