@@ -157,6 +157,21 @@ def test_code_predictor_is_causal_over_levels():
     assert not torch.allclose(kin[:, -1, 5:], kin2[:, -1, 5:])
 
 
+def test_depth_mask_runs_the_code_predictor_where_asked_only():
+    model = tiny_model()
+    codes, code_mask, text, text_mask = batch()
+    full = model(codes, code_mask, text, text_mask)
+    depth_mask = code_mask.clone()
+    depth_mask[:, :2] = False  # e.g. the predictor's observed prefix, which gets no loss
+    part = model(codes, code_mask, text, text_mask, depth_mask=depth_mask)
+    # the temporal axis is untouched; the kinematic logits equal the full run's where asked, zero elsewhere
+    torch.testing.assert_close(part.semantic_logits, full.semantic_logits)
+    torch.testing.assert_close(part.eos_logits, full.eos_logits)
+    torch.testing.assert_close(part.kinematic_logits[depth_mask], full.kinematic_logits[depth_mask])
+    assert part.kinematic_logits[~depth_mask].abs().max() == 0
+    assert full.kinematic_logits[code_mask].abs().max() > 0
+
+
 def test_drop_text_uses_null_token_whatever_the_text():
     model = tiny_model()
     codes, code_mask, text, text_mask = batch()

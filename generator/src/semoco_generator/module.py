@@ -165,9 +165,10 @@ class GeneratorModule(L.LightningModule):
         text: Tensor | None = None,
         text_mask: Tensor | None = None,
         drop_text: Tensor | None = None,
+        depth_mask: Tensor | None = None,
     ) -> DualAxisOutput:
         """The model's teacher-forced forward (shapes as :meth:`DualAxisLM.forward`)."""
-        return self.model(codes, code_mask, text, text_mask, drop_text)
+        return self.model(codes, code_mask, text, text_mask, drop_text, depth_mask)
 
     def drop_text(self, batch: dict[str, Any], train: bool) -> Tensor | None:
         """Rows whose text is the null-text token: Bernoulli(null_text_prob) in training, OR no caption."""
@@ -182,8 +183,12 @@ class GeneratorModule(L.LightningModule):
     def _outputs(self, batch: dict[str, Any], train: bool) -> DualAxisOutput:
         text = batch["text"] if self.config.text_conditioned else None
         text_mask = batch["text_mask"] if self.config.text_conditioned else None
-        # through forward, i.e. inside the strategy's wrapped call
-        return self(batch["codes"], batch["code_mask"], text, text_mask, self.drop_text(batch, train))
+        # through forward, i.e. inside the strategy's wrapped call; the depth axis only where the
+        # objective reads it (the predictor's loss_mask leaves out the observed prefix)
+        depth_mask = self._loss_view(batch)["code_mask"]
+        return self(
+            batch["codes"], batch["code_mask"], text, text_mask, self.drop_text(batch, train), depth_mask
+        )
 
     @staticmethod
     def _loss_view(batch: dict[str, Any]) -> dict[str, Any]:

@@ -56,6 +56,7 @@ class DualAxisLM(nn.Module):
         text: Tensor | None = None,
         text_mask: Tensor | None = None,
         drop_text: Tensor | None = None,
+        depth_mask: Tensor | None = None,
     ) -> DualAxisOutput:
         """Teacher-forced logits on both axes.
 
@@ -65,16 +66,19 @@ class DualAxisLM(nn.Module):
             text, text_mask: token features ``[B, L, C]`` and their prefix mask ``[B, L]``
                 (None for the predictor).
             drop_text: bool ``[B]``, rows whose text is the null-text token.
+            depth_mask: bool ``[B, T]``, the packets whose kinematic logits are wanted (default
+                ``code_mask``): the predictor's observed prefix gets no loss, and the depth axis,
+                which reads 16 positions per packet, is most of a training step's work.
         """
         hidden = self.temporal(codes, code_mask, text, text_mask, drop_text)  # [B, T + 1, W]
         b, t = codes.shape[:2]
         states = hidden[:, :t]
-        code_mask = code_mask.bool()
+        code_mask = code_mask.bool() if depth_mask is None else depth_mask.bool() & code_mask.bool()
         if bool(code_mask.all()):
             kin = self.code_predictor(states.reshape(b * t, -1), codes.reshape(b * t, -1)).view(
                 b, t, self.config.num_kinematic, -1
             )
-        else:  # run the depth axis on valid packets only; padded slots keep zero logits
+        else:  # run the depth axis on the wanted packets only; the other slots keep zero logits
             flat = self.code_predictor(states[code_mask], codes[code_mask])
             kin = flat.new_zeros(b, t, *flat.shape[1:])
             kin[code_mask] = flat
