@@ -1,19 +1,20 @@
-# A motion predictor that trains on one CPU core in about six minutes (demo, tests).
+# A motion predictor that trains on one CPU core in about eight minutes (demo, tests).
 # Same structure, objective and recipe as predictor_lite.yaml (both axes without a text
 # path, GQA, RoPE, QK-norm, SwiGLU, the paper's loss weights, AdamW (0.9, 0.95) wd 0.1,
 # warm-up + cosine, clip 1.0, seed 3407, context 2,048 packets, no loss on the observed
 # prefix); the widths of tiny.yaml, batch 16, float32 on the CPU, and short schedules:
 # of the paper's 100,000 steps 1 % warm up (1,000) and 5 % ramp lambda_code (5,000),
-# scaled to 600 steps, 6 and 30, kept at the 1,200 steps below (measured with them). The
+# scaled to 600 steps, 6 and 30, kept at the 2,000 steps below (measured with them). The
 # learning rate is 2e-3 instead of 2.5e-4: a model this small, trained this briefly, needs
 # the larger step (a deviation for the demo only).
 # Steps, chosen on the validation split (ADE-22 from the clip start + inside the clips, 20
 # samples at temperature 0.5, seeds 3407 / 1, the demo's windows cut every 1 s, README):
 # 600 steps 1.198 / 1.194 m (validation loss 11.3), 1,200 steps 1.214 / 1.089 (9.64);
-# with windows every 2 s, 600 steps: 1.213 / 1.240. On the 1,600-step codec at temperature 0.3:
-# 1,200 steps 1.139 / 1.227, 2,400 steps 1.145 / 1.048 (and on test the second seed then ahead of
-# zero velocity inside the clips): longer pays, but 2,400 steps take the predictor's lane, and so
-# make demo, past 30 minutes, so the demo keeps 1,200 (README, "Motion prediction").
+# with windows every 2 s, 600 steps: 1.213 / 1.240. On the 1,600-step codec at temperature 0.3,
+# a sample / the consensus of the 20 samples (the medoid, README): 1,200 steps 1.139 / 1.001 and
+# 1.226 / 1.075 (validation loss 9.37), 1,600 steps 1.199 / 1.070 and 1.107 / 1.058, 2,000 steps
+# 1.100 / 0.955 and 1.060 / 1.008 (8.21 and 8.07), 2,400 steps (one sample only) 1.145 and 1.048 (7.82):
+# 2,000 steps, the longest that keeps make demo within its 30 minutes on a slow run of the machine.
 #   semoco-generator prepare-prediction --codec runs/demo/codec --corpus runs/demo/corpus \
 #       --out runs/demo/predpackets
 #   semoco-generator fit --config predictor_tiny --data.prediction_dir runs/demo/predpackets
@@ -60,7 +61,7 @@ trainer:
   devices: 1
   strategy: auto
   precision: 32-true
-  max_steps: 1200
+  max_steps: 2000
   gradient_clip_val: 1.0
   val_check_interval: 100
   check_val_every_n_epoch: null
