@@ -73,15 +73,15 @@ class DualAxisLM(nn.Module):
         hidden = self.temporal(codes, code_mask, text, text_mask, drop_text)  # [B, T + 1, W]
         b, t = codes.shape[:2]
         states = hidden[:, :t]
-        code_mask = code_mask.bool() if depth_mask is None else depth_mask.bool() & code_mask.bool()
-        if bool(code_mask.all()):
+        wanted = code_mask.bool() if depth_mask is None else depth_mask.bool() & code_mask.bool()
+        if bool(wanted.all()):
             kin = self.code_predictor(states.reshape(b * t, -1), codes.reshape(b * t, -1)).view(
                 b, t, self.config.num_kinematic, -1
             )
         else:  # run the depth axis on the wanted packets only; the other slots keep zero logits
-            flat = self.code_predictor(states[code_mask], codes[code_mask])
+            flat = self.code_predictor(states[wanted], codes[wanted])
             kin = flat.new_zeros(b, t, *flat.shape[1:])
-            kin[code_mask] = flat
+            kin[wanted] = flat
         return DualAxisOutput(self.semantic_head(states), kin, self.eos_head(hidden)[..., 0], hidden)
 
     @classmethod

@@ -12,8 +12,9 @@
 # make demo does"). Bigger codecs at 1,600 steps, one thread, one seed, validation: width 96 51.1 /
 # 55.3, width 128 53.6 / 58.4, latent and code width 128 54.5 / 59.3, 256 63.2 / 65.2 (this lr and
 # schedule): none pays in this budget, so width 64 and latent 64 stay. Twice the budget (3,200 steps,
-# one thread, about 16 minutes, outside the demo) does pay: width 64 41.9 / 52.2, width 96 37.7 / 58.0. Learning rate at 1,600 steps
-# (one thread): 2e-3 51.4 / 61.9, 4.5e-3 56.6 / 61.4 against 3e-3's 50.5 / 60.1 (two threads): 3e-3 stays.
+# one thread, about 16 minutes, outside the demo) does pay: width 64 41.9 / 52.2, width 96 37.7 / 58.0.
+# Learning rate at 1,600 steps (one thread): 2e-3 51.4 / 61.9, 4.5e-3 56.6 / 61.4 against 3e-3's
+# 50.5 / 60.1 (two threads): 3e-3 stays.
 # Augmentation (issue 9), 600 steps, one seed, MPJPE-22 on the validation clips as they
 # are / turned by a random yaw: none 57.3 / 194.8 mm; heading + real windows oversampled +
 # root-rotation L1 57.3 -> 60.5 / 75.0 (the codec now reproduces any heading; without the
