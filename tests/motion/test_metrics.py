@@ -170,6 +170,7 @@ def test_reconstruction_report_subsets():
     # (as PA-MPJPE generally may) above the unaligned mean error
     assert 0.0 < report["pa_mpjpe77_mm"] < 5.0
     assert report["num_clips"] == 2 and report["num_frames"] == 14
+    assert report["root_error_mm"] == pytest.approx(0.0, abs=1e-9)
     with pytest.raises(MotionInputError, match="77 joints"):
         reconstruction_report([t[:, :22] for t in target], [t[:, :22] for t in target])
 
@@ -497,3 +498,14 @@ def test_galleries_hold_distinct_items_when_rows_share_one():
     # 32 distinct items needs 32 items, not 32 rows
     with pytest.raises(MotionInputError, match="items"):
         gallery_retrieval(clips[ids[:60]], clips[ids[:60]], gallery_size=32, groups=ids[:60])
+
+
+def test_root_error_is_the_path_that_pelvis_alignment_removes():
+    """root_error_mm: the raw root position error, frame-weighted; MPJPE does not see a shifted body."""
+    target = [_random_clip(4, 77, seed=8), _random_clip(12, 77, seed=9)]
+    pred = [t.clone() for t in target]
+    pred[0][:, :, 2] += 0.030  # the whole body 30 mm off along z in the 4-frame clip
+    pred[1][:, :, 0] += 0.010  # 10 mm along x in the 12-frame clip
+    report = reconstruction_report(pred, target)
+    assert report["mpjpe22_mm"] == pytest.approx(0.0, abs=1e-6)
+    assert report["root_error_mm"] == pytest.approx((4 * 30.0 + 12 * 10.0) / 16)

@@ -185,3 +185,36 @@ def test_root_rotation_term_sees_a_turn(clip):
     assert 0 < turned[0] < turned[1] < turned[2]
     t = loss_fn(target + 0.1, target)
     assert torch.isclose(t["total"], plain(target + 0.1, target)["total"] + t["root_rotation"])
+
+
+def test_local_joints_root_path_and_records_terms(clip):
+    """The optional pose, path and record L1s (issue 9): zero on the target; the pose term ignores a
+    change of the whole path, which the path term and the paper's joint term see; a bent joint moves
+    the pose and not the path; the record term is the mean |difference|."""
+    import dataclasses
+
+    canon, umr = clip
+    plain = make_loss(umr.records, canon.skeleton)
+    stats = RunningStats(499)
+    stats.update(umr.records)
+    weights = dataclasses.replace(LossWeights(), local_joints=2.0, root_path=3.0, records=0.5)
+    loss_fn = CodecLoss(stats.finalize(binary_channels=SOMA77_LAYOUT.contacts), canon.skeleton, weights)
+    target = (umr.records[None, :64] - loss_fn.mean) / loss_fn.std
+    assert not {"local_joints_m", "root_path_m", "records"} & set(plain(target, target))
+    same = loss_fn(target, target)
+    assert same["local_joints_m"] < 1e-6 and same["root_path_m"] < 1e-6 and same["records"] == 0
+    # a faster walk (every planar displacement larger) moves the path, not the pose
+    fast = target.clone()
+    for sl in (SOMA77_LAYOUT.root_delta_local, SOMA77_LAYOUT.root_delta_world):
+        fast[..., sl] += 0.01 / loss_fn.std[sl]
+    t = loss_fn(fast, target)
+    assert t["joints_m"] > 1e-2 and t["local_joints_m"] < 1e-5
+    assert torch.isclose(t["root_path_m"], t["joints_m"], rtol=1e-4)  # the whole body moved with it
+    # a bent joint moves the pose
+    bent = target.clone()
+    bent[..., SOMA77_LAYOUT.joint_rotations.start : SOMA77_LAYOUT.joint_rotations.start + 6] += 1.0
+    t = loss_fn(bent, target)
+    assert t["local_joints_m"] > 1e-4 and t["root_path_m"] < 1e-6
+    assert torch.isclose(t["records"], (bent - target).abs().mean())
+    extra = 2.0 * t["local_joints_m"] + 3.0 * t["root_path_m"] + 0.5 * t["records"]
+    assert torch.isclose(t["total"], plain(bent, target)["total"] + extra)

@@ -92,6 +92,7 @@ RECON_KEYS = (
     "median_mpjpe77_mm",
     "pa_mpjpe22_mm",
     "pa_mpjpe77_mm",
+    "root_error_mm",
 )
 RECALL_KS = (1, 5, 10)
 
@@ -146,6 +147,8 @@ class ReconPool:
             out[f"median_mpjpe{tag}_mm"] = float(np.median(per))
             out[f"pa_mpjpe{tag}_mm"] = float((pa * frames).sum() / frames.sum())
             out[f"max_mpjpe{tag}_mm"] = float(per.max())
+        root = np.array([r["root_error_mm"] for r in self.rows])
+        out["root_error_mm"] = float((root * frames).sum() / frames.sum())
         out["num_clips"] = len(self.rows)
         out["num_frames"] = int(frames.sum())
         return out
@@ -440,6 +443,8 @@ def evaluate_codec(
         "mpjpe": "pelvis-aligned mean per-joint position error, mm, frame-weighted over clips",
         "median": "median over clips of the per-sequence MPJPE, mm",
         "pa_mpjpe": "MPJPE after one similarity (Procrustes) fit per sequence, mm",
+        "root_error_mm": "unaligned root (pelvis) position error, mm, frame-weighted: the clip's path "
+                         "integrated from its first frame",
         "foot_skate_m_s": "mean horizontal foot speed at detected contacts (speed < 0.15 m/s, height < 0.12 m)",
         "jerk_m_s3": "mean third finite difference of joint positions / dt^3",
         "usage": "fraction of codebook entries used at least once on this split",

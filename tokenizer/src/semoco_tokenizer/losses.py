@@ -8,8 +8,15 @@ then compared by
 
     L1(P, P^) + 0.5 L1(dP, dP^) + 0.25 L1(d2P, d2P^) + 0.5 skate(P^) + 0.02 L_VQ (+ 0.15 L_sem)
 
-and, when ``LossWeights.root_rotation`` is set (not the paper's; 0 by default),
-an L1 on the de-normalised root-rotation 6D channels (``root_rotation``)
+and, each only when its ``LossWeights`` entry is set (none is the paper's; all 0 by
+default; issue 9, ``configs/tiny.yaml`` says what each measured):
+
+* ``root_rotation``: L1 on the de-normalised root-rotation 6D channels;
+* ``local_joints_m``: the joint L1 on pelvis-aligned positions (the pose alone,
+  as MPJPE measures it: in the paper's term the window's integrated root path
+  shares the gradient with the pose);
+* ``root_path_m``: the joint L1 on the root joint alone (its integrated path);
+* ``records``: L1 on the normalised records, every channel;
 
 with d the first difference over frames (per frame, not per second, as the
 paper defines the terms as temporal differences) and skate the horizontal
@@ -186,6 +193,16 @@ class CodecLoss(nn.Module):
                 diff = (self.denormalize(reconstruction)[..., rr] - self.denormalize(target)[..., rr]).abs()
                 terms["root_rotation"] = (diff.mean(-1) * frame).sum() / frame.sum().clamp_min(1.0)
                 total = total + w.root_rotation * terms["root_rotation"]
+            if w.local_joints:
+                terms["local_joints_m"] = _masked_l1(pred - pred[..., :1, :], tgt - tgt[..., :1, :], frame)
+                total = total + w.local_joints * terms["local_joints_m"]
+            if w.root_path:
+                terms["root_path_m"] = _masked_l1(pred[..., :1, :], tgt[..., :1, :], frame)
+                total = total + w.root_path * terms["root_path_m"]
+            if w.records:
+                diff = (reconstruction.float() - target.float()).abs().mean(-1)  # [B, T]
+                terms["records"] = (diff * frame).sum() / frame.sum().clamp_min(1.0)
+                total = total + w.records * terms["records"]
             if commitment is not None:
                 terms["commitment"] = commitment.float()
                 total = total + w.commitment * terms["commitment"]

@@ -235,8 +235,9 @@ def reconstruction_report(
         ``mpjpe22_mm``, ``mpjpe77_mm`` (frame-weighted means),
         ``median_mpjpe22_mm``, ``median_mpjpe77_mm`` (medians of per-sequence
         values), ``pa_mpjpe22_mm``, ``pa_mpjpe77_mm`` (per-sequence similarity
-        alignment, frame-weighted), and the counts ``num_clips`` and
-        ``num_frames``.
+        alignment, frame-weighted), ``root_error_mm`` (the root joint's
+        unaligned position error, frame-weighted: the path the alignment
+        removes), and the counts ``num_clips`` and ``num_frames``.
     """
     pairs = paired_clips(pred_clips, target_clips)
     for i, (p, _) in enumerate(pairs):
@@ -251,6 +252,9 @@ def reconstruction_report(
         report[f"median_mpjpe{tag}_mm"] = _median(sums / counts * 1000.0)
         pa_sums, pa_counts = _clip_sums(preds, targets, root_index, joints, procrustes=True)
         report[f"pa_mpjpe{tag}_mm"] = float(pa_sums.sum() / pa_counts.sum() * 1000.0)
+    # the global path, which pelvis alignment removes: raw root (joint 0) position error
+    sums, counts = _clip_sums(preds, targets, None, [root_index], procrustes=False)
+    report["root_error_mm"] = float(sums.sum() / counts.sum() * 1000.0)
     report["num_clips"] = len(pairs)
     report["num_frames"] = sum(p.shape[0] for p in preds)
     return report

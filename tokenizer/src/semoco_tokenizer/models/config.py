@@ -41,6 +41,16 @@ class LossWeights:
     #: terms barely see a turn of a body near the vertical axis, so a codec trained on every
     #: heading (heading_augment) otherwise outputs one heading whatever the input (issue 9).
     root_rotation: float = 0.0
+    #: L1 on the normalised records themselves, every channel (not in the paper: 0). The
+    #: joint-space terms reach a joint's rotation only through forward kinematics; this term
+    #: gives each channel its own gradient (issue 9).
+    records: float = 0.0
+    #: L1 on the pelvis-aligned joint positions (not in the paper: 0): the pose alone, as
+    #: MPJPE measures it, without the window's integrated root path (issue 9).
+    local_joints: float = 0.0
+    #: L1 on the root joint's own path (position integrated over the window; not in the paper: 0),
+    #: which the joint-space L1 sees only through the mean of 77 joints' error signs (issue 9).
+    root_path: float = 0.0
 
 
 @dataclass(frozen=True)
