@@ -36,6 +36,20 @@
 # rotation_std_floor 0.05: 94.6 / 61.6 (one seed); 0.1: 75.1 / 61.3 and 78.7 / 66.8; 0.2: 71.5 / 63.1
 # and 74.6 / 65.3 (used here: 18.6 mm better on the unseen recording over the two seeds); 0.3: 83.0 /
 # 61.7 (one seed).
+# Loss (issue 9): the paper's joint L1 reads positions with the window's integrated root path in them,
+# so the pose shares its gradient with the path. loss.local_joints (not the paper's) adds the same L1 on
+# pelvis-aligned positions, the pose alone as MPJPE reads it. MPJPE-22 on validation, synthetic / real
+# window, seed 3407, one thread. 600 steps: without 64.1 / 65.5 mm; local_joints 1: 53.0 / 58.4, 2: 50.8
+# / 56.1, 4: 50.0 / 58.7, 8: 53.0 / 58.6; loss.records (L1 on the normalised records) 0.1: 58.8 / 61.8,
+# 1.0: 66.3 / 58.4; local 1 + records 0.1: 52.5 / 61.3. 1,600 steps: local_joints 2: 34.5 / 52.4 (seed
+# 1: 34.2 / 52.4) against the codec without it, 50.5 / 60.1; + loss.root_path (L1 on the root joint's
+# path) 0.3 / 1 / 3: 37.0 / 52.3, 41.5 / 52.9 (seed 1: 44.3 / 51.5), 47.2 / 55.1; local 4 + path 1:
+# 41.5 / 51.9; width 96: local 2 34.8 / 55.0, local 2 + path 1 41.4 / 50.8. The root's own path error
+# over whole synthetic validation clips (evaluate's root_error_mm) is noisy: 98 / 137 mm for local 2
+# (seeds 1 / 3407), 66 / 120 with path 1, 96 without either. Used: local_joints 2, no path or record
+# term, width 64. On the floor's corpus above (all of CMU 01_01 unseen, 600 steps) local_joints 2
+# leaves the unseen recording where it was (68.4 -> 68.2 mm; synthetic 60.0 -> 50.1), and neither
+# pose_augment 1.0 (67.0) nor pose_augment_scale 1.5 (66.7) moves it past the noise.
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
@@ -60,6 +74,8 @@ model:
     # not the paper's (0): makes the heading learnable under heading_augment (README, "Commands")
     loss:
       root_rotation: 1.0
+      # not the paper's (0): the pose's own gradient (see the loss note above)
+      local_joints: 2.0
     # not the paper's (0.2): see the pose-augmentation note above
     dropout: 0.0
   teacher_dir: runs/demo/teacher
