@@ -197,7 +197,14 @@ def test_local_joints_root_path_and_records_terms(clip):
     plain = make_loss(umr.records, canon.skeleton)
     stats = RunningStats(499)
     stats.update(umr.records)
-    weights = dataclasses.replace(LossWeights(), local_joints=2.0, root_path=3.0, records=0.5)
+    weights = dataclasses.replace(
+        LossWeights(),
+        local_joints=2.0,
+        local_velocity=1.5,
+        local_acceleration=0.7,
+        root_path=3.0,
+        records=0.5,
+    )
     loss_fn = CodecLoss(stats.finalize(binary_channels=SOMA77_LAYOUT.contacts), canon.skeleton, weights)
     target = (umr.records[None, :64] - loss_fn.mean) / loss_fn.std
     assert not {"local_joints_m", "root_path_m", "records"} & set(plain(target, target))
@@ -208,7 +215,7 @@ def test_local_joints_root_path_and_records_terms(clip):
     for sl in (SOMA77_LAYOUT.root_delta_local, SOMA77_LAYOUT.root_delta_world):
         fast[..., sl] += 0.01 / loss_fn.std[sl]
     t = loss_fn(fast, target)
-    assert t["joints_m"] > 1e-2 and t["local_joints_m"] < 1e-5
+    assert t["joints_m"] > 1e-2 and t["local_joints_m"] < 1e-5 and t["local_velocity_m_per_frame"] < 1e-5
     assert torch.isclose(t["root_path_m"], t["joints_m"], rtol=1e-4)  # the whole body moved with it
     # a bent joint moves the pose
     bent = target.clone()
@@ -216,5 +223,11 @@ def test_local_joints_root_path_and_records_terms(clip):
     t = loss_fn(bent, target)
     assert t["local_joints_m"] > 1e-4 and t["root_path_m"] < 1e-6
     assert torch.isclose(t["records"], (bent - target).abs().mean())
-    extra = 2.0 * t["local_joints_m"] + 3.0 * t["root_path_m"] + 0.5 * t["records"]
+    # a bend that grows over the window: the pose's velocity and acceleration see it too
+    ramp = torch.linspace(0.0, 1.0, bent.shape[1])[None, :, None]
+    bent = target + (bent - target) * ramp
+    t = loss_fn(bent, target)
+    assert t["local_velocity_m_per_frame"] > 1e-6 and t["local_acceleration_m_per_frame2"] >= 0
+    extra = (2.0 * t["local_joints_m"] + 1.5 * t["local_velocity_m_per_frame"]
+             + 0.7 * t["local_acceleration_m_per_frame2"] + 3.0 * t["root_path_m"] + 0.5 * t["records"])  # fmt: skip
     assert torch.isclose(t["total"], plain(bent, target)["total"] + extra)

@@ -443,8 +443,7 @@ def evaluate_codec(
         "mpjpe": "pelvis-aligned mean per-joint position error, mm, frame-weighted over clips",
         "median": "median over clips of the per-sequence MPJPE, mm",
         "pa_mpjpe": "MPJPE after one similarity (Procrustes) fit per sequence, mm",
-        "root_error_mm": "unaligned root (pelvis) position error, mm, frame-weighted: the clip's path "
-                         "integrated from its first frame",
+        "root_error_mm": "unaligned root position error, mm, frame-weighted (the path from the first frame)",
         "foot_skate_m_s": "mean horizontal foot speed at detected contacts (speed < 0.15 m/s, height < 0.12 m)",
         "jerk_m_s3": "mean third finite difference of joint positions / dt^3",
         "usage": "fraction of codebook entries used at least once on this split",

@@ -14,7 +14,8 @@ default; issue 9, ``configs/tiny.yaml`` says what each measured):
 * ``root_rotation``: L1 on the de-normalised root-rotation 6D channels;
 * ``local_joints_m``: the joint L1 on pelvis-aligned positions (the pose alone,
   as MPJPE measures it: in the paper's term the window's integrated root path
-  shares the gradient with the pose);
+  shares the gradient with the pose), and ``local_velocity_m_per_frame`` /
+  ``local_acceleration_m_per_frame2`` on its first and second differences;
 * ``root_path_m``: the joint L1 on the root joint alone (its integrated path);
 * ``records``: L1 on the normalised records, every channel;
 
@@ -193,9 +194,19 @@ class CodecLoss(nn.Module):
                 diff = (self.denormalize(reconstruction)[..., rr] - self.denormalize(target)[..., rr]).abs()
                 terms["root_rotation"] = (diff.mean(-1) * frame).sum() / frame.sum().clamp_min(1.0)
                 total = total + w.root_rotation * terms["root_rotation"]
-            if w.local_joints:
-                terms["local_joints_m"] = _masked_l1(pred - pred[..., :1, :], tgt - tgt[..., :1, :], frame)
-                total = total + w.local_joints * terms["local_joints_m"]
+            if w.local_joints or w.local_velocity or w.local_acceleration:
+                p_loc, t_loc = pred - pred[..., :1, :], tgt - tgt[..., :1, :]
+                terms["local_joints_m"] = _masked_l1(p_loc, t_loc, frame)
+                vp_loc, vt_loc = p_loc[:, 1:] - p_loc[:, :-1], t_loc[:, 1:] - t_loc[:, :-1]
+                terms["local_velocity_m_per_frame"] = _masked_l1(vp_loc, vt_loc, v_frame)
+                terms["local_acceleration_m_per_frame2"] = _masked_l1(
+                    vp_loc[:, 1:] - vp_loc[:, :-1],
+                    vt_loc[:, 1:] - vt_loc[:, :-1],
+                    v_frame[:, 1:] * v_frame[:, :-1],
+                )
+                total = (total + w.local_joints * terms["local_joints_m"]
+                         + w.local_velocity * terms["local_velocity_m_per_frame"]
+                         + w.local_acceleration * terms["local_acceleration_m_per_frame2"])  # fmt: skip
             if w.root_path:
                 terms["root_path_m"] = _masked_l1(pred[..., :1, :], tgt[..., :1, :], frame)
                 total = total + w.root_path * terms["root_path_m"]

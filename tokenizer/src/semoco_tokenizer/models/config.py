@@ -48,6 +48,10 @@ class LossWeights:
     #: L1 on the pelvis-aligned joint positions (not in the paper: 0): the pose alone, as
     #: MPJPE measures it, without the window's integrated root path (issue 9).
     local_joints: float = 0.0
+    #: L1s on the first and second frame differences of the pelvis-aligned positions (not in the
+    #: paper: 0): the pose's own velocity and acceleration terms, against a jittery pose.
+    local_velocity: float = 0.0
+    local_acceleration: float = 0.0
     #: L1 on the root joint's own path (position integrated over the window; not in the paper: 0),
     #: which the joint-space L1 sees only through the mean of 77 joints' error signs (issue 9).
     root_path: float = 0.0
