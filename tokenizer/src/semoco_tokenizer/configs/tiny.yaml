@@ -49,10 +49,11 @@
 # (seeds 1 / 3407), 66 / 120 with path 1, 96 without either. But local_joints alone makes the pose
 # jitter (validation Jerk 344 -> 460 / 499 m/s^3, ground truth 137; FootSkate 0.033 -> 0.045 m/s): with
 # the pose's own velocity and acceleration L1s (loss.local_velocity / local_acceleration) 1 / 0.5:
-# 38.4 / 52.3 mm, Jerk 372, FootSkate 0.040; 4 / 2: 37.0 / 53.7 mm, Jerk 319, FootSkate 0.039. Used:
-# local_joints 2, local_velocity 4, local_acceleration 2 (the best pose whose Jerk is no worse than the
-# codec's without these terms), no path or record term, width 64. On the floor's corpus above (all of
-# CMU 01_01 unseen, 600 steps) local_joints 2
+# 38.4 / 52.3 mm, Jerk 372, FootSkate 0.040; 4 / 2: 37.0 / 53.7 mm, Jerk 319, FootSkate 0.039. A full
+# make demo on that codec (4 / 2) took the models on its packets far back (test: generator R@3 0.294 ->
+# 0.204, FID 0.043 -> 0.116; predictor consensus ADE-22 0.451 / 0.334 -> 0.511 / 0.410 m from the start /
+# inside, zero velocity 0.438 / 0.376), so these stay off. Used: local_joints 2, no path, record or
+# pose-velocity term, width 64. On the floor's corpus above (all of CMU 01_01 unseen, 600 steps) local_joints 2
 # leaves the unseen recording where it was (68.4 -> 68.2 mm; synthetic 60.0 -> 50.1), and neither
 # pose_augment 1.0 (67.0) nor pose_augment_scale 1.5 (66.7) moves it past the noise.
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
@@ -79,11 +80,8 @@ model:
     # not the paper's (0): makes the heading learnable under heading_augment (README, "Commands")
     loss:
       root_rotation: 1.0
-      # not the paper's (0): the pose's own gradient, and its velocity and acceleration against
-      # jitter (see the loss note above)
+      # not the paper's (0): the pose's own gradient (see the loss note above)
       local_joints: 2.0
-      local_velocity: 4.0
-      local_acceleration: 2.0
     # not the paper's (0.2): see the pose-augmentation note above
     dropout: 0.0
   teacher_dir: runs/demo/teacher
