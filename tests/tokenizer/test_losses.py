@@ -210,6 +210,13 @@ def test_local_joints_root_path_and_records_terms(clip):
     assert not {"local_joints_m", "root_path_m", "records"} & set(plain(target, target))
     same = loss_fn(target, target)
     assert same["local_joints_m"] < 1e-6 and same["root_path_m"] < 1e-6 and same["records"] == 0
+    pose_weights = dataclasses.replace(LossWeights(), local_joints=2.0)
+    pose_only = CodecLoss(
+        stats.finalize(binary_channels=SOMA77_LAYOUT.contacts), canon.skeleton, pose_weights
+    )
+    # the pose's velocity terms are computed only when weighted
+    assert "local_joints_m" in pose_only(target, target)
+    assert "local_velocity_m_per_frame" not in pose_only(target, target)
     # a faster walk (every planar displacement larger) moves the path, not the pose
     fast = target.clone()
     for sl in (SOMA77_LAYOUT.root_delta_local, SOMA77_LAYOUT.root_delta_world):

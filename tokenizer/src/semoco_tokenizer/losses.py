@@ -197,6 +197,8 @@ class CodecLoss(nn.Module):
             if w.local_joints or w.local_velocity or w.local_acceleration:
                 p_loc, t_loc = pred - pred[..., :1, :], tgt - tgt[..., :1, :]
                 terms["local_joints_m"] = _masked_l1(p_loc, t_loc, frame)
+                total = total + w.local_joints * terms["local_joints_m"]
+            if w.local_velocity or w.local_acceleration:
                 vp_loc, vt_loc = p_loc[:, 1:] - p_loc[:, :-1], t_loc[:, 1:] - t_loc[:, :-1]
                 terms["local_velocity_m_per_frame"] = _masked_l1(vp_loc, vt_loc, v_frame)
                 terms["local_acceleration_m_per_frame2"] = _masked_l1(
@@ -204,8 +206,7 @@ class CodecLoss(nn.Module):
                     vt_loc[:, 1:] - vt_loc[:, :-1],
                     v_frame[:, 1:] * v_frame[:, :-1],
                 )
-                total = (total + w.local_joints * terms["local_joints_m"]
-                         + w.local_velocity * terms["local_velocity_m_per_frame"]
+                total = (total + w.local_velocity * terms["local_velocity_m_per_frame"]
                          + w.local_acceleration * terms["local_acceleration_m_per_frame2"])  # fmt: skip
             if w.root_path:
                 terms["root_path_m"] = _masked_l1(pred[..., :1, :], tgt[..., :1, :], frame)
