@@ -77,10 +77,28 @@ def records_to_joints(
     return forward_kinematics(skeleton, root, local)[1]
 
 
+def _frame_mean(per_frame: Tensor, weight: Tensor) -> Tensor:
+    """Weighted mean of ``[B, F]`` values with frame weights ``[B, F]``."""
+    return (per_frame * weight).sum() / weight.sum().clamp_min(1.0)
+
+
 def _masked_l1(a: Tensor, b: Tensor, weight: Tensor) -> Tensor:
     """Mean |a - b| over ``[B, F, J, 3]`` with frame weights ``[B, F]``."""
-    per_frame = (a - b).abs().mean(dim=(-2, -1))
-    return (per_frame * weight).sum() / weight.sum().clamp_min(1.0)
+    return _frame_mean((a - b).abs().mean(dim=(-2, -1)), weight)
+
+
+def _difference_l1s(pred: Tensor, tgt: Tensor, frame: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """L1s of the first and second frame differences of positions ``[B, F, J, 3]``.
+
+    Returns ``(velocity L1, acceleration L1, pred's first differences [B, F-1, J, 3], their
+    frame weights [B, F-1])``: a difference counts where both of its frames are real.
+    """
+    v_pred, v_tgt = pred[:, 1:] - pred[:, :-1], tgt[:, 1:] - tgt[:, :-1]
+    v_frame = frame[:, 1:] * frame[:, :-1]
+    velocity = _masked_l1(v_pred, v_tgt, v_frame)
+    a_pred, a_tgt = v_pred[:, 1:] - v_pred[:, :-1], v_tgt[:, 1:] - v_tgt[:, :-1]
+    acceleration = _masked_l1(a_pred, a_tgt, v_frame[:, 1:] * v_frame[:, :-1])
+    return velocity, acceleration, v_pred, v_frame
 
 
 class CodecLoss(nn.Module):
@@ -173,11 +191,8 @@ class CodecLoss(nn.Module):
                     tgt = target_joints.to(device=pred.device, dtype=pred.dtype)
                 contacts = self.denormalize(target)[..., self.layout.contacts] > 0.5  # [B, T, C]
             terms: dict[str, Tensor] = {"joints_m": _masked_l1(pred, tgt, frame)}
-            v_pred, v_tgt = pred[:, 1:] - pred[:, :-1], tgt[:, 1:] - tgt[:, :-1]
-            v_frame = frame[:, 1:] * frame[:, :-1]
-            terms["velocity_m_per_frame"] = _masked_l1(v_pred, v_tgt, v_frame)
-            a_pred, a_tgt = v_pred[:, 1:] - v_pred[:, :-1], v_tgt[:, 1:] - v_tgt[:, :-1]
-            terms["acceleration_m_per_frame2"] = _masked_l1(a_pred, a_tgt, v_frame[:, 1:] * v_frame[:, :-1])
+            velocity, acceleration, v_pred, v_frame = _difference_l1s(pred, tgt, frame)
+            terms["velocity_m_per_frame"], terms["acceleration_m_per_frame2"] = velocity, acceleration
             # record t's contact describes the transition into frame t + 1, i.e. v_pred[:, t - 1]
             feet = v_pred[:, :, self.contact_joints][..., [0, 2]]  # [B, T-1, C, 2]
             speed = torch.sqrt(feet.pow(2).sum(-1) + 1e-12)
@@ -192,28 +207,25 @@ class CodecLoss(nn.Module):
             if w.root_rotation:
                 rr = self.layout.root_rotation
                 diff = (self.denormalize(reconstruction)[..., rr] - self.denormalize(target)[..., rr]).abs()
-                terms["root_rotation"] = (diff.mean(-1) * frame).sum() / frame.sum().clamp_min(1.0)
+                terms["root_rotation"] = _frame_mean(diff.mean(-1), frame)
                 total = total + w.root_rotation * terms["root_rotation"]
             if w.local_joints or w.local_velocity or w.local_acceleration:
                 p_loc, t_loc = pred - pred[..., :1, :], tgt - tgt[..., :1, :]
                 terms["local_joints_m"] = _masked_l1(p_loc, t_loc, frame)
                 total = total + w.local_joints * terms["local_joints_m"]
             if w.local_velocity or w.local_acceleration:
-                vp_loc, vt_loc = p_loc[:, 1:] - p_loc[:, :-1], t_loc[:, 1:] - t_loc[:, :-1]
-                terms["local_velocity_m_per_frame"] = _masked_l1(vp_loc, vt_loc, v_frame)
-                terms["local_acceleration_m_per_frame2"] = _masked_l1(
-                    vp_loc[:, 1:] - vp_loc[:, :-1],
-                    vt_loc[:, 1:] - vt_loc[:, :-1],
-                    v_frame[:, 1:] * v_frame[:, :-1],
-                )
+                local_v, local_a, _, _ = _difference_l1s(p_loc, t_loc, frame)
+                terms["local_velocity_m_per_frame"] = local_v
+                terms["local_acceleration_m_per_frame2"] = local_a
                 total = (total + w.local_velocity * terms["local_velocity_m_per_frame"]
                          + w.local_acceleration * terms["local_acceleration_m_per_frame2"])  # fmt: skip
             if w.root_path:
                 terms["root_path_m"] = _masked_l1(pred[..., :1, :], tgt[..., :1, :], frame)
                 total = total + w.root_path * terms["root_path_m"]
             if w.records:
-                diff = (reconstruction.float() - target.float()).abs().mean(-1)  # [B, T]
-                terms["records"] = (diff * frame).sum() / frame.sum().clamp_min(1.0)
+                terms["records"] = _frame_mean(
+                    (reconstruction.float() - target.float()).abs().mean(-1), frame
+                )
                 total = total + w.records * terms["records"]
             if commitment is not None:
                 terms["commitment"] = commitment.float()
