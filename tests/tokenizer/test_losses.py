@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from semoco_motion.canonical import canonicalize
+from semoco_motion.skeleton import SMPL22_IN_SOMA77
 from semoco_motion.stats import RunningStats
 from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion
 from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss, records_to_joints
@@ -238,3 +239,38 @@ def test_local_joints_root_path_and_records_terms(clip):
     extra = (2.0 * t["local_joints_m"] + 1.5 * t["local_velocity_m_per_frame"]
              + 0.7 * t["local_acceleration_m_per_frame2"] + 3.0 * t["root_path_m"] + 0.5 * t["records"])  # fmt: skip
     assert torch.isclose(t["total"], plain(bent, target)["total"] + extra)
+
+
+def test_body_joints_term_is_the_pose_l1_on_the_22_body_joints(clip):
+    """loss.body_joints (issue 9): the pelvis-aligned L1 of the SMPL-22 joints only, so a bent finger,
+    which moves only finger joints, leaves it at zero while the 77-joint pose term sees it."""
+    import dataclasses
+
+    canon, umr = clip
+    stats = RunningStats(499)
+    stats.update(umr.records)
+    norm = stats.finalize(binary_channels=SOMA77_LAYOUT.contacts)
+    weights = dataclasses.replace(LossWeights(), local_joints=2.0, body_joints=3.0)
+    loss_fn = CodecLoss(norm, canon.skeleton, weights)
+    assert loss_fn.body_joints == list(SMPL22_IN_SOMA77)
+    target = (umr.records[None, :64] - loss_fn.mean) / loss_fn.std
+    assert loss_fn(target, target)["body_joints_m"] < 1e-6
+    assert "body_joints_m" not in CodecLoss(norm, canon.skeleton)(target, target)
+    finger = canon.skeleton.index("LeftHandIndex1")
+    rotations = SOMA77_LAYOUT.joint_rotations.start + 6 * (finger - 1)  # 6D per non-root joint
+    bent = target.clone()
+    bent[..., rotations : rotations + 6] += 1.0
+    t = loss_fn(bent, target)
+    assert t["body_joints_m"] < 1e-6 < t["local_joints_m"]
+    # a bent knee moves body joints: the term is the L1 over those 22 alone
+    knee = canon.skeleton.index("LeftShin")
+    rotations = SOMA77_LAYOUT.joint_rotations.start + 6 * (knee - 1)
+    bent = target.clone()
+    bent[..., rotations : rotations + 6] += 1.0
+    t = loss_fn(bent, target)
+    pred, tgt = loss_fn.joints(bent), loss_fn.joints(target)
+    body = list(SMPL22_IN_SOMA77)
+    manual = ((pred - pred[..., :1, :]) - (tgt - tgt[..., :1, :]))[..., body, :].abs().mean()
+    assert t["body_joints_m"] > 1e-4 and torch.isclose(t["body_joints_m"], manual, rtol=1e-5)
+    plain = CodecLoss(norm, canon.skeleton, dataclasses.replace(weights, body_joints=0.0))(bent, target)
+    assert torch.isclose(t["total"], plain["total"] + 3.0 * t["body_joints_m"])

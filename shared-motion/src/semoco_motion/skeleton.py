@@ -307,18 +307,28 @@ _ROLES: dict[str, dict[str, tuple[str, ...]]] = {
         "contact": ("LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"),
         # left thigh, right thigh, left upper arm, right upper arm
         "facing": ("LeftLeg", "RightLeg", "LeftArm", "RightArm"),
+        # the SMPL-22 body joints, in SMPL order (SMPL22_IN_SOMA77; MPJPE-22 reads these)
+        "body": ("Hips", "LeftLeg", "RightLeg", "Spine1", "LeftShin", "RightShin", "Spine2", "LeftFoot",
+                 "RightFoot", "Chest", "LeftToeBase", "RightToeBase", "Neck1", "LeftShoulder",
+                 "RightShoulder", "Head", "LeftArm", "RightArm", "LeftForeArm", "RightForeArm", "LeftHand",
+                 "RightHand"),
     },
     "smpl22": {
         "key": ("spine3", "head", "left_wrist", "right_wrist", "left_ankle", "left_foot", "right_ankle",
                 "right_foot"),
         "contact": ("left_ankle", "left_foot", "right_ankle", "right_foot"),
         "facing": ("left_hip", "right_hip", "left_shoulder", "right_shoulder"),
+        "body": ("pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
+                 "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar",
+                 "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist",
+                 "right_wrist"),
     },
 }  # fmt: skip
 
 
 def joint_role(skeleton: Skeleton, role: str) -> tuple[int, ...]:
-    """Indices of the ``key`` (8), ``contact`` (4) or ``facing`` (4) joints of a known skeleton."""
+    """Indices of the ``key`` (8), ``contact`` (4), ``facing`` (4) or ``body`` (the 22 SMPL body joints)
+    joints of a known skeleton."""
     names = _ROLES.get(skeleton.name, {}).get(role)
     if names is None:
         raise MotionInputError(

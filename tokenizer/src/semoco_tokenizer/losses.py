@@ -125,6 +125,8 @@ class CodecLoss(nn.Module):
         self.layout = layout or UMRLayout.for_skeleton(skeleton)
         self.weights = weights or LossWeights()
         self.contact_joints = list(contact_joints or joint_role(skeleton, "contact"))
+        # only when weighted: a skeleton without a built-in body subset trains without this term
+        self.body_joints = list(joint_role(skeleton, "body")) if self.weights.body_joints else []
         if len(self.contact_joints) != self.layout.num_contacts:
             raise ValueError(
                 f"{len(self.contact_joints)} contact joints for {self.layout.num_contacts} contact channels"
@@ -209,10 +211,15 @@ class CodecLoss(nn.Module):
                 diff = (self.denormalize(reconstruction)[..., rr] - self.denormalize(target)[..., rr]).abs()
                 terms["root_rotation"] = _frame_mean(diff.mean(-1), frame)
                 total = total + w.root_rotation * terms["root_rotation"]
-            if w.local_joints or w.local_velocity or w.local_acceleration:
+            if w.local_joints or w.local_velocity or w.local_acceleration or w.body_joints:
                 p_loc, t_loc = pred - pred[..., :1, :], tgt - tgt[..., :1, :]
+            if w.local_joints or w.local_velocity or w.local_acceleration:
                 terms["local_joints_m"] = _masked_l1(p_loc, t_loc, frame)
                 total = total + w.local_joints * terms["local_joints_m"]
+            if w.body_joints:
+                body = self.body_joints
+                terms["body_joints_m"] = _masked_l1(p_loc[..., body, :], t_loc[..., body, :], frame)
+                total = total + w.body_joints * terms["body_joints_m"]
             if w.local_velocity or w.local_acceleration:
                 local_v, local_a, _, _ = _difference_l1s(p_loc, t_loc, frame)
                 terms["local_velocity_m_per_frame"] = local_v

@@ -56,6 +56,20 @@
 # pose-velocity term, width 64. On the floor's corpus above (all of CMU 01_01 unseen, 600 steps) local_joints 2
 # leaves the unseen recording where it was (68.4 -> 68.2 mm; synthetic 60.0 -> 50.1), and neither
 # pose_augment 1.0 (67.0) nor pose_augment_scale 1.5 (66.7) moves it past the noise.
+# Body joints (issue 9): by joint count, the pose term's mean over 77 joints gives the 48 finger joints (on the
+# arms) 62% of its gradient and the legs 13%; the feet were the worst joints (validation, synthetic, per
+# joint: toes 71-80 mm, ankles 72-79, knees 60-63; their error grows with the foot's speed, 40-53 mm at
+# rest, 160-170 at 3-5 m/s). loss.body_joints (not the paper's) adds the pose L1 on the 22 body joints
+# alone. 1,600 steps, one thread, validation synthetic / real window, seeds 3407 and 1: local_joints 2 +
+# body_joints 2: 31.7 / 45.9 and 30.2 / 48.3 mm against local_joints 2 alone, 34.5 / 52.4 and 34.2 / 52.4;
+# the 77-joint error pays for it (synthetic MPJPE-77 45-47 against 40 mm), and so does the jitter (Jerk
+# 529-553 against 465-499 m/s^3). On the corpus with all of CMU 01_01 unseen: synthetic 37.0 / 29.2 and
+# the unseen recording 56.8 / 69.0 mm over the two seeds against 34.4 / 58.8 without (one seed): the
+# unseen recording moves by more between seeds than between the settings. Used: body_joints 2.
+# Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
+# (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
+# pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a
+# packet-rate conv to four frames' channels, each frame its own weights) 46.3 / 53.3 mm.
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407
@@ -82,6 +96,8 @@ model:
       root_rotation: 1.0
       # not the paper's (0): the pose's own gradient (see the loss note above)
       local_joints: 2.0
+      # not the paper's (0): the same on the 22 body joints (see the body-joints note above)
+      body_joints: 2.0
     # not the paper's (0.2): see the pose-augmentation note above
     dropout: 0.0
   teacher_dir: runs/demo/teacher
