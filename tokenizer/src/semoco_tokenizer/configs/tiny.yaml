@@ -62,10 +62,12 @@
 # rest, 160-170 at 3-5 m/s). loss.body_joints (not the paper's) adds the pose L1 on the 22 body joints
 # alone. 1,600 steps, one thread, validation synthetic / real window, seeds 3407 and 1: local_joints 2 +
 # body_joints 2: 31.7 / 45.9 and 30.2 / 48.3 mm against local_joints 2 alone, 34.5 / 52.4 and 34.2 / 52.4;
-# the 77-joint error pays for it (synthetic MPJPE-77 45-47 against 40 mm), and so does the jitter (Jerk
-# 529-553 against 465-499 m/s^3). On the corpus with all of CMU 01_01 unseen: synthetic 37.0 / 29.2 and
+# the 77-joint error pays for it (in the demo, synthetic test MPJPE-77 44.3 against 39.0 mm), and so does
+# the jitter (validation Jerk 529-553 against 465-499 m/s^3). On the corpus with all of CMU 01_01 unseen: synthetic 37.0 / 29.2 and
 # the unseen recording 56.8 / 69.0 mm over the two seeds against 34.4 / 58.8 without (one seed): the
-# unseen recording moves by more between seeds than between the settings. Used: body_joints 2.
+# unseen recording moves by more between seeds than between the settings. A full make demo on it: test
+# 29.6 / 132.2 mm (the codec without it 32.6 / 142.8), the generator's R@3 0.294 -> 0.348, the predictor's
+# consensus ADE-22 0.451 / 0.334 -> 0.463 / 0.358 m (README). Used: body_joints 2.
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
 # pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a

@@ -49,8 +49,8 @@ class LossWeights:
     #: MPJPE measures it, without the window's integrated root path (issue 9).
     local_joints: float = 0.0
     #: the same L1 on the 22 body joints only (the SMPL-22 joints MPJPE-22 reads; not in the paper: 0).
-    #: Over all 77 joints the 48 finger joints, which ride on the arms, hold most of the pose's gradient
-    #: and the legs a tenth of it, so the feet were the worst-reconstructed joints (issue 9).
+    #: Over all 77 joints the 48 finger joints, which ride on the arms, hold 62% of the pose's gradient
+    #: and the legs 13%, and the feet were the worst-reconstructed joints (issue 9).
     body_joints: float = 0.0
     #: L1s on the first and second frame differences of the pelvis-aligned positions (not in the
     #: paper: 0): the pose's own velocity and acceleration terms, against a jittery pose.
