@@ -67,7 +67,9 @@
 # the unseen recording 56.8 / 69.0 mm over the two seeds against 34.4 / 58.8 without (one seed): the
 # unseen recording moves by more between seeds than between the settings. A full make demo on it: test
 # 29.6 / 132.2 mm (the codec without it 32.6 / 142.8), the generator's R@3 0.294 -> 0.348, the predictor's
-# consensus ADE-22 0.451 / 0.334 -> 0.463 / 0.358 m (README). Used: body_joints 2.
+# consensus ADE-22 0.451 / 0.334 -> 0.463 / 0.358 m (README). Used: body_joints 2. Measured after that
+# demo, not yet through one (seed 3407 only): body_joints 4 beside local_joints 2, 26.9 / 44.9 mm
+# (MPJPE-77 41.9, Jerk 592); body_joints 4 without local_joints, 30.3 / 45.5 (MPJPE-77 59.9).
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
 # pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a
