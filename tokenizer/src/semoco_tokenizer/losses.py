@@ -211,9 +211,10 @@ class CodecLoss(nn.Module):
                 diff = (self.denormalize(reconstruction)[..., rr] - self.denormalize(target)[..., rr]).abs()
                 terms["root_rotation"] = _frame_mean(diff.mean(-1), frame)
                 total = total + w.root_rotation * terms["root_rotation"]
-            if w.local_joints or w.local_velocity or w.local_acceleration or w.body_joints:
+            pose_terms = bool(w.local_joints or w.local_velocity or w.local_acceleration)
+            if pose_terms or w.body_joints:
                 p_loc, t_loc = pred - pred[..., :1, :], tgt - tgt[..., :1, :]
-            if w.local_joints or w.local_velocity or w.local_acceleration:
+            if pose_terms:
                 terms["local_joints_m"] = _masked_l1(p_loc, t_loc, frame)
                 total = total + w.local_joints * terms["local_joints_m"]
             if w.body_joints:
