@@ -128,22 +128,24 @@ def tiny_logger(root: Path, name: str = "fit") -> str:
                        "init_args": {"save_dir": str(root), "name": name}})  # fmt: skip
 
 
-def fit_args(packets: Path, store: Path, root: Path, steps: int, **generator) -> list[str]:
+def fit_args(
+    packets: Path, store: Path, root: Path, steps: int, log_every: int = 1, **generator
+) -> list[str]:
     """``fit --config tiny`` on the test packets with the test sizes, validating every 3 steps."""
     model = json.dumps({**TINY_MODEL, "null_text_prob": 0.1, **generator})
     return ["--config", "tiny", "--data.packet_dir", str(packets), "--data.text_store", str(store),
             "--model.generator", model, "--data.batch_size", "4", "--data.shuffle_buffer", "8",
             "--trainer.max_steps", str(steps), "--trainer.val_check_interval", "3",
-            "--trainer.log_every_n_steps", "1", "--trainer.default_root_dir", str(root),
+            "--trainer.log_every_n_steps", str(log_every), "--trainer.default_root_dir", str(root),
             "--trainer.logger", tiny_logger(root), "--model.warmup_steps", "2"]  # fmt: skip
 
 
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory, packets: Path, text_store: Path) -> dict:
-    """Six steps of ``fit --config tiny`` at test sizes; best and last checkpoints."""
+    """Six steps of ``fit --config tiny`` at test sizes, logged every 2; best and last checkpoints."""
     from semoco_generator.lightning_cli import run_lightning
 
     root = tmp_path_factory.mktemp("gen") / "run"
-    cli = run_lightning("fit", fit_args(packets, text_store, root, 6))
+    cli = run_lightning("fit", fit_args(packets, text_store, root, 6, log_every=2))
     cb = cli.trainer.checkpoint_callback
     return {"root": root, "best": Path(cb.best_model_path), "last": Path(cb.last_model_path), "cli": cli}

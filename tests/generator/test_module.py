@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -135,6 +136,12 @@ def test_fit_writes_checkpoints_with_the_resume_state(tiny_run):
         "val/acc/kin01",
     ):
         assert key in metrics, key
+    # the loss breakdown is logged only on the steps the logger writes (writes_step_logs), and it
+    # is written on every one of them: steps 2, 4 and 6 of 6, logged every 2
+    rows = list(csv.DictReader(next(tiny_run["root"].rglob("metrics.csv")).open()))
+    written = [r for r in rows if r["train/loss"]]
+    assert [int(r["step"]) for r in written] == [1, 3, 5]
+    assert all(r["train/ce/kin15"] and r["train/semantic"] for r in written)
     assert tiny_run["best"].is_file() and tiny_run["best"].name.startswith("best-")
 
 

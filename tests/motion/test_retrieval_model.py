@@ -21,7 +21,7 @@ from semoco_motion.retrieval.losses import (
     normalize_caption,
     tmr_loss,
 )
-from semoco_motion.retrieval.model import length_groups
+from semoco_motion.retrieval.model import length_groups, sinusoidal_positions
 from tests.motion.test_retrieval_data import synth_joints
 
 TINY = {
@@ -187,6 +187,39 @@ def test_length_groups_compute_what_the_whole_padded_batch_computes() -> None:
     # (a random readout: the sum of a layer norm's outputs has no gradient)
     (model.encode_motion(x, mask)[0] * torch.randn(len(lengths), 32, generator=g)).sum().backward()
     assert all(x.grad[i, :n].abs().sum() > 0 for i, n in enumerate(lengths))
+
+
+@pytest.mark.parametrize("attention_dropout", [0.0, 0.1])
+def test_decoder_one_token_memory_is_the_transformer_decoder(attention_dropout: float) -> None:
+    """The decoder's read-off cross-attention gives nn.TransformerDecoder's outputs, gradients and dropout."""
+    torch.manual_seed(3)
+    model = RetrievalModel(
+        RetrievalConfig(**{**TINY, "dropout": 0.2, "attention_dropout": attention_dropout})
+    )
+    decoder = model.motion_decoder
+    g = torch.Generator().manual_seed(4)
+    mask = torch.arange(48)[None] < torch.tensor([48, 30, 5, 41])[:, None]
+    z = torch.randn(4, 32, generator=g)
+    queries = sinusoidal_positions(48, 32).expand(4, -1, -1)
+
+    def general() -> torch.Tensor:  # the layers' own forward: queries attend to the one memory token
+        return decoder.out(decoder.layers(queries, z[:, None], tgt_key_padding_mask=~mask)) * mask[..., None]
+
+    decoder.eval()
+    with torch.no_grad():
+        assert torch.allclose(decoder(z, mask), general(), atol=1e-5)
+    decoder.train()
+    outputs, grads = [], []
+    for forward in (lambda: decoder(z, mask), general):
+        torch.manual_seed(11)  # the same dropout draws in training
+        decoder.zero_grad()
+        out = forward()
+        (out * torch.randn(out.shape, generator=torch.Generator().manual_seed(1))).sum().backward()
+        outputs.append(out.detach())
+        grads.append(torch.cat([p.grad.flatten() for p in decoder.parameters()]))
+    assert torch.allclose(outputs[0], outputs[1], atol=1e-5)
+    assert torch.allclose(grads[0], grads[1], atol=1e-4)
+    assert not torch.equal(outputs[0], decoder.eval()(z, mask))  # dropout was live in training
 
 
 def test_save_load_identical_and_roles(tmp_path: Path, windows: torch.Tensor) -> None:

@@ -3,6 +3,7 @@ ablation, help texts."""
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -40,14 +41,20 @@ def test_fit_tiny_config_end_to_end(tiny_corpus, tmp_path):
     root = tmp_path / "run"
     code = main(["fit", "--config", "tiny.yaml", "--data.corpus_dir", str(tiny_corpus),
                  "--model.codec", '{"semantic_loss": false}', "--trainer.max_steps", "3",
-                 "--trainer.default_root_dir", str(root), "--trainer.logger", tiny_logger(root), *FAST])  # fmt: skip
+                 "--trainer.default_root_dir", str(root), "--trainer.logger", tiny_logger(root), *FAST,
+                 "--trainer.log_every_n_steps", "2"])  # fmt: skip
     assert code == 0
     ckpts = sorted(p.name for p in root.rglob("*.ckpt"))
     assert "last.ckpt" in ckpts and any(n.startswith("best-") for n in ckpts)
-    metrics = (next(root.rglob("metrics.csv"))).read_text().splitlines()[0]
+    rows = list(csv.DictReader(next(root.rglob("metrics.csv")).open()))
     for column in ("train/loss", "val_loss", "val_mpjpe22_mm", "train/usage/c00", "train/perplexity/c15",
                    "train/dead_ratio/c01", "train/joints_m"):  # fmt: skip
-        assert column in metrics, column
+        assert column in rows[0], column
+    # the loss breakdown is logged only on the steps the logger writes (writes_step_logs): logged
+    # every 2 of the 3 steps, step 2 has it
+    written = [r for r in rows if r["train/loss"]]
+    assert [int(r["step"]) for r in written] == [1] and written[0]["train/joints_m"]
+    assert written[0]["train/perplexity/c15"]  # the codebook figures of that same step
     assert (next(root.rglob("config.yaml"))).is_file()  # the resolved config is saved with the run
 
 

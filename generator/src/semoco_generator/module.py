@@ -52,6 +52,7 @@ from semoco_motion.training import (
     rng_state,
     set_rng_state,
     this_rank_rng,
+    writes_step_logs,
 )
 
 #: Version of the ``checkpoint["semoco_generator"]`` entry.
@@ -201,7 +202,8 @@ class GeneratorModule(L.LightningModule):
         terms = generator_loss(out, self._loss_view(batch), self.global_step, self.loss_weights)
         b = batch["codes"].shape[0]
         self.log("train/loss", terms["total"], prog_bar=True, batch_size=b)
-        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "total"}, batch_size=b)
+        if writes_step_logs(self.trainer):
+            self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "total"}, batch_size=b)
         return terms["total"]
 
     def on_validation_epoch_start(self) -> None:

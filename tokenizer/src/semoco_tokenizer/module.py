@@ -53,6 +53,7 @@ from semoco_motion.training import (
     rng_state,
     set_rng_state,
     this_rank_rng,
+    writes_step_logs,
 )
 from semoco_tokenizer.data import target_joints, teacher_inputs
 from semoco_tokenizer.export import packet_codebooks
@@ -97,7 +98,8 @@ class SeMoCoModule(L.LightningModule):
         weight_decay, betas: AdamW settings (paper: 1e-4, (0.9, 0.95)).
         warmup_steps: linear warm-up steps (paper: 500).
         min_lr_ratio: final learning rate of the cosine, as a fraction of ``lr``.
-        codebook_log_every_n_steps: how often the per-level usage is logged.
+        codebook_log_every_n_steps: how often the per-level usage is logged (on the steps the
+            logger writes that are also a multiple of this, counted from 1).
     """
 
     def __init__(
@@ -217,9 +219,12 @@ class SeMoCoModule(L.LightningModule):
         terms, out = self._losses(batch)
         b = batch["records"].shape[0]
         self.log("train/loss", terms["total"], prog_bar=True, batch_size=b)
-        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "total"}, batch_size=b)
-        if self.global_step % self.codebook_log_every_n_steps == 0:
-            self.log_dict(self._codebook_metrics(out), batch_size=b)
+        if writes_step_logs(self.trainer):
+            self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "total"}, batch_size=b)
+            # on a written step, so a row's codebook figures are its own step's (not up to
+            # log_every_n_steps - 1 steps older)
+            if (self.global_step + 1) % self.codebook_log_every_n_steps == 0:
+                self.log_dict(self._codebook_metrics(out), batch_size=b)
         return terms["total"]
 
     @torch.no_grad()

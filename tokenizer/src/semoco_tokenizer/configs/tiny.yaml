@@ -101,7 +101,7 @@ model:
       # not the paper's (0): the pose's own gradient (see the loss note above)
       local_joints: 2.0
       # not the paper's (0): the same on the 22 body joints (see the body-joints note above)
-      body_joints: 2.0
+      body_joints: 4.0
     # not the paper's (0.2): see the pose-augmentation note above
     dropout: 0.0
   teacher_dir: runs/demo/teacher
