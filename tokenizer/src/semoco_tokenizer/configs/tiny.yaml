@@ -67,9 +67,15 @@
 # the unseen recording 56.8 / 69.0 mm over the two seeds against 34.4 / 58.8 without (one seed): the
 # unseen recording moves by more between seeds than between the settings. A full make demo on it: test
 # 29.6 / 132.2 mm (the codec without it 32.6 / 142.8), the generator's R@3 0.294 -> 0.348, the predictor's
-# consensus ADE-22 0.451 / 0.334 -> 0.463 / 0.358 m (README). Used: body_joints 2. Measured after that
-# demo, not yet through one (seed 3407 only): body_joints 4 beside local_joints 2, 26.9 / 44.9 mm
-# (MPJPE-77 41.9, Jerk 592); body_joints 4 without local_joints, 30.3 / 45.5 (MPJPE-77 59.9).
+# consensus ADE-22 0.451 / 0.334 -> 0.463 / 0.358 m (README). Used: body_joints 2. body_joints 4 beside
+# local_joints 2 (validation 26.9 / 44.9 and 28.9 / 47.6 mm over seeds 3407 / 1, MPJPE-77 41.9 / 44.8,
+# Jerk 592 / 630) went through a full make demo: test 27.2 / 133.9 mm and MPJPE-77 39.5, but the
+# generator on its packets fell to R@3 0.140 (seed 3407; 0.210 with seed 1) from body_joints 2's 0.348
+# (the same generator code on body_joints 2's packets again gives 0.348 to the digit); its semantic code
+# changes less often between packets (0.259 against 0.289 of them) and carries less (4.83 against 5.05
+# bits on the training packets), and the generator leans on it (validation semantic cross-entropy 0.44
+# against 0.72) instead of the text; the predictor held (0.452 / 0.364 m against 0.463 / 0.358). So
+# body_joints stays at 2. body_joints 4 without local_joints: 30.3 / 45.5 (MPJPE-77 59.9).
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
 # pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a
@@ -101,7 +107,7 @@ model:
       # not the paper's (0): the pose's own gradient (see the loss note above)
       local_joints: 2.0
       # not the paper's (0): the same on the 22 body joints (see the body-joints note above)
-      body_joints: 4.0
+      body_joints: 2.0
     # not the paper's (0.2): see the pose-augmentation note above
     dropout: 0.0
   teacher_dir: runs/demo/teacher
