@@ -45,11 +45,12 @@ if [ ! -f "$DEMO_DIR/corpus/manifest.json" ]; then
 fi
 semoco-motion corpus info "$DEMO_DIR/corpus"
 
-echo "== 3. text features and the retrieval models (semantic teacher, evaluator)"
+echo "== 3. text features and the semantic teacher (the evaluator trains in the generator's lane)"
 stage "3. text cache (MiniLM)"
 semoco-motion text cache --corpus "$DEMO_DIR/corpus" --encoder minilm --out "$DEMO_DIR/textfeats"
-# the teacher (tiny.yaml, 2 s crops: it describes 64-frame windows, one thread) and the evaluator
-# (tiny_evaluator.yaml, whole clips, another seed), side by side on one thread each
+# the teacher (tiny.yaml, 2 s crops: it describes 64-frame windows, one thread) here: the tokenizer
+# distils it. The evaluator (tiny_evaluator.yaml, whole clips, another seed) is needed only by the
+# generator's evaluation: it trains in the generator's lane, hidden inside the predictor's
 retrieval_model() {  # ROLE CONFIG
     stage "3. retrieval fit + export: $1"
     if [ ! -f "$DEMO_DIR/$1/model.safetensors" ]; then
@@ -64,18 +65,8 @@ retrieval_report() {  # ROLE REPORT_NAME
     OMP_NUM_THREADS=1 semoco-motion retrieval evaluate --model "$DEMO_DIR/$1" --corpus "$DEMO_DIR/corpus" --split test \
         --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/$2.json"
 }
-# (one command per line, not `a && b`: set -e does not stop inside a function run left of &&)
-teacher_lane() {
-    retrieval_model teacher tiny
-    retrieval_report teacher retrieval_teacher
-}
-evaluator_lane() {
-    retrieval_model evaluator tiny_evaluator
-    retrieval_report evaluator retrieval
-}
-lane teacher teacher_lane
-lane evaluator evaluator_lane
-join_lanes "3. retrieval fits + test reports, side by side (wall)"
+retrieval_model teacher tiny
+retrieval_report teacher retrieval_teacher
 
 echo "== 4. SeMoCo tokenizer: train (tiny.yaml), export, cache packets (its test report runs in the generator's lane)"
 stage "4. tokenizer fit + export"
@@ -112,10 +103,16 @@ tokenizer_report() {
 }
 
 # The generator and the motion predictor read only the codec, the packets and the corpus: side by
-# side, one thread each (the generator's tiny.yaml asks for two threads when it runs alone)
+# side, one thread each (the generator's tiny.yaml asks for two threads when it runs alone). The
+# generator's lane also trains the evaluator (its evaluation reads it): the predictor's lane is the
+# longer one (README, the stage table)
+# (one command per line, not `a && b`: set -e does not stop inside a function run left of &&)
 generator_lane() {
     export OMP_NUM_THREADS=1  # every command of this lane on one thread
     tokenizer_report
+    echo "== 3. the evaluator (tiny_evaluator.yaml): train, export, test report"
+    retrieval_model evaluator tiny_evaluator
+    retrieval_report evaluator retrieval
     echo "== 5. dual-axis generator: train (tiny.yaml), export, sample prompts, evaluate text-to-motion"
     stage "5. generator fit + export"
     if [ ! -f "$DEMO_DIR/model/model.safetensors" ]; then
