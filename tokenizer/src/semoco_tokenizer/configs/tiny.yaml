@@ -71,10 +71,11 @@
 # local_joints 2 (validation 26.9 / 44.9 and 28.9 / 47.6 mm over seeds 3407 / 1, MPJPE-77 41.9 / 44.8,
 # Jerk 592 / 630) went through a full make demo: test 27.2 / 133.9 mm and MPJPE-77 39.5, but the
 # generator on its packets fell to R@3 0.140 (seed 3407; 0.210 with seed 1) from body_joints 2's 0.348
-# (the same generator code on body_joints 2's packets again gives 0.348 to the digit); its semantic code
-# changes less often between packets (0.259 against 0.289 of them) and carries less (4.83 against 5.05
-# bits on the training packets), and the generator leans on it (validation semantic cross-entropy 0.44
-# against 0.72) instead of the text; the predictor held (0.452 / 0.364 m against 0.463 / 0.358). So
+# and 0.248 on two demo codecs (0.228 with a second generator seed; the second codec's teacher differs
+# from the first's only in the last bits); its semantic code changes less often between packets (0.259
+# against 0.289 and 0.274 of them) and carries less (4.83 against 5.05 and 4.97 bits on the training
+# packets), and the generator leans on it (validation semantic cross-entropy 0.44 against 0.72) instead
+# of the text; the predictor held (0.452 / 0.364 m against 0.463 / 0.358 and 0.463 / 0.423). So
 # body_joints stays at 2. body_joints 4 without local_joints: 30.3 / 45.5 (MPJPE-77 59.9).
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
