@@ -52,7 +52,7 @@ def writes_step_logs(trainer: Any) -> bool:
     Lightning writes step metrics every ``log_every_n_steps`` optimiser steps, counted from 1
     (the step about to finish is ``global_step + 1``), and drops the others; but every
     ``self.log`` still costs about a millisecond of bookkeeping. The generator's 38 loss terms
-    a step were 12% of the motion predictor's training time: a module logs its breakdown only
+    a step were about 10% of the motion predictor's training step: a module logs its breakdown only
     when this is True (the progress bar's loss every step). A test of each package reads the
     terms back from the CSV log, so a Lightning that counts otherwise fails it.
     """
