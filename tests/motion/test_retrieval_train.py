@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -86,12 +87,18 @@ def test_datamodule_refuses_a_foreign_store(corpus: tuple[Path, Path]) -> None:
 def test_fit_export_evaluate(
     corpus: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    cfg = load_config("tiny", [*FAST, "trainer.max_steps=6"])
+    cfg = load_config("tiny", [*FAST, "trainer.max_steps=6", "trainer.log_every_n_steps=2"])
     result = fit(cfg, *corpus, tmp_path / "run")
     assert (
         result["steps"] == 6 and Path(result["best"]).name == "best.ckpt" and Path(result["last"]).is_file()
     )
     assert json.loads((tmp_path / "run" / "fit.json").read_text())["steps"] == 6
+    assert "never validated" not in capsys.readouterr().err  # 6 steps validated every 3
+    # the loss breakdown is logged on the steps the CSV logger writes (every second one), and only there
+    with open(tmp_path / "run" / "logs" / "version_0" / "metrics.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("train/loss")]
+    assert [int(r["step"]) for r in rows] == [1, 3, 5]
+    assert all(r["train/recon"] and r["train/contrastive"] and r["train/temperature"] for r in rows)
 
     assert retrieval_main(["export", result["last"], "--out", str(tmp_path / "model")]) == 0
     exported = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

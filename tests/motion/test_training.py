@@ -16,6 +16,9 @@ from semoco_motion.training import (
     set_rng_state,
     stream_position,
     this_rank_rng,
+    unvalidated_tail,
+    validation_loader,
+    warn_unvalidated_tail,
 )
 
 
@@ -58,3 +61,34 @@ def test_data_position_other_layout_restarts_after_the_last_epoch():
     with pytest.warns(UserWarning, match="restarts at epoch 4"):
         batches, mine = restore_data_position(state, 8, 3, width=3)
     assert batches == 9 and mine == {w: (4, 0, 0) for w in range(3)}
+
+
+def test_unvalidated_tail_counts_the_steps_after_the_last_validation(capsys: pytest.CaptureFixture[str]):
+    by_steps = {"check_val_every_n_epoch": None, "val_check_interval": 100}
+    assert unvalidated_tail({**by_steps, "max_steps": 250}) == 50
+    assert unvalidated_tail({**by_steps, "max_steps": 300}) == 0
+    # other schedules validate at epoch ends or not at all: nothing to count
+    assert unvalidated_tail({**by_steps, "max_steps": 250, "check_val_every_n_epoch": 1}) == 0
+    assert unvalidated_tail({**by_steps, "max_steps": 250, "limit_val_batches": 0}) == 0
+    assert unvalidated_tail({**by_steps, "max_steps": -1}) == 0
+    assert unvalidated_tail({**by_steps, "max_steps": 250, "val_check_interval": 0.5}) == 0
+    warn_unvalidated_tail({**by_steps, "max_steps": 250})
+    err = capsys.readouterr().err
+    assert (
+        err.count("\n") == 1
+        and "trainer.max_steps 250" in err
+        and "the last 50 steps are never validated" in err
+    )
+    warn_unvalidated_tail({**by_steps, "max_steps": 300})
+    assert capsys.readouterr().err == ""
+
+
+def test_validation_loader_leaves_the_global_random_state_alone():
+    # a plain DataLoader's iterator draws its base seed from the global generator, so a validation
+    # pass would shift the training's later draws; the validation loader's draw is its own
+    torch.manual_seed(0)
+    state = torch.get_rng_state()
+    assert [int(x) for x in validation_loader(range(4), batch_size=None)] == [0, 1, 2, 3]
+    assert torch.equal(torch.get_rng_state(), state)
+    list(torch.utils.data.DataLoader(range(4), batch_size=None))
+    assert not torch.equal(torch.get_rng_state(), state)

@@ -79,7 +79,12 @@ from semoco_motion.corpus.reader import buffer_shuffle, node_rank_world, split_s
 from semoco_motion.corpus.shards import iter_shard
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text.store import TextFeatureStore
-from semoco_motion.training import data_position_state, restore_data_position, stream_position
+from semoco_motion.training import (
+    data_position_state,
+    restore_data_position,
+    stream_position,
+    validation_loader,
+)
 from semoco_tokenizer.cache import META_FORMAT, packet_shards
 
 #: Version of the data-position entry in a checkpoint.
@@ -515,7 +520,7 @@ class PacketDataModule(L.LightningDataModule):
     def val_dataloader(self) -> DataLoader | list:
         if not self.has_split(self.val_split):
             return []
-        return DataLoader(self._stream(self.val_split, False), batch_size=None, num_workers=0)
+        return validation_loader(self._stream(self.val_split, False), batch_size=None, num_workers=0)
 
     # --- data position ---------------------------------------------------------------------
 

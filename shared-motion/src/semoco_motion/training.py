@@ -26,6 +26,7 @@ import logging
 import math
 import os
 import random
+import sys
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -34,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch.utils.data import DataLoader
 
 from semoco_motion.corpus.reader import node_rank_world
 from semoco_motion.errors import MotionInputError, run_cli
@@ -58,6 +60,22 @@ def writes_step_logs(trainer: Any) -> bool:
     """
     every = int(getattr(trainer, "log_every_n_steps", 0) or 0)
     return every > 0 and (int(trainer.global_step) + 1) % every == 0
+
+
+# --- data ------------------------------------------------------------------------------------
+
+
+def validation_loader(dataset: Any, **kwargs: Any) -> DataLoader:
+    """A ``DataLoader`` for validation whose passes leave torch's global random state as it was.
+
+    Every DataLoader iterator draws a base seed for its workers from the loader's ``generator``,
+    or from the global generator when it has none, even with no workers: each validation pass
+    would then shift every later random draw of the training (dropout masks, crops, quantizer
+    dropout), so how often a run validates would change the model it trains (the demo's
+    evaluator, validated every 50 steps instead of 100, trained differently from step 51 on).
+    With a private generator the draw is its own.
+    """
+    return DataLoader(dataset, generator=torch.Generator(), **kwargs)
 
 
 # --- optimiser -----------------------------------------------------------------------------
@@ -125,6 +143,36 @@ def check_adamw_settings(
 
 
 # --- exact resume --------------------------------------------------------------------------
+
+
+def unvalidated_tail(trainer: Any) -> int:
+    """How many of a run's last training steps no validation sees (0 when the last step is validated).
+
+    ``trainer`` is the Trainer's settings (a dict or the CLI's namespace). With ``val_check_interval`` an
+    integer number of steps and ``check_val_every_n_epoch`` null (how every SeMoCo config
+    validates), Lightning validates after each multiple of the interval and not at the end of
+    training: the steps after the last multiple are trained and never validated, so the best
+    checkpoint cannot be one of them (the demo's evaluator trained 250 steps validated every 100,
+    and its best checkpoint was step 200's). Any other schedule, or no step budget, gives 0.
+    """
+    max_steps, every = trainer.get("max_steps"), trainer.get("val_check_interval")
+    if trainer.get("check_val_every_n_epoch", 1) is not None or trainer.get("limit_val_batches") == 0:
+        return 0
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (max_steps, every)):
+        return 0
+    return max_steps % every
+
+
+def warn_unvalidated_tail(trainer: Any, section: str = "trainer") -> None:
+    """Print one warning line when :func:`unvalidated_tail` is not 0 (a test's short run may mean it)."""
+    tail = unvalidated_tail(trainer)
+    if tail:
+        print(
+            f"warning: {section}.max_steps {trainer.get('max_steps')} is not a multiple of "
+            f"{section}.val_check_interval {trainer.get('val_check_interval')}: the last {tail} steps are "
+            "never validated, so the best checkpoint cannot be one of them",
+            file=sys.stderr,
+        )
 
 
 def rng_state() -> dict[str, Any]:
@@ -333,6 +381,8 @@ def run_lightning_cli(
                     model.get("lr"), model.get("betas"), model.get("weight_decay"),
                     config.get("trainer", {}).get("max_steps"),
                 )  # fmt: skip
+            if self.subcommand == "fit":
+                warn_unvalidated_tail(config.get("trainer", {}))
             ckpt = config.get("ckpt_path")
             special = (
                 ckpt in ("last", "best", "hpc") or "://" in str(ckpt) or str(ckpt).startswith("registry")
@@ -445,4 +495,7 @@ __all__ = [
     "set_rng_state",
     "stream_position",
     "this_rank_rng",
+    "unvalidated_tail",
+    "validation_loader",
+    "warn_unvalidated_tail",
 ]

@@ -54,7 +54,12 @@ from semoco_motion.heading import heading_symmetric_stats
 from semoco_motion.mirror import mirror_mixed_stats
 from semoco_motion.pose_jitter import jittered_stats
 from semoco_motion.stats import NormStats
-from semoco_motion.training import data_position_state, restore_data_position, stream_position
+from semoco_motion.training import (
+    data_position_state,
+    restore_data_position,
+    stream_position,
+    validation_loader,
+)
 from semoco_motion.umr import SOMA77_LAYOUT
 
 #: Version of the data-position entry in a checkpoint.
@@ -348,7 +353,7 @@ class CodecDataModule(L.LightningDataModule):
     def val_dataloader(self) -> DataLoader | list:
         if not self.has_split(self.val_split):
             return []
-        return DataLoader(self._dataset(self.val_split, False), batch_size=None, num_workers=0)
+        return validation_loader(self._dataset(self.val_split, False), batch_size=None, num_workers=0)
 
     # --- data position ------------------------------------------------------------------
 

@@ -30,6 +30,7 @@ from semoco_motion.retrieval.features import (
 from semoco_motion.retrieval.losses import normalize_caption
 from semoco_motion.stats import NormStats, RunningStats
 from semoco_motion.text.store import TextFeatureStore
+from semoco_motion.training import validation_loader
 from semoco_motion.umr import MIN_FRAMES
 
 
@@ -235,7 +236,7 @@ class RetrievalDataModule(L.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         ds = ClipCaptionDataset(self.val_clips, self.store, self.config.max_frames, train=False)
-        return DataLoader(
+        return validation_loader(
             ds,
             batch_size=self.config.val_batch_size or self.config.batch_size,
             shuffle=False,

@@ -16,7 +16,7 @@ from semoco_motion.metrics.retrieval import DEFAULT_KS, gallery_retrieval
 from semoco_motion.retrieval.losses import LossConfig, near_duplicates, tmr_loss
 from semoco_motion.retrieval.model import RetrievalConfig, RetrievalModel
 from semoco_motion.schedules import warmup_cosine
-from semoco_motion.training import check_adamw_settings
+from semoco_motion.training import check_adamw_settings, writes_step_logs
 
 
 @dataclass
@@ -145,9 +145,11 @@ class RetrievalModule(L.LightningModule):
         motion, _, _, out = self._loss(batch, sample=True)
         bs = motion.shape[0]
         self.log("train/loss", out.total, prog_bar=True, batch_size=bs)
-        for name, value in out.terms.items():
-            self.log(f"train/{name}", value, batch_size=bs)
-        self.log("train/temperature", 1.0 / self.model.logit_scale.exp(), batch_size=bs)
+        # the breakdown only on steps the loggers write (no Trainer: a bare step, nothing is written)
+        if writes_step_logs(self._trainer):
+            for name, value in out.terms.items():
+                self.log(f"train/{name}", value, batch_size=bs)
+            self.log("train/temperature", 1.0 / self.model.logit_scale.exp(), batch_size=bs)
         return out.total
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:

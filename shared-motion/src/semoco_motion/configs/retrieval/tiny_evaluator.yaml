@@ -15,6 +15,9 @@ seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the tea
 # with --set threads=1 beside the teacher (one thread each: both in 263 s instead of 76 + 272 one after
 # the other, the same test report to the last digit; 209 s with their test reports since the length-
 # grouped batches)
+# Validated every 50 steps, so that the last step is validated too: every 100 left steps 201-250 out of
+# every choice (the demo's best checkpoint was step 200's, validation R-sum 8.147; with checks every 50
+# the same run picks step 250, R-sum 8.259, one thread). 200 steps (the cosine over 200): 7.122.
 threads: 2
 
 model:
@@ -60,7 +63,7 @@ trainer:
   max_steps: 250
   precision: 32-true
   gradient_clip_val: 1.0
-  val_check_interval: 100
+  val_check_interval: 50
   check_val_every_n_epoch: null
   log_every_n_steps: 10
   accelerator: cpu
