@@ -52,6 +52,21 @@ def test_lines_name_step_loss_rate_and_time_left(tmp_path):
     assert lines[-1] == "[train] done: 20 steps in 0:00:00" or lines[-1].startswith("[train] done: 20 steps")
     # the tqdm bar was turned off in favour of the lines
     assert trainer.progress_bar_callback is not None and trainer.progress_bar_callback.is_disabled
+    assert not any("warning" in ln for ln in lines)
+
+
+def test_start_line_warns_of_steps_no_validation_sees(tmp_path):
+    # validated every 10 steps by step count: steps 21-25 would never reach the best checkpoint
+    out = io.StringIO()
+    trainer = L.Trainer(max_steps=25, val_check_interval=10, check_val_every_n_epoch=None, logger=False,
+                        enable_model_summary=False, default_root_dir=tmp_path,
+                        callbacks=[ProgressLog(every_s=None, every_n_steps=100, mode="always", stream=out)])  # fmt: skip
+    trainer.fit(_Logged())
+    warning = [ln for ln in out.getvalue().splitlines() if "warning" in ln]
+    assert warning == [
+        "[train] warning: max_steps 25 is not a multiple of val_check_interval 10: the last 5 steps are never "
+        "validated, so the best checkpoint cannot be one of them"
+    ]
 
 
 def test_auto_mode_logs_when_output_is_not_a_terminal(tmp_path, monkeypatch):

@@ -18,7 +18,6 @@ from semoco_motion.training import (
     this_rank_rng,
     unvalidated_tail,
     validation_loader,
-    warn_unvalidated_tail,
 )
 
 
@@ -63,24 +62,14 @@ def test_data_position_other_layout_restarts_after_the_last_epoch():
     assert batches == 9 and mine == {w: (4, 0, 0) for w in range(3)}
 
 
-def test_unvalidated_tail_counts_the_steps_after_the_last_validation(capsys: pytest.CaptureFixture[str]):
-    by_steps = {"check_val_every_n_epoch": None, "val_check_interval": 100}
-    assert unvalidated_tail({**by_steps, "max_steps": 250}) == 50
-    assert unvalidated_tail({**by_steps, "max_steps": 300}) == 0
+def test_unvalidated_tail_counts_the_steps_after_the_last_validation():
+    assert unvalidated_tail(250, 100, None) == 50
+    assert unvalidated_tail(300, 100, None) == 0
     # other schedules validate at epoch ends or not at all: nothing to count
-    assert unvalidated_tail({**by_steps, "max_steps": 250, "check_val_every_n_epoch": 1}) == 0
-    assert unvalidated_tail({**by_steps, "max_steps": 250, "limit_val_batches": 0}) == 0
-    assert unvalidated_tail({**by_steps, "max_steps": -1}) == 0
-    assert unvalidated_tail({**by_steps, "max_steps": 250, "val_check_interval": 0.5}) == 0
-    warn_unvalidated_tail({**by_steps, "max_steps": 250})
-    err = capsys.readouterr().err
-    assert (
-        err.count("\n") == 1
-        and "trainer.max_steps 250" in err
-        and "the last 50 steps are never validated" in err
-    )
-    warn_unvalidated_tail({**by_steps, "max_steps": 300})
-    assert capsys.readouterr().err == ""
+    assert unvalidated_tail(250, 100, 1) == 0
+    assert unvalidated_tail(250, 100, None, limit_val_batches=0) == 0
+    assert unvalidated_tail(-1, 100, None) == 0
+    assert unvalidated_tail(250, 0.5, None) == 0
 
 
 def test_validation_loader_leaves_the_global_random_state_alone():

@@ -58,6 +58,8 @@ from typing import IO, Any, Literal
 import lightning.pytorch as pl
 import torch
 
+from semoco_motion.training import unvalidated_tail
+
 __all__ = ["ProgressLines", "ProgressLog", "format_duration", "progress", "quiet_lightning"]
 
 Mode = Literal["auto", "always", "never"]
@@ -271,6 +273,16 @@ class ProgressLog(pl.Callback):
                 f"{trainer.global_step}/{int(total)}" if math.isfinite(total) else str(trainer.global_step)
             )
             self._print(f"[train] start at step {steps}")
+            tail = unvalidated_tail(
+                trainer.max_steps, trainer.val_check_interval, trainer.check_val_every_n_epoch,
+                trainer.limit_val_batches,
+            )  # fmt: skip
+            if tail:
+                self._print(
+                    f"[train] warning: max_steps {trainer.max_steps} is not a multiple of val_check_interval "
+                    f"{trainer.val_check_interval}: the last {tail} steps are never validated, so the best "
+                    "checkpoint cannot be one of them"
+                )
 
     def on_train_batch_end(
         self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs: Any, batch: Any, batch_idx: int

@@ -26,7 +26,6 @@ import logging
 import math
 import os
 import random
-import sys
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -145,34 +144,26 @@ def check_adamw_settings(
 # --- exact resume --------------------------------------------------------------------------
 
 
-def unvalidated_tail(trainer: Any) -> int:
+def unvalidated_tail(
+    max_steps: Any, val_check_interval: Any, check_val_every_n_epoch: Any, limit_val_batches: Any = None
+) -> int:
     """How many of a run's last training steps no validation sees (0 when the last step is validated).
 
-    ``trainer`` is the Trainer's settings (a dict or the CLI's namespace). With ``val_check_interval`` an
-    integer number of steps and ``check_val_every_n_epoch`` null (how every SeMoCo config
+    The arguments are the Trainer's settings of those names. With ``val_check_interval`` an
+    integer number of steps and ``check_val_every_n_epoch`` None (how every SeMoCo config
     validates), Lightning validates after each multiple of the interval and not at the end of
     training: the steps after the last multiple are trained and never validated, so the best
     checkpoint cannot be one of them (the demo's evaluator trained 250 steps validated every 100,
     and its best checkpoint was step 200's). Any other schedule, or no step budget, gives 0.
+    :class:`semoco_motion.progress.ProgressLog` says so when training starts.
     """
-    max_steps, every = trainer.get("max_steps"), trainer.get("val_check_interval")
-    if trainer.get("check_val_every_n_epoch", 1) is not None or trainer.get("limit_val_batches") == 0:
+    if check_val_every_n_epoch is not None or limit_val_batches == 0:
         return 0
-    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (max_steps, every)):
+    if not all(
+        isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (max_steps, val_check_interval)
+    ):
         return 0
-    return max_steps % every
-
-
-def warn_unvalidated_tail(trainer: Any, section: str = "trainer") -> None:
-    """Print one warning line when :func:`unvalidated_tail` is not 0 (a test's short run may mean it)."""
-    tail = unvalidated_tail(trainer)
-    if tail:
-        print(
-            f"warning: {section}.max_steps {trainer.get('max_steps')} is not a multiple of "
-            f"{section}.val_check_interval {trainer.get('val_check_interval')}: the last {tail} steps are "
-            "never validated, so the best checkpoint cannot be one of them",
-            file=sys.stderr,
-        )
+    return max_steps % val_check_interval
 
 
 def rng_state() -> dict[str, Any]:
@@ -381,8 +372,6 @@ def run_lightning_cli(
                     model.get("lr"), model.get("betas"), model.get("weight_decay"),
                     config.get("trainer", {}).get("max_steps"),
                 )  # fmt: skip
-            if self.subcommand == "fit":
-                warn_unvalidated_tail(config.get("trainer", {}))
             ckpt = config.get("ckpt_path")
             special = (
                 ckpt in ("last", "best", "hpc") or "://" in str(ckpt) or str(ckpt).startswith("registry")
@@ -497,5 +486,4 @@ __all__ = [
     "this_rank_rng",
     "unvalidated_tail",
     "validation_loader",
-    "warn_unvalidated_tail",
 ]

@@ -33,7 +33,7 @@ from semoco_motion.progress import ProgressLog
 from semoco_motion.retrieval.data import DataConfig, RetrievalDataModule
 from semoco_motion.retrieval.module import RetrievalModule
 from semoco_motion.text.store import TextFeatureStore
-from semoco_motion.training import argument_errors, warn_unvalidated_tail
+from semoco_motion.training import argument_errors
 
 BUILTIN_CONFIGS = ("paper", "tiny", "tiny_evaluator")
 _SECTIONS = {"seed", "threads", "model", "loss", "optim", "data", "module", "checkpoint", "trainer"}
@@ -145,7 +145,6 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
     callbacks = [periodic, ProgressLog()]
     trainer_kwargs = dict(config.get("trainer", {}))
     if dm.has_val:
-        warn_unvalidated_tail(trainer_kwargs)
         best = ModelCheckpoint(
             dirpath=ckpt_dir,
             filename="best",
