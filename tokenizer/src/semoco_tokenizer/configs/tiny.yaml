@@ -77,6 +77,12 @@
 # packets), and the generator leans on it (validation semantic cross-entropy 0.44 against 0.72) instead
 # of the text; the predictor held (0.452 / 0.364 m against 0.463 / 0.358 and 0.463 / 0.423). So
 # body_joints stays at 2. body_joints 4 without local_joints: 30.3 / 45.5 (MPJPE-77 59.9).
+# Codebook size and decoder width (issue 9; MPJPE-22 validation synthetic / real window, one thread, seed
+# 3407, against this config's demo codec 29.8 / 52.7): 1,600 steps, 256 entries 29.3 / 50.9, 1,024 (the
+# paper's) 31.9 / 49.8: no gain past the noise, 64 stays. 600 steps: width 64 47.5 / 54.8, 128 44.4 /
+# 56.9, 256 50.7 / 51.8; the decoder's last hidden layer 256 wide instead of 64 45.3 / 51.9 (a step 23%
+# slower). records 0.1 at 1,600 steps: 30.7 / 45.4. None of them lets the decoder put a thigh behind
+# the body, the pose these codecs miss (README, "What make demo does", stage 4).
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
 # pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a

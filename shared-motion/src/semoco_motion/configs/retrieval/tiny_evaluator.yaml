@@ -16,8 +16,10 @@ seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the tea
 # the other, the same test report to the last digit; 209 s with their test reports since the length-
 # grouped batches)
 # Validated every 50 steps, so that the last step is validated too: every 100 left steps 201-250 out of
-# every choice (the demo's best checkpoint was step 200's, validation R-sum 8.147; with checks every 50
-# the same run picks step 250, R-sum 8.259, one thread). 200 steps (the cosine over 200): 7.122.
+# every choice (the previous demo's best checkpoint was step 200's, validation R-sum 8.147). In the demo
+# since (validation no longer shifting the training's random draws) step 250 has R-sum 8.675, step 200
+# 8.453. Before that change, one thread: checked every 50, 7.887 / 8.259 at steps 200 / 250; 200 steps
+# (the cosine over 200) 7.122: 250 steps stay.
 threads: 2
 
 model:
