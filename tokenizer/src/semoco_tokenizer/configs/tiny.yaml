@@ -81,7 +81,8 @@
 # 3407, against this config's demo codec 29.8 / 52.7): 1,600 steps, 256 entries 29.3 / 50.9, 1,024 (the
 # paper's) 31.9 / 49.8: no gain past the noise, 64 stays. 600 steps: width 64 47.5 / 54.8, 128 44.4 /
 # 56.9, 256 50.7 / 51.8; the decoder's last hidden layer 256 wide instead of 64 45.3 / 51.9 (a step 23%
-# slower). records 0.1 at 1,600 steps: 30.7 / 45.4. None of them lets the decoder put a thigh behind
+# slower); a penalty holding the decoded 6D columns at length 1 (weight 0.1 / 1): 47.6 / 55.2, 47.2 /
+# 50.6. records 0.1 at 1,600 steps: 30.7 / 45.4. None of them lets the decoder put a thigh behind
 # the body, the pose these codecs miss (README, "What make demo does", stage 4).
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
