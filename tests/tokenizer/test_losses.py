@@ -241,6 +241,20 @@ def test_local_joints_root_path_and_records_terms(clip):
     assert torch.isclose(t["total"], plain(bent, target)["total"] + extra)
 
 
+def _bent(target: torch.Tensor, skeleton, joint: str) -> torch.Tensor:
+    """``target`` with ``joint``'s 6D channels moved by 1 (normalised units)."""
+    rotations = SOMA77_LAYOUT.joint_rotations.start + 6 * (skeleton.index(joint) - 1)  # 6D per non-root joint
+    bent = target.clone()
+    bent[..., rotations : rotations + 6] += 1.0
+    return bent
+
+
+def _body_pose_error(loss_fn: CodecLoss, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Pelvis-aligned differences of the 22 body joints, ``[B, T, 22, 3]``."""
+    p, t = loss_fn.joints(pred), loss_fn.joints(target)
+    return ((p - p[..., :1, :]) - (t - t[..., :1, :]))[..., list(SMPL22_IN_SOMA77), :]
+
+
 def test_body_joints_term_is_the_pose_l1_on_the_22_body_joints(clip):
     """loss.body_joints (issue 9): the pelvis-aligned L1 of the SMPL-22 joints only, so a bent finger,
     which moves only finger joints, leaves it at zero while the 77-joint pose term sees it."""
@@ -256,21 +270,33 @@ def test_body_joints_term_is_the_pose_l1_on_the_22_body_joints(clip):
     target = (umr.records[None, :64] - loss_fn.mean) / loss_fn.std
     assert loss_fn(target, target)["body_joints_m"] < 1e-6
     assert "body_joints_m" not in CodecLoss(norm, canon.skeleton)(target, target)
-    finger = canon.skeleton.index("LeftHandIndex1")
-    rotations = SOMA77_LAYOUT.joint_rotations.start + 6 * (finger - 1)  # 6D per non-root joint
-    bent = target.clone()
-    bent[..., rotations : rotations + 6] += 1.0
-    t = loss_fn(bent, target)
+    t = loss_fn(_bent(target, canon.skeleton, "LeftHandIndex1"), target)
     assert t["body_joints_m"] < 1e-6 < t["local_joints_m"]
     # a bent knee moves body joints: the term is the L1 over those 22 alone
-    knee = canon.skeleton.index("LeftShin")
-    rotations = SOMA77_LAYOUT.joint_rotations.start + 6 * (knee - 1)
-    bent = target.clone()
-    bent[..., rotations : rotations + 6] += 1.0
+    bent = _bent(target, canon.skeleton, "LeftShin")
     t = loss_fn(bent, target)
-    pred, tgt = loss_fn.joints(bent), loss_fn.joints(target)
-    body = list(SMPL22_IN_SOMA77)
-    manual = ((pred - pred[..., :1, :]) - (tgt - tgt[..., :1, :]))[..., body, :].abs().mean()
+    manual = _body_pose_error(loss_fn, bent, target).abs().mean()
     assert t["body_joints_m"] > 1e-4 and torch.isclose(t["body_joints_m"], manual, rtol=1e-5)
     plain = CodecLoss(norm, canon.skeleton, dataclasses.replace(weights, body_joints=0.0))(bent, target)
     assert torch.isclose(t["total"], plain["total"] + 3.0 * t["body_joints_m"])
+
+
+def test_body_joints_l2_is_the_squared_pose_error_on_the_22_body_joints(clip):
+    """loss.body_joints_l2 (issue 9): the mean squared pelvis-aligned distance of the SMPL-22 joints."""
+    import dataclasses
+
+    canon, umr = clip
+    stats = RunningStats(499)
+    stats.update(umr.records)
+    norm = stats.finalize(binary_channels=SOMA77_LAYOUT.contacts)
+    weights = dataclasses.replace(LossWeights(), body_joints_l2=20.0)
+    loss_fn = CodecLoss(norm, canon.skeleton, weights)
+    target = (umr.records[None, :64] - loss_fn.mean) / loss_fn.std
+    assert loss_fn(target, target)["body_joints_l2"] < 1e-10
+    assert "body_joints_l2" not in CodecLoss(norm, canon.skeleton)(target, target)
+    bent = _bent(target, canon.skeleton, "LeftShin")
+    t = loss_fn(bent, target)
+    manual = _body_pose_error(loss_fn, bent, target).pow(2).sum(-1).mean()
+    assert t["body_joints_l2"] > 1e-6 and torch.isclose(t["body_joints_l2"], manual, rtol=1e-5)
+    plain = CodecLoss(norm, canon.skeleton, LossWeights())(bent, target)
+    assert torch.isclose(t["total"], plain["total"] + 20.0 * t["body_joints_l2"])

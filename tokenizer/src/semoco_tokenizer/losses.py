@@ -18,6 +18,8 @@ default; issue 9, ``configs/tiny.yaml`` says what each measured):
   ``local_acceleration_m_per_frame2`` on its first and second differences;
 * ``root_path_m``: the joint L1 on the root joint alone (its integrated path);
 * ``records``: L1 on the normalised records, every channel;
+* ``body_joints_l2``: the squared pelvis-aligned error of the 22 body joints (m^2),
+  mean-seeking where every other term is an L1;
 
 with d the first difference over frames (per frame, not per second, as the
 paper defines the terms as temporal differences) and skate the horizontal
@@ -126,7 +128,8 @@ class CodecLoss(nn.Module):
         self.weights = weights or LossWeights()
         self.contact_joints = list(contact_joints or joint_role(skeleton, "contact"))
         # only when weighted: a skeleton without a built-in body subset trains without this term
-        self.body_joints = list(joint_role(skeleton, "body")) if self.weights.body_joints else []
+        body_terms = self.weights.body_joints or self.weights.body_joints_l2
+        self.body_joints = list(joint_role(skeleton, "body")) if body_terms else []
         if len(self.contact_joints) != self.layout.num_contacts:
             raise ValueError(
                 f"{len(self.contact_joints)} contact joints for {self.layout.num_contacts} contact channels"
@@ -212,7 +215,7 @@ class CodecLoss(nn.Module):
                 terms["root_rotation"] = _frame_mean(diff.mean(-1), frame)
                 total = total + w.root_rotation * terms["root_rotation"]
             pose_terms = bool(w.local_joints or w.local_velocity or w.local_acceleration)
-            if pose_terms or w.body_joints:
+            if pose_terms or w.body_joints or w.body_joints_l2:
                 p_loc, t_loc = pred - pred[..., :1, :], tgt - tgt[..., :1, :]
             if pose_terms:
                 terms["local_joints_m"] = _masked_l1(p_loc, t_loc, frame)
@@ -221,6 +224,11 @@ class CodecLoss(nn.Module):
                 body = self.body_joints
                 terms["body_joints_m"] = _masked_l1(p_loc[..., body, :], t_loc[..., body, :], frame)
                 total = total + w.body_joints * terms["body_joints_m"]
+            if w.body_joints_l2:
+                body = self.body_joints
+                squared = (p_loc[..., body, :] - t_loc[..., body, :]).pow(2).sum(-1)  # [B, T, 22]
+                terms["body_joints_l2"] = _frame_mean(squared.mean(-1), frame)
+                total = total + w.body_joints_l2 * terms["body_joints_l2"]
             if w.local_velocity or w.local_acceleration:
                 local_v, local_a, _, _ = _difference_l1s(p_loc, t_loc, frame)
                 terms["local_velocity_m_per_frame"] = local_v

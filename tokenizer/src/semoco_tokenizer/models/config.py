@@ -59,6 +59,11 @@ class LossWeights:
     #: L1 on the root joint's own path (position integrated over the window; not in the paper: 0),
     #: which the joint-space L1 sees only through the mean of 77 joints' error signs (issue 9).
     root_path: float = 0.0
+    #: the squared pelvis-aligned error on the 22 body joints (m^2, mean over joints and frames; not in
+    #: the paper: 0). Every other term is an L1, which seeks the median: where the latent does not
+    #: tell a rare pose from a common one the decoder outputs the common one (a thigh behind the
+    #: body came back forward); a squared term seeks the mean and weighs large misses more (issue 9).
+    body_joints_l2: float = 0.0
 
 
 @dataclass(frozen=True)
