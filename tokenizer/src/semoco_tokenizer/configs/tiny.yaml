@@ -86,8 +86,9 @@
 # the body, the pose these codecs miss (README, "What make demo does", stage 4).
 # loss.body_joints_l2 (the squared body-joint error, the one mean-seeking term) does: 1,600 steps, weight
 # 20 / 100: 24.1 / 21.6 mm synthetic, 44.4 / 39.2 real window, backward thighs -6 / -7 deg instead of
-# +26, Jerk 792 / 1,233 against 498-545. Not used yet: it awaits a second seed and a full make demo whose
-# generator and predictor are judged on validation.
+# +26, Jerk 792 / 1,233 against 498-545; seed 1: 23.9 / 22.9 and 41.9 / 38.1 mm (without it, two seeds:
+# 30.7 / 47.4). Not used yet: it awaits a full make demo whose generator and predictor are judged on
+# validation.
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
 # pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a
