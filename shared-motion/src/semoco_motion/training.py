@@ -61,7 +61,7 @@ def writes_step_logs(trainer: Any) -> bool:
     return every > 0 and (int(trainer.global_step) + 1) % every == 0
 
 
-# --- data ------------------------------------------------------------------------------------
+# --- validation ------------------------------------------------------------------------------
 
 
 def validation_loader(dataset: Any, **kwargs: Any) -> DataLoader:
@@ -75,6 +75,28 @@ def validation_loader(dataset: Any, **kwargs: Any) -> DataLoader:
     With a private generator the draw is its own.
     """
     return DataLoader(dataset, generator=torch.Generator(), **kwargs)
+
+
+def unvalidated_tail(
+    max_steps: Any, val_check_interval: Any, check_val_every_n_epoch: Any, limit_val_batches: Any = None
+) -> int:
+    """How many of a run's last training steps no validation sees (0 when the last step is validated).
+
+    The arguments are the Trainer's settings of those names. With ``val_check_interval`` an
+    integer number of steps and ``check_val_every_n_epoch`` None (how every SeMoCo config
+    validates), Lightning validates after each multiple of the interval and not at the end of
+    training: the steps after the last multiple are trained and never validated, so the best
+    checkpoint cannot be one of them (the demo's evaluator trained 250 steps validated every 100,
+    and its best checkpoint was step 200's). Any other schedule, or no step budget, gives 0.
+    :class:`semoco_motion.progress.ProgressLog` says so when training starts.
+    """
+    if check_val_every_n_epoch is not None or limit_val_batches == 0:
+        return 0
+    if not all(
+        isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (max_steps, val_check_interval)
+    ):
+        return 0
+    return max_steps % val_check_interval
 
 
 # --- optimiser -----------------------------------------------------------------------------
@@ -142,28 +164,6 @@ def check_adamw_settings(
 
 
 # --- exact resume --------------------------------------------------------------------------
-
-
-def unvalidated_tail(
-    max_steps: Any, val_check_interval: Any, check_val_every_n_epoch: Any, limit_val_batches: Any = None
-) -> int:
-    """How many of a run's last training steps no validation sees (0 when the last step is validated).
-
-    The arguments are the Trainer's settings of those names. With ``val_check_interval`` an
-    integer number of steps and ``check_val_every_n_epoch`` None (how every SeMoCo config
-    validates), Lightning validates after each multiple of the interval and not at the end of
-    training: the steps after the last multiple are trained and never validated, so the best
-    checkpoint cannot be one of them (the demo's evaluator trained 250 steps validated every 100,
-    and its best checkpoint was step 200's). Any other schedule, or no step budget, gives 0.
-    :class:`semoco_motion.progress.ProgressLog` says so when training starts.
-    """
-    if check_val_every_n_epoch is not None or limit_val_batches == 0:
-        return 0
-    if not all(
-        isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (max_steps, val_check_interval)
-    ):
-        return 0
-    return max_steps % val_check_interval
 
 
 def rng_state() -> dict[str, Any]:

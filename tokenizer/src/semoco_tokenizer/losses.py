@@ -127,7 +127,7 @@ class CodecLoss(nn.Module):
         self.layout = layout or UMRLayout.for_skeleton(skeleton)
         self.weights = weights or LossWeights()
         self.contact_joints = list(contact_joints or joint_role(skeleton, "contact"))
-        # only when weighted: a skeleton without a built-in body subset trains without this term
+        # only when weighted: a skeleton without a built-in body subset trains without these terms
         body_terms = self.weights.body_joints or self.weights.body_joints_l2
         self.body_joints = list(joint_role(skeleton, "body")) if body_terms else []
         if len(self.contact_joints) != self.layout.num_contacts:
@@ -220,14 +220,14 @@ class CodecLoss(nn.Module):
             if pose_terms:
                 terms["local_joints_m"] = _masked_l1(p_loc, t_loc, frame)
                 total = total + w.local_joints * terms["local_joints_m"]
-            if w.body_joints:
+            if w.body_joints or w.body_joints_l2:
                 body = self.body_joints
-                terms["body_joints_m"] = _masked_l1(p_loc[..., body, :], t_loc[..., body, :], frame)
+                body_error = p_loc[..., body, :] - t_loc[..., body, :]  # [B, T, 22, 3]
+            if w.body_joints:
+                terms["body_joints_m"] = _frame_mean(body_error.abs().mean(dim=(-2, -1)), frame)
                 total = total + w.body_joints * terms["body_joints_m"]
             if w.body_joints_l2:
-                body = self.body_joints
-                squared = (p_loc[..., body, :] - t_loc[..., body, :]).pow(2).sum(-1)  # [B, T, 22]
-                terms["body_joints_l2"] = _frame_mean(squared.mean(-1), frame)
+                terms["body_joints_l2"] = _frame_mean(body_error.pow(2).sum(-1).mean(-1), frame)
                 total = total + w.body_joints_l2 * terms["body_joints_l2"]
             if w.local_velocity or w.local_acceleration:
                 local_v, local_a, _, _ = _difference_l1s(p_loc, t_loc, frame)
