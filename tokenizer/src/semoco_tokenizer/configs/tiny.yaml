@@ -87,8 +87,10 @@
 # loss.body_joints_l2 (the squared body-joint error, the one mean-seeking term) does: 1,600 steps, weight
 # 20 / 100: 24.1 / 21.6 mm synthetic, 44.4 / 39.2 real window, backward thighs -6 / -7 deg instead of
 # +26, Jerk 792 / 1,233 against 498-545; seed 1: 23.9 / 22.9 and 41.9 / 38.1 mm (without it, two seeds:
-# 30.7 / 47.4). Not used yet: it awaits a full make demo whose generator and predictor are judged on
-# validation.
+# 30.7 / 47.4). Its jitter paid back by the pose's velocity and acceleration L1s (seed 3407, weight 100):
+# local_velocity / local_acceleration 1 / 0.5: 22.7 / 39.1 mm, Jerk 1,126; 4 / 2: 22.1 / 37.9 mm, Jerk
+# 777, root path 192 mm; 8 / 4: 23.3 / 39.0, Jerk 714; weight 200 with 4 / 2: 23.3 / 37.4, Jerk 944.
+# Used: body_joints_l2 100, local_velocity 4, local_acceleration 2 (a full make demo, README stage 4).
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
 # pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a
@@ -121,6 +123,11 @@ model:
       local_joints: 2.0
       # not the paper's (0): the same on the 22 body joints (see the body-joints note above)
       body_joints: 2.0
+      # not the paper's (0): the squared body-joint error, and the pose's own velocity and
+      # acceleration L1s against the jitter it brings (see the body_joints_l2 note above)
+      body_joints_l2: 100.0
+      local_velocity: 4.0
+      local_acceleration: 2.0
     # not the paper's (0.2): see the pose-augmentation note above
     dropout: 0.0
   teacher_dir: runs/demo/teacher
