@@ -277,4 +277,5 @@ def test_tiny_evaluator_config_judges_whole_clips_with_another_seed() -> None:
     # the evaluator embeds the first max_seconds of a clip: whole demo clips, not the teacher's 2 s windows
     assert evaluator["data"]["max_seconds"] >= 10.0 > teacher["data"]["max_seconds"]
     assert evaluator["seed"] != teacher["seed"]  # load_evaluator refuses a model with the teacher's seed
-    assert evaluator["model"] == teacher["model"]  # one architecture in two roles
+    # one architecture in two roles; only its training dropout differs
+    assert {**evaluator["model"], "dropout": None} == {**teacher["model"], "dropout": None}

@@ -2,7 +2,7 @@
 # Same topology, objective, optimiser and schedule as semoco.yaml (16 codes per
 # packet, stride 4, dilated residual blocks, EMA codebooks, quantizer dropout
 # 0.2, AdamW (0.9, 0.95) with warm-up + cosine, clip 1.0, seed 3407); smaller
-# width (64), codebooks of 64 entries, batch 32, 1,600 steps, float32 on the CPU.
+# width (64), codebooks of 64 entries, batch 32, 2,400 steps, float32 on the CPU.
 # Steps: as many as keep the demo's tokenizer stage (fit + export) within its 10 minutes on two cores:
 # the last 2,000-step demo run took 693 s for it (0.32 - 0.34 s a step measured, the machine's speed
 # varies by a quarter from run to run; 0.25 s of compute + 0.07 s of data read in the same process,
@@ -91,6 +91,11 @@
 # local_velocity / local_acceleration 1 / 0.5: 22.7 / 39.1 mm, Jerk 1,126; 4 / 2: 22.1 / 37.9 mm, Jerk
 # 777, root path 192 mm; 8 / 4: 23.3 / 39.0, Jerk 714; weight 200 with 4 / 2: 23.3 / 37.4, Jerk 944.
 # Used: body_joints_l2 100, local_velocity 4, local_acceleration 2 (a full make demo, README stage 4).
+# With it more steps pay again (without it 2,400 steps had given 33.9 against 34.5 mm, below): 2,400
+# steps, seeds 3407 / 1, one thread: 19.2 / 19.6 mm synthetic, 33.2 / 34.1 real window, Jerk 639 / 703,
+# root path 116 / 182 mm, against 1,600 steps' 22.1 / 23.9, 37.9 / 39.1, 777 / 706, 192 / 186. The demo's
+# 1,600 steps of these settings took 312 s with the export on two threads, so 2,400 fit the stage's
+# 10 minutes with room for a slower machine: used.
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
 # pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a
@@ -159,7 +164,7 @@ trainer:
   devices: 1
   strategy: auto
   precision: 32-true
-  max_steps: 1600
+  max_steps: 2400
   gradient_clip_val: 1.0
   val_check_interval: 100
   check_val_every_n_epoch: null
