@@ -93,9 +93,10 @@
 # Used: body_joints_l2 100, local_velocity 4, local_acceleration 2 (a full make demo, README stage 4).
 # With it more steps pay again (without it 2,400 steps had given 33.9 against 34.5 mm, below): 2,400
 # steps, seeds 3407 / 1, one thread: 19.2 / 19.6 mm synthetic, 33.2 / 34.1 real window, Jerk 639 / 703,
-# root path 116 / 182 mm, against 1,600 steps' 22.1 / 23.9, 37.9 / 39.1, 777 / 706, 192 / 186. The demo's
-# 1,600 steps of these settings took 312 s with the export on two threads, so 2,400 fit the stage's
-# 10 minutes with room for a slower machine: used.
+# root path 116 / 182 mm, against 1,600 steps' 22.1 / 23.9, 37.9 / 39.1, 777 / 706, 192 / 186: used. In
+# the demo 2,400 steps took 526 s with the export on two threads (1,600 took 312 s in the run before):
+# within the stage's 10 minutes here, not on the slowest machine seen (538 s at 1,600 steps); there
+# DEMO_TOKENIZER_STEPS=1600 make demo trains fewer.
 # Tried and dropped here (same protocol, one seed): 2,400 steps without the body term, 33.9 / 52.0 mm
 # (no gain on 1,600's 34.5 / 52.4: the error no longer falls past level 8 of the 15, 34.7 -> 34.5 mm);
 # pose_augment_legs on the unseen-01_01 corpus 60.1 against 58.8 mm; a sub-pixel decoder upsampling (a

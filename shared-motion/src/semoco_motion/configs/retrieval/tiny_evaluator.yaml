@@ -35,7 +35,7 @@ model:
   ff_dim: 128
   # tiny.yaml's is 0.1 (see above)
   dropout: 0.0
-  # no dropout on the attention weights (the residual and feed-forward dropouts stay): with it
+  # no dropout on the attention weights (nor, here, on the residual and feed-forward paths): with it
   # PyTorch's CPU attention falls back to the unfused kernel, 6x slower (300 steps 71 -> 62 s here,
   # at the evaluator's 10 s crops 2.3 -> 0.95 s a step); validation R-sum 6.07 -> 5.79 (one seed each)
   attention_dropout: 0.0
