@@ -222,12 +222,13 @@ class CodecLoss(nn.Module):
                 total = total + w.local_joints * terms["local_joints_m"]
             if w.body_joints or w.body_joints_l2:
                 body = self.body_joints
-                body_error = p_loc[..., body, :] - t_loc[..., body, :]  # [B, T, 22, 3]
+                p_body, t_body = p_loc[..., body, :], t_loc[..., body, :]  # [B, T, 22, 3]
             if w.body_joints:
-                terms["body_joints_m"] = _frame_mean(body_error.abs().mean(dim=(-2, -1)), frame)
+                terms["body_joints_m"] = _masked_l1(p_body, t_body, frame)
                 total = total + w.body_joints * terms["body_joints_m"]
             if w.body_joints_l2:
-                terms["body_joints_l2"] = _frame_mean(body_error.pow(2).sum(-1).mean(-1), frame)
+                squared = (p_body - t_body).pow(2).sum(-1).mean(-1)  # [B, T]
+                terms["body_joints_l2"] = _frame_mean(squared, frame)
                 total = total + w.body_joints_l2 * terms["body_joints_l2"]
             if w.local_velocity or w.local_acceleration:
                 local_v, local_a, _, _ = _difference_l1s(p_loc, t_loc, frame)
