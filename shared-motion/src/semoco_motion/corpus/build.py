@@ -458,7 +458,7 @@ def build_corpus(
         stage = building / _STAGE
         stage.mkdir()
         results: list[ItemResult] = []
-        bar = _progress(len(items), "corpus import", "item", progress)
+        bar = progress_bar(len(items), "corpus import", "item", progress)
         jobs = [(i, it, str(stage)) for i, it in enumerate(items)]
         if workers == 1 or len(items) <= 1:
             # the same single torch thread as a pool worker: intra-op parallel reductions may
@@ -544,7 +544,7 @@ def _finish(
     max_bytes = int(shard_mb * 1024 * 1024)
     stats = RunningStats(SOMA77_LAYOUT.dim)
     shards: dict[str, list[ShardInfo]] = {}
-    bar = _progress(len(kept), "corpus shards", "clip", progress)
+    bar = progress_bar(len(kept), "corpus shards", "clip", progress)
     for split in SPLITS:
         ordered = sorted(by_split[split], key=lambda s: _order(seed, "order", split, s.key))
         with ShardWriter(building / split, max_bytes, root=building) as writer:
@@ -647,7 +647,7 @@ def _sample_meta(s: StagedSample, split: str) -> dict:
     return meta
 
 
-def _progress(total: int, desc: str, unit: str, enabled: bool):
+def progress_bar(total: int | None, desc: str, unit: str, enabled: bool):
     """A bar on a terminal, a periodic log line elsewhere, or silence (``semoco_motion.progress``)."""
     from semoco_motion.progress import progress  # imports Lightning: only when a build runs
 

@@ -1,4 +1,4 @@
-"""``semoco-motion corpus build`` and ``corpus info``, registered by :func:`add_corpus_commands`.
+"""``semoco-motion corpus build``, ``corpus info`` and ``corpus coverage``, registered by :func:`add_corpus_commands`.
 
 The command functions return an exit code and raise
 :class:`~semoco_motion.errors.MotionInputError` for bad input (the main CLI
@@ -8,8 +8,10 @@ prints it and exits 2). ``python -m semoco_motion.corpus`` runs them alone.
 from __future__ import annotations
 
 import argparse
+import json
 
 from semoco_motion.corpus.build import DEFAULT_SEED, build_corpus
+from semoco_motion.corpus.coverage import corpus_coverage, format_coverage, write_coverage
 from semoco_motion.corpus.info import corpus_info, format_manifest
 from semoco_motion.errors import run_cli
 
@@ -53,8 +55,27 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_coverage(args: argparse.Namespace) -> int:
+    report = corpus_coverage(
+        args.corpus,
+        split=args.split,
+        reference_split=args.reference_split,
+        sources=args.source,
+        stride=args.stride,
+        jitter_draws=args.jitter_draws,
+        jitter_scale=args.jitter_scale,
+        jitter_legs=args.jitter_legs,
+        seed=args.seed,
+        show_progress=not args.quiet,
+    )
+    if args.out:
+        write_coverage(report, args.out)
+    print(json.dumps(report, indent=2) if args.json else format_coverage(report))
+    return 0
+
+
 def add_corpus_commands(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register ``corpus build`` and ``corpus info`` on ``subparsers``; each sets ``func``."""
+    """Register ``corpus build``, ``corpus info`` and ``corpus coverage`` on ``subparsers``; each sets ``func``."""
     corpus = subparsers.add_parser("corpus", help="build and inspect WebDataset motion corpora")
     sub = corpus.add_subparsers(dest="corpus_command", required=True)
     b = sub.add_parser("build", help="sources -> SOMA77 / UMR499 shards + manifest + train statistics")
@@ -84,6 +105,33 @@ def add_corpus_commands(subparsers: argparse._SubParsersAction) -> argparse.Argu
     i.add_argument("corpus", help="corpus folder")
     i.add_argument("--json", action="store_true", help="print the manifest as JSON")
     i.set_defaults(func=_cmd_info)
+    c = sub.add_parser("coverage", help="distance of each clip's poses to the nearest training pose (mm)")
+    c.add_argument("corpus", help="corpus folder")
+    c.add_argument("--split", default="test", help="the clips to measure (default %(default)s)")
+    c.add_argument(
+        "--reference-split", default="train", help="the poses to compare with (default %(default)s)"
+    )
+    c.add_argument(
+        "--source",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="measure only clips of this source (repeatable, e.g. mocap); default every clip",
+    )
+    c.add_argument("--stride", type=int, default=1, help="every N-th reference frame (default %(default)s)")
+    c.add_argument(
+        "--jitter-draws",
+        type=int,
+        default=0,
+        help="add N pose-augmented copies of each reference clip (default %(default)s)",
+    )
+    c.add_argument("--jitter-scale", type=float, default=1.0, help="their angle scale (default %(default)s)")
+    c.add_argument("--jitter-legs", action="store_true", help="their legs turned too")
+    c.add_argument("--seed", type=int, default=0, help="their seed (default %(default)s)")
+    c.add_argument("--out", default=None, help="also write the report as JSON here")
+    c.add_argument("--json", action="store_true", help="print the report as JSON")
+    c.add_argument("--quiet", action="store_true", help="no progress bars")
+    c.set_defaults(func=_cmd_coverage)
     return corpus
 
 

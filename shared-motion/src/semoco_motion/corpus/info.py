@@ -10,7 +10,8 @@ from semoco_motion.corpus.reader import load_manifest
 SPLITS = ("train", "val", "test")
 
 
-def _table(header: list[str], rows: list[list[str]], right: set[int]) -> list[str]:
+def text_table(header: list[str], rows: list[list[str]], right: set[int]) -> list[str]:
+    """Aligned plain-text table lines; the last row is a total, set off by a rule (columns in ``right`` right-aligned)."""
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
 
     def fmt(row: list[str]) -> str:
@@ -66,7 +67,7 @@ def format_manifest(manifest: dict, where: str = "") -> str:
             "100.0%",
         ]
     )
-    lines += _table(
+    lines += text_table(
         ["Source", "Pairs", "Motions", "Groups", "Hours", "Mean s", f"Share ({share_key})"],
         rows,
         {1, 2, 3, 4, 5, 6},
@@ -79,7 +80,7 @@ def format_manifest(manifest: dict, where: str = "") -> str:
             per = manifest["per_source_split"][label]
             rows.append([label, *[_n(per[sp][key]) for sp in SPLITS], _n(manifest["per_source"][label][key])])
         rows.append(["Total", *[_n(manifest["per_split"][sp][key]) for sp in SPLITS], _n(totals[key])])
-        lines += _table(["Source", "Train", "Val", "Test", "Total"], rows, {1, 2, 3, 4})
+        lines += text_table(["Source", "Train", "Val", "Test", "Total"], rows, {1, 2, 3, 4})
     lines += ["", "Partitions"]
     rows = []
     for sp in SPLITS:
@@ -109,7 +110,7 @@ def format_manifest(manifest: dict, where: str = "") -> str:
             f"{size_total:.1f}",
         ]
     )
-    lines += _table(
+    lines += text_table(
         ["Split", "Pairs", "Motions", "Groups", "Hours", "Shards", "MiB"], rows, {1, 2, 3, 4, 5, 6}
     )
     lines += [

@@ -5,10 +5,12 @@
 * :mod:`.prediction` -- ADE, FDE, minADE_K, minFDE_K (m).
 * :mod:`.retrieval` -- FID, R@k, MedR, MM-Dist, Align, Diversity (embedding space).
 * :mod:`.repeat` -- mean and std over repeated random subsets.
+* :mod:`.coverage` -- distance of each pose to the nearest training pose (mm).
 
 Inputs are torch tensors or numpy arrays; computation is in float64.
 """
 
+from semoco_motion.metrics.coverage import canonical_body_poses, coverage_summary, nearest_pose_distance_mm
 from semoco_motion.metrics.physics import FootSkateStats, foot_skate_m_s, foot_skate_stats, jerk_m_s3
 from semoco_motion.metrics.prediction import ade_m, best_of_k_ade_m, best_of_k_fde_m, fde_m
 from semoco_motion.metrics.reconstruction import (
@@ -47,8 +49,10 @@ __all__ = [
     "align",
     "best_of_k_ade_m",
     "best_of_k_fde_m",
+    "canonical_body_poses",
     "chance_median_rank",
     "chance_recall_at_k",
+    "coverage_summary",
     "diversity",
     "fde_m",
     "fid",
@@ -63,6 +67,7 @@ __all__ = [
     "median_rank",
     "mm_dist",
     "mpjpe_mm",
+    "nearest_pose_distance_mm",
     "pa_mpjpe_mm",
     "per_sequence_mpjpe_mm",
     "per_sequence_pa_mpjpe_mm",
