@@ -89,6 +89,13 @@ tokenizer_report() {
     stage "4. tokenizer evaluate"
     semoco-tokenizer evaluate --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --split test \
         --teacher "$DEMO_DIR/teacher" --out "$DEMO_DIR/reports/tokenizer.json"
+    if [ -d "$BVH_DIR" ]; then
+        # how near the training split's poses come to the held-out recordings' (the codec's error
+        # follows this distance: README, stage 4)
+        stage "4. pose coverage of the real test clips"
+        semoco-motion corpus coverage "$DEMO_DIR/corpus" --split test --source mocap \
+            --out "$DEMO_DIR/reports/coverage.json"
+    fi
     # tokenize one motion file and look at what the codes give back, level by level
     stage "4. encode / decode CMU 01_01, GIF"
     if [ -f "$DEMO_DIR/cmu_01_01.npz" ]; then
