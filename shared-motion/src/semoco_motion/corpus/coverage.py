@@ -4,9 +4,9 @@ For every clip of a split (by default the real recordings of the test
 split), the per-frame distance to the nearest training pose
 (:mod:`semoco_motion.metrics.coverage`), summarised per clip, per recording
 group and over all frames. The codec's per-clip MPJPE-22
-(``semoco-tokenizer evaluate``'s ``per_sequence``) sits a few millimetres
-above it on the embedded corpus: what no training pose comes near, the codec
-does not reconstruct. With ``jitter_draws`` the reference also holds
+(``semoco-tokenizer evaluate``'s ``per_sequence``) sat 4 to 23 mm above it
+on every real window of the embedded corpus measured: what no training pose
+comes near, the codec does not reconstruct. With ``jitter_draws`` the reference also holds
 pose-augmented copies of every training clip
 (:func:`semoco_motion.pose_jitter.jitter_window`, the whole clip as one
 window), the poses the tokenizer's ``pose_augment`` adds.
@@ -30,13 +30,13 @@ from semoco_motion.corpus.reader import iter_corpus_samples, load_manifest
 from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics.coverage import canonical_body_poses, coverage_summary, nearest_pose_distance_mm
 from semoco_motion.pose_jitter import jitter_window
-from semoco_motion.skeleton import get_skeleton
+from semoco_motion.skeleton import Skeleton, get_skeleton
 
 FORMAT = "semoco-pose-coverage/1"
 
 
 def _reference_poses(
-    corpus_dir: str | Path, split: str, skeleton, stride: int, jitter_draws: int, jitter_scale: float,
+    corpus_dir: str | Path, split: str, skeleton: Skeleton, stride: int, jitter_draws: int, jitter_scale: float,
     jitter_legs: bool, seed: int, show: bool,
 ) -> tuple[torch.Tensor, int]:  # fmt: skip
     poses, clips = [], 0

@@ -7,7 +7,8 @@
 * :mod:`.repeat` -- mean and std over repeated random subsets.
 * :mod:`.coverage` -- distance of each pose to the nearest training pose (mm).
 
-Inputs are torch tensors or numpy arrays; computation is in float64.
+Inputs are torch tensors or numpy arrays; computation is in float64 (the nearest-pose
+search of :mod:`.coverage` in float32, its result float64).
 """
 
 from semoco_motion.metrics.coverage import canonical_body_poses, coverage_summary, nearest_pose_distance_mm
