@@ -11,6 +11,7 @@ import torch
 from semoco_motion.training import (
     data_position_state,
     gather_objects,
+    merge_nested_dict_overrides,
     restore_data_position,
     rng_state,
     set_rng_state,
@@ -81,3 +82,42 @@ def test_validation_loader_leaves_the_global_random_state_alone():
     assert torch.equal(torch.get_rng_state(), state)
     list(torch.utils.data.DataLoader(range(4), batch_size=None))
     assert not torch.equal(torch.get_rng_state(), state)
+
+
+def test_nested_dict_overrides_keep_the_rest_of_the_dictionary(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("model:\n  codec:\n    dropout: 0.0\n    loss: {root_rotation: 1.0, local_joints: 2.0}\n")
+    loss = "model.codec.loss"
+    out = merge_nested_dict_overrides(
+        ["--config", str(cfg), "--model.codec.loss.local_joints", "3", "--x", "1"], loss
+    )
+    assert out == [
+        "--config",
+        str(cfg),
+        '--model.codec.loss={"root_rotation": 1.0, "local_joints": 3}',
+        "--x",
+        "1",
+    ]
+    # two overrides build on each other; the = form; a whole dictionary given before resets the base
+    out = merge_nested_dict_overrides(
+        [
+            "--config",
+            str(cfg),
+            "--model.codec.loss",
+            "{a: 1}",
+            "--model.codec.loss.b=2",
+            "--model.codec.loss.c",
+            "x",
+        ],
+        loss,
+    )
+    assert out[-2:] == [
+        '--model.codec.loss={"a": 1, "b": 2}',
+        '--model.codec.loss={"a": 1, "b": 2, "c": "x"}',
+    ]
+    out = merge_nested_dict_overrides(["--model.codec", "{loss: {a: 1}}", "--model.codec.loss.b", "2"], loss)
+    assert out[-1] == '--model.codec.loss={"a": 1, "b": 2}'
+    # nothing to merge into: the override alone; other arguments and unreadable files pass through
+    assert merge_nested_dict_overrides(["--model.codec.loss.b", "2"], loss) == ['--model.codec.loss={"b": 2}']
+    args = ["--config", str(tmp_path / "missing.yaml"), "--model.codec.dropout", "0.1"]
+    assert merge_nested_dict_overrides(args, loss) == args

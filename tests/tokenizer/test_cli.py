@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from semoco_motion.corpus import iter_corpus_samples
 from semoco_motion.io.npz import load_motion, save_motion
@@ -191,3 +192,14 @@ def test_ablation_writes_one_table(tiny_corpus, tiny_teacher, tmp_path):
     )
     assert rows["semoco"]["cos"] is not None and rows["semoco"]["steps"] == 2
     assert rows["semoco"]["codec"]["semantic_dim"] == 32  # taken from the teacher
+
+
+def test_one_loss_weight_on_the_command_line_keeps_the_configs_others():
+    # jsonargparse alone would replace tiny.yaml's whole loss dictionary with {body_joints: 3}
+    done = subprocess.run(
+        [sys.executable, "-m", "semoco_tokenizer.cli", "fit", "--config", "tiny", "--model.codec.loss.body_joints", "3",
+         "--print_config"], capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    loss = yaml.safe_load(done.stdout)["model"]["codec"]["loss"]
+    assert loss["body_joints"] == 3 and loss["body_joints_l2"] == 100.0 and loss["root_rotation"] == 1.0

@@ -299,6 +299,65 @@ def resolve_config_args(args: list[str], config_path: Callable[[str], Path]) -> 
     return out
 
 
+def merge_nested_dict_overrides(args: list[str], path: str) -> list[str]:
+    """``args`` with every ``--PATH.KEY V`` turned into ``--PATH=<the dictionary so far, KEY set to V>``.
+
+    ``PATH`` names a dictionary inside a dict-typed argument (``model.codec.loss``: the
+    loss weights inside the codec overrides). jsonargparse merges a dotted override into
+    a dict-typed argument one level deep only: ``--model.codec.loss.body_joints 3`` would
+    replace the config file's whole ``loss`` dictionary with ``{body_joints: 3}``. The
+    dictionary each such override starts from is what the arguments before it set: the
+    last ``--config`` file that holds ``PATH``, or a ``--PATH`` / ``--PARENT`` value given
+    whole. Values are read as YAML scalars; a file that cannot be read is left for the
+    parser to refuse.
+    """
+    import json
+
+    import yaml
+
+    parent, _, key = path.rpartition(".")
+
+    def dictionary_in(value: Any, keys: list[str]) -> dict | None:
+        for k in keys:
+            if not isinstance(value, dict) or k not in value:
+                return None
+            value = value[k]
+        return dict(value) if isinstance(value, dict) else None
+
+    def parsed(text: str) -> Any:
+        try:
+            return yaml.safe_load(text)
+        except yaml.YAMLError:
+            return text
+
+    current: dict | None = None
+    out: list[str] = []
+    i = 0
+    while i < len(args):
+        a = args[i]
+        name, eq, inline = a.partition("=")
+        has_value = bool(eq) or i + 1 < len(args)
+        value = inline if eq else (args[i + 1] if i + 1 < len(args) else "")
+        step = 1 if eq else 2
+        if name == "--config" and has_value:
+            try:
+                found = dictionary_in(yaml.safe_load(Path(value).read_text()), path.split("."))
+            except (OSError, UnicodeDecodeError, yaml.YAMLError):
+                found = None
+            current = found if found is not None else current
+        elif name in (f"--{path}", f"--{parent}") and has_value:
+            found = dictionary_in(parsed(value), [] if name == f"--{path}" else [key])
+            current = found if found is not None else current
+        elif name.startswith(f"--{path}.") and has_value:
+            current = {**(current or {}), name[len(path) + 3 :]: parsed(value)}
+            out.append(f"--{path}={json.dumps(current)}")
+            i += step
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 @contextmanager
 def argument_errors(what: str, kinds: tuple[type[Exception], ...] = (ValueError,)) -> Iterator[None]:
     """Errors of ``kinds`` raised inside, and Lightning's ``MisconfigurationException``, as user errors.
@@ -476,6 +535,7 @@ __all__ = [
     "console_parser",
     "data_position_state",
     "gather_objects",
+    "merge_nested_dict_overrides",
     "resolve_config_args",
     "restore_data_position",
     "rng_state",

@@ -14,6 +14,7 @@ from typing import Any
 from semoco_motion.training import (
     LIGHTNING_COMMANDS,
     builtin_config_path,
+    merge_nested_dict_overrides,
     resolve_config_args,
     run_lightning_cli,
 )
@@ -39,6 +40,8 @@ def run_lightning(command: str, args: list[str]) -> Any:
     from semoco_tokenizer.module import SeMoCoModule
 
     args = resolve_config_args(args, config_path)
+    # one loss weight on the command line keeps the config's others (README, "Codec")
+    args = merge_nested_dict_overrides(args, "model.codec.loss")
     return run_lightning_cli(SeMoCoModule, CodecDataModule, command, args, "runs/tokenizer", "semoco")
 
 
