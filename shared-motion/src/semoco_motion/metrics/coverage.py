@@ -51,7 +51,7 @@ def nearest_pose_distance_mm(
     between 1/K and 1/sqrt(K) of the other), but not exactly: on the embedded
     corpus's nine held-out windows against its 196k training poses, 4,096
     candidates came within 0.22 mm of the exhaustive minimum on every window (equal
-    on six) in 15 s against the exhaustive search's 3.5 minutes; 64 candidates were
+    on six) in 15 s against the exhaustive search's 3.5 minutes (two threads); 64 candidates were
     up to 2.2 mm high, 1,024 up to 0.45.
 
     Args:
