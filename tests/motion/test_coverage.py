@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import torch
 
+from semoco_motion.augment.heading import rotate_points
 from semoco_motion.cli import main
 from semoco_motion.corpus import build_corpus
 from semoco_motion.corpus.coverage import corpus_coverage, format_coverage
 from semoco_motion.corpus.reader import iter_corpus_samples
 from semoco_motion.errors import MotionInputError
-from semoco_motion.heading import rotate_points
 from semoco_motion.metrics.coverage import canonical_body_poses, coverage_summary, nearest_pose_distance_mm
 from semoco_motion.skeleton import soma77
 
@@ -126,9 +126,11 @@ def test_coverage_command(split_corpus, tmp_path, capsys):
 
 
 def test_the_training_helpers_import_first_in_a_fresh_interpreter():
-    # semoco_motion.training imports the corpus package, whose coverage command must not import
-    # semoco_motion.progress (which imports training) at module level: the tokenizer CLI starts so
+    # the corpus package's coverage command must not import semoco_motion.train.progress at module
+    # level: the tokenizer CLI starts by importing the training helpers
     done = subprocess.run(
-        [sys.executable, "-c", "import semoco_motion.training"], capture_output=True, text=True
+        [sys.executable, "-c", "import semoco_motion.train.cli, semoco_motion.train.resume"],
+        capture_output=True,
+        text=True,
     )
     assert done.returncode == 0, done.stderr

@@ -10,11 +10,16 @@ import pytest
 import torch
 
 from semoco_motion import Motion
+from semoco_motion.augment.heading import (
+    heading_symmetric_stats,
+    rotate_anchor,
+    rotate_points,
+    rotate_records,
+)
+from semoco_motion.augment.mirror import mirror_mixed_stats
 from semoco_motion.canonical import canonicalize
 from semoco_motion.corpus import CorpusDataset
 from semoco_motion.corpus.reader import dense_window_starts
-from semoco_motion.heading import heading_symmetric_stats, rotate_anchor, rotate_points, rotate_records
-from semoco_motion.mirror import mirror_mixed_stats
 from semoco_motion.rotations import yaw_matrix
 from semoco_motion.stats import NormStats, RunningStats
 from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion

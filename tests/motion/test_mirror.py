@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from semoco_motion.canonical import canonicalize
-from semoco_motion.mirror import (
+from semoco_motion.augment.mirror import (
     joint_mirror_map,
     mirror_anchor,
     mirror_caption,
@@ -15,6 +14,7 @@ from semoco_motion.mirror import (
     mirror_points,
     mirror_records,
 )
+from semoco_motion.canonical import canonicalize
 from semoco_motion.skeleton import soma77
 from semoco_motion.stats import RunningStats
 from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion

@@ -8,9 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from semoco_motion.canonical import canonicalize
-from semoco_motion.corpus import CorpusDataset
-from semoco_motion.pose_jitter import (
+from semoco_motion.augment.pose_jitter import (
     LOWER_BODY_LIMITS_DEG,
     UPPER_BODY_LIMITS_DEG,
     jitter_limits,
@@ -22,6 +20,8 @@ from semoco_motion.pose_jitter import (
     jittered_joints,
     jittered_stats,
 )
+from semoco_motion.canonical import canonicalize
+from semoco_motion.corpus import CorpusDataset
 from semoco_motion.rotations import matrix_to_axis_angle
 from semoco_motion.stats import RunningStats
 from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion

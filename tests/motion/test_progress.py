@@ -12,7 +12,13 @@ import pytest
 import torch
 from lightning.pytorch.demos.boring_classes import BoringModel
 
-from semoco_motion.progress import ProgressLines, ProgressLog, format_duration, progress, quiet_lightning
+from semoco_motion.train.progress import (
+    ProgressLines,
+    ProgressLog,
+    format_duration,
+    progress,
+    quiet_lightning,
+)
 
 
 class _Logged(BoringModel):
@@ -78,7 +84,7 @@ def test_auto_mode_logs_when_output_is_not_a_terminal(tmp_path, monkeypatch):
 
 def test_auto_mode_is_quiet_on_a_terminal_with_a_bar(tmp_path, monkeypatch):
     out = io.StringIO()
-    monkeypatch.setattr("semoco_motion.progress._interactive", lambda: True)
+    monkeypatch.setattr("semoco_motion.train.progress._interactive", lambda: True)
     trainer = _fit(tmp_path, ProgressLog(every_n_steps=1, stream=out))
     assert out.getvalue() == "" and not trainer.progress_bar_callback.is_disabled
     # without a bar there is nothing else to show progress: the lines come back
@@ -122,7 +128,7 @@ def test_counter_lines_outside_lightning(monkeypatch):
         lines[0].startswith("[cache test] 1/4 clips (25%)") and "clips/s" in lines[0] and "left" in lines[0]
     )
     assert len(lines) == 5 and lines[-1].startswith("[cache test] 4/4 clips (100%)")
-    monkeypatch.setattr("semoco_motion.progress._interactive", lambda: False)
+    monkeypatch.setattr("semoco_motion.train.progress._interactive", lambda: False)
     assert isinstance(progress(3, "x"), ProgressLines)
     silent = progress(3, "x", enabled=False)
     silent.update()

@@ -1,4 +1,4 @@
-"""The shared exact-resume helpers (semoco_motion.training), used by the codec's and the generator's training."""
+"""The shared exact-resume helpers (semoco_motion.train), used by the codec's and the generator's training."""
 
 from __future__ import annotations
 
@@ -8,17 +8,16 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from semoco_motion.training import (
+from semoco_motion.distributed import gather_objects
+from semoco_motion.train.cli import merge_nested_dict_overrides
+from semoco_motion.train.loop import unvalidated_tail, validation_loader
+from semoco_motion.train.resume import (
     data_position_state,
-    gather_objects,
-    merge_nested_dict_overrides,
     restore_data_position,
     rng_state,
     set_rng_state,
     stream_position,
     this_rank_rng,
-    unvalidated_tail,
-    validation_loader,
 )
 
 

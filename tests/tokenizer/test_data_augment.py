@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semoco_motion.heading import heading_symmetric_stats
-from semoco_motion.mirror import mirror_mixed_stats
-from semoco_motion.pose_jitter import jittered_channels
+from semoco_motion.augment.heading import heading_symmetric_stats
+from semoco_motion.augment.mirror import mirror_mixed_stats
+from semoco_motion.augment.pose_jitter import jittered_channels
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT
 from semoco_tokenizer.data import CodecDataModule

@@ -167,7 +167,7 @@ def test_root_rotation_term_sees_a_turn(clip):
     """The optional root-rotation L1 (issue 9): zero on the target, grows with a turn of the heading."""
     import dataclasses
 
-    from semoco_motion.heading import rotate_records
+    from semoco_motion.augment.heading import rotate_records
 
     canon, umr = clip
     plain = make_loss(umr.records, canon.skeleton)

@@ -15,8 +15,8 @@ import pytest
 import torch
 import yaml
 
-from semoco_motion.schedules import warmup_cosine
 from semoco_motion.skeleton import get_skeleton
+from semoco_motion.train.schedule import warmup_cosine
 from semoco_tokenizer.data import CodecDataModule, target_joints, teacher_inputs
 from semoco_tokenizer.lightning_cli import BUILTIN_CONFIGS, config_path
 from semoco_tokenizer.losses import CodecLoss

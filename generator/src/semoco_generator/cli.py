@@ -32,7 +32,7 @@ import sys
 from semoco_generator import __version__
 from semoco_generator.lightning_cli import run_lightning
 from semoco_motion.errors import MotionInputError
-from semoco_motion.training import console_parser, run_console
+from semoco_motion.train.console import console_parser, run_console
 
 
 def _print(obj: dict) -> None:
@@ -332,7 +332,7 @@ def add_threads_option(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script (:func:`semoco_motion.training.run_console`): user errors exit 2 with one line."""
+    """The console script (:func:`semoco_motion.train.console.run_console`): user errors exit 2 with one line."""
     return run_console(
         "semoco-generator", list(sys.argv[1:] if argv is None else argv), build_parser, run_lightning
     )

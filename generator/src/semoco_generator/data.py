@@ -75,16 +75,13 @@ from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from semoco_motion.atomic import read_json
-from semoco_motion.corpus.reader import buffer_shuffle, node_rank_world, split_shards
+from semoco_motion.corpus.reader import buffer_shuffle, split_shards
 from semoco_motion.corpus.shards import iter_shard
+from semoco_motion.distributed import node_rank_world
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text.store import TextFeatureStore
-from semoco_motion.training import (
-    data_position_state,
-    restore_data_position,
-    stream_position,
-    validation_loader,
-)
+from semoco_motion.train.loop import validation_loader
+from semoco_motion.train.resume import data_position_state, restore_data_position, stream_position
 from semoco_tokenizer.cache import META_FORMAT, packet_shards
 
 #: Version of the data-position entry in a checkpoint.

@@ -81,7 +81,6 @@ from semoco_motion.metrics import (
     mean_std,
     mm_dist,
 )
-from semoco_motion.progress import progress
 from semoco_motion.retrieval import RetrievalModel, load_evaluator
 from semoco_motion.retrieval.corpus import iter_clips
 from semoco_motion.retrieval.features import (
@@ -91,6 +90,7 @@ from semoco_motion.retrieval.features import (
     resample_positions,
 )
 from semoco_motion.text.store import TextFeatureStore
+from semoco_motion.train.progress import progress
 from semoco_tokenizer.cache import iter_packet_samples
 from semoco_tokenizer.inference import load_codec
 

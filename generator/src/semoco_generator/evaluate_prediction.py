@@ -61,7 +61,7 @@ from semoco_motion.atomic import atomic_write_text
 from semoco_motion.corpus.reader import iter_corpus_samples
 from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics import ade_m, best_of_k_ade_m, best_of_k_fde_m, fde_m
-from semoco_motion.progress import progress
+from semoco_motion.train.progress import progress
 
 REPORT_FORMAT = "semoco-prediction-eval/1"
 PROTOCOLS = ("clip_start", "inside")

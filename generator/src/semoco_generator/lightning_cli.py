@@ -12,7 +12,7 @@ with ``--data.prediction_dir``) gets
 :class:`semoco_generator.prediction_data.PredictionDataModule` instead of
 the packet + text data module; model, optimiser, checkpoints and resume are
 the same. The CLI class (with ``--threads``) and the config-name resolution
-are :mod:`semoco_motion.training`'s, shared with the tokenizer.
+are :mod:`semoco_motion.train`'s, shared with the tokenizer.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from semoco_motion import training
-from semoco_motion.training import LIGHTNING_COMMANDS, builtin_config_path, run_lightning_cli
+from semoco_motion.train import cli as train_cli
+from semoco_motion.train.cli import LIGHTNING_COMMANDS, builtin_config_path, run_lightning_cli
 
 BUILTIN_CONFIGS = ("lite", "base", "tiny", "predictor_lite", "predictor_base", "predictor_tiny")
 #: Data-module attributes that size the model (source, target).
@@ -39,7 +39,7 @@ def config_path(name_or_path: str | Path) -> Path:
 
 def resolve_config_args(args: list[str]) -> list[str]:
     """``args`` with every ``--config NAME`` of a built-in config replaced by its path."""
-    return training.resolve_config_args(args, config_path)
+    return train_cli.resolve_config_args(args, config_path)
 
 
 def is_prediction_run(args: list[str]) -> bool:
@@ -68,7 +68,7 @@ def run_lightning(command: str, args: list[str]) -> Any:
     """Run ``fit`` or ``validate`` through :class:`lightning.pytorch.cli.LightningCLI`; return the CLI object."""
     from semoco_generator.data import PacketDataModule
     from semoco_generator.module import GeneratorModule
-    from semoco_motion.progress import quiet_lightning
+    from semoco_motion.train.progress import quiet_lightning
 
     quiet_lightning()
     args = resolve_config_args(args)

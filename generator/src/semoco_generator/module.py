@@ -8,7 +8,7 @@ One training step on a batch of packet sequences with caption features::
     L = 1.5 CE(q_sem) + lambda_code(step) SUM_i w_i CE(q_kin_i) + 1.0 BCE(EOS)   (losses.py)
 
 Optimiser (paper): AdamW lr 2e-4, weight decay 0.01, betas (0.9, 0.95),
-4,000 linear warm-up steps then cosine decay (:func:`semoco_motion.schedules.warmup_cosine`),
+4,000 linear warm-up steps then cosine decay (:func:`semoco_motion.train.schedule.warmup_cosine`),
 gradient clipping 1.0 and bf16-mixed precision (Trainer settings in the
 YAML configs), seed 3407, batch 32 per process, 100,000 steps.
 
@@ -45,15 +45,11 @@ from torch import Tensor
 
 from semoco_generator.losses import GeneratorLossWeights, generator_loss
 from semoco_generator.models import DualAxisLM, DualAxisOutput, GeneratorConfig
+from semoco_motion.distributed import gather_objects
 from semoco_motion.errors import MotionInputError
-from semoco_motion.training import (
-    adamw_warmup_cosine,
-    gather_objects,
-    rng_state,
-    set_rng_state,
-    this_rank_rng,
-    writes_step_logs,
-)
+from semoco_motion.train.loop import writes_step_logs
+from semoco_motion.train.resume import rng_state, set_rng_state, this_rank_rng
+from semoco_motion.train.schedule import adamw_warmup_cosine
 
 #: Version of the ``checkpoint["semoco_generator"]`` entry.
 CHECKPOINT_FORMAT = "semoco-generator-checkpoint/1"

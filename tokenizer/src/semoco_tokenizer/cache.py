@@ -147,8 +147,8 @@ def shard_samples(corpus_dir: str | Path, shards: list[str]) -> int | None:
 
 
 def clip_progress(total: int | None, desc: str) -> Any:
-    """A bar on a terminal, a line every 30 s elsewhere (semoco_motion.progress)."""
-    from semoco_motion.progress import progress  # imports Lightning: only when work runs
+    """A bar on a terminal, a line every 30 s elsewhere (semoco_motion.train.progress)."""
+    from semoco_motion.train.progress import progress  # imports Lightning: only when work runs
 
     return progress(total, desc, "clip")
 

@@ -26,7 +26,7 @@ import json
 import sys
 
 from semoco_motion.errors import MotionInputError
-from semoco_motion.training import console_parser, run_console
+from semoco_motion.train.console import console_parser, run_console
 from semoco_tokenizer import __version__
 from semoco_tokenizer.lightning_cli import run_lightning
 
@@ -227,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script (:func:`semoco_motion.training.run_console`): user errors exit 2 with one line."""
+    """The console script (:func:`semoco_motion.train.console.run_console`): user errors exit 2 with one line."""
     return run_console(
         "semoco-tokenizer", list(sys.argv[1:] if argv is None else argv), build_parser, run_lightning
     )

@@ -48,18 +48,14 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
+from semoco_motion.augment.heading import heading_symmetric_stats
+from semoco_motion.augment.mirror import mirror_mixed_stats
+from semoco_motion.augment.pose_jitter import jittered_stats
 from semoco_motion.corpus.reader import CorpusDataset, collate, load_manifest
 from semoco_motion.errors import MotionInputError
-from semoco_motion.heading import heading_symmetric_stats
-from semoco_motion.mirror import mirror_mixed_stats
-from semoco_motion.pose_jitter import jittered_stats
 from semoco_motion.stats import NormStats
-from semoco_motion.training import (
-    data_position_state,
-    restore_data_position,
-    stream_position,
-    validation_loader,
-)
+from semoco_motion.train.loop import validation_loader
+from semoco_motion.train.resume import data_position_state, restore_data_position, stream_position
 from semoco_motion.umr import SOMA77_LAYOUT
 
 #: Version of the data-position entry in a checkpoint.
@@ -184,16 +180,16 @@ class CodecDataModule(L.LightningDataModule):
         allow_empty_val: train even when the corpus has no validation shard (no
             validation loss, no ``best-*.ckpt``); off, ``fit`` refuses such a corpus.
         heading_augment: turn every training window by a random yaw about +y
-            (:mod:`semoco_motion.heading`; not in the paper, whose corpus covers
+            (:mod:`semoco_motion.augment.heading`; not in the paper, whose corpus covers
             every heading: issue 9). The statistics (:attr:`stats`, saved with the
             codec) are then the corpus's made heading-symmetric, so that they
             describe the augmented data; validation windows are not turned.
         mirror_augment: mirror every training window left/right with probability
-            1/2 (:mod:`semoco_motion.mirror`; doubles every source); the
+            1/2 (:mod:`semoco_motion.augment.mirror`; doubles every source); the
             statistics become those of the mixture.
         pose_augment: the share of training windows whose upper body (spine,
             neck, head, arms, hands) is turned by smooth random offsets
-            (:mod:`semoco_motion.pose_jitter`; not in the paper: issue 9, the
+            (:mod:`semoco_motion.augment.pose_jitter`; not in the paper: issue 9, the
             synthetic corpus does not cover the poses of real recordings); the
             statistics mix in moments measured on ``pose_stats_windows`` jittered
             training windows, so that they describe the augmented data.

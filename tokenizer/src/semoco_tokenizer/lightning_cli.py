@@ -3,7 +3,7 @@
 One home for it, imported by the command line (:mod:`semoco_tokenizer.cli`) and
 the ablation runner (:mod:`semoco_tokenizer.ablation`), so that neither imports
 the other. The CLI class and the config-name resolution are
-:mod:`semoco_motion.training`'s, shared with the generator.
+:mod:`semoco_motion.train`'s, shared with the generator.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from semoco_motion.training import (
+from semoco_motion.train.cli import (
     LIGHTNING_COMMANDS,
     builtin_config_path,
     merge_nested_dict_overrides,

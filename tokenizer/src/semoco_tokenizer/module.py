@@ -43,18 +43,14 @@ import torch
 from lightning.pytorch.strategies import DDPStrategy
 from torch import Tensor
 
+from semoco_motion.distributed import gather_objects
 from semoco_motion.errors import MotionInputError
 from semoco_motion.retrieval.roles import load_teacher
 from semoco_motion.skeleton import SMPL22_IN_SOMA77
 from semoco_motion.stats import NormStats
-from semoco_motion.training import (
-    adamw_warmup_cosine,
-    gather_objects,
-    rng_state,
-    set_rng_state,
-    this_rank_rng,
-    writes_step_logs,
-)
+from semoco_motion.train.loop import writes_step_logs
+from semoco_motion.train.resume import rng_state, set_rng_state, this_rank_rng
+from semoco_motion.train.schedule import adamw_warmup_cosine
 from semoco_tokenizer.data import target_joints, teacher_inputs
 from semoco_tokenizer.export import packet_codebooks
 from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss

@@ -648,8 +648,8 @@ def _sample_meta(s: StagedSample, split: str) -> dict:
 
 
 def progress_bar(total: int | None, desc: str, unit: str, enabled: bool):
-    """A bar on a terminal, a periodic log line elsewhere, or silence (``semoco_motion.progress``)."""
-    from semoco_motion.progress import progress  # imports Lightning: only when a build runs
+    """A bar on a terminal, a periodic log line elsewhere, or silence (``semoco_motion.train.progress``)."""
+    from semoco_motion.train.progress import progress  # imports Lightning: only when a build runs
 
     return progress(total, desc, unit, enabled=enabled)
 

@@ -8,7 +8,7 @@ group and over all frames. The codec's per-clip MPJPE-22
 on every real window of the embedded corpus measured: what no training pose
 comes near, the codec does not reconstruct. With ``jitter_draws`` the reference also holds
 pose-augmented copies of every training clip
-(:func:`semoco_motion.pose_jitter.jitter_window`, the whole clip as one
+(:func:`semoco_motion.augment.pose_jitter.jitter_window`, the whole clip as one
 window), the poses the tokenizer's ``pose_augment`` adds.
 
 It reads the reference split to measure, never to choose anything: a
@@ -24,12 +24,12 @@ import numpy as np
 import torch
 
 from semoco_motion.atomic import atomic_write_text
+from semoco_motion.augment.pose_jitter import jitter_window
 from semoco_motion.corpus.build import progress_bar
 from semoco_motion.corpus.info import text_table
 from semoco_motion.corpus.reader import iter_corpus_samples, load_manifest
 from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics.coverage import canonical_body_poses, coverage_summary, nearest_pose_distance_mm
-from semoco_motion.pose_jitter import jitter_window
 from semoco_motion.skeleton import Skeleton, get_skeleton
 
 FORMAT = "semoco-pose-coverage/1"

@@ -47,12 +47,13 @@ from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
 from semoco_motion.atomic import read_json
+from semoco_motion.augment.heading import rotate_anchor, rotate_points, rotate_records
+from semoco_motion.augment.mirror import mirror_anchor, mirror_points, mirror_records
+from semoco_motion.augment.pose_jitter import jitter_windows
 from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.corpus.shards import DamagedShardError, DamageLog, handle_damage, iter_shard
+from semoco_motion.distributed import node_rank_world
 from semoco_motion.errors import MotionInputError
-from semoco_motion.heading import rotate_anchor, rotate_points, rotate_records
-from semoco_motion.mirror import mirror_anchor, mirror_points, mirror_records
-from semoco_motion.pose_jitter import jitter_windows
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout
 
@@ -92,13 +93,6 @@ def corpus_shards(corpus_dir: str | Path, split: str) -> list[str]:
     if not shards:
         raise MotionInputError(f"{corpus_dir / split}: no manifest.json and no *.tar shards")
     return [str(s) for s in shards]
-
-
-def node_rank_world() -> tuple[int, int]:
-    """``(rank, world size)`` of torch.distributed when initialised, else ``(0, 1)``."""
-    if torch.distributed.is_available() and torch.distributed.is_initialized():
-        return torch.distributed.get_rank(), torch.distributed.get_world_size()
-    return 0, 1
 
 
 def split_shards(shards: list[str], rank: int, world_size: int, worker: int, num_workers: int) -> list[str]:
@@ -391,20 +385,20 @@ class CorpusDataset(IterableDataset):
         with_joints: also yield joint positions (``[records + 1, 77, 3]``, metres).
         heading_augment: windows mode: turn every window by its own random yaw
             about +y (uniform, from a hash of ``(seed, epoch, key, start)``;
-            :mod:`semoco_motion.heading`): records, anchor and joints. Give
+            :mod:`semoco_motion.augment.heading`): records, anchor and joints. Give
             ``stats`` that describe the augmented data
-            (:func:`semoco_motion.heading.heading_symmetric_stats`).
+            (:func:`semoco_motion.augment.heading.heading_symmetric_stats`).
         mirror_augment: windows mode: mirror every window left/right with
-            probability 1/2 (from the same hash; :mod:`semoco_motion.mirror`),
+            probability 1/2 (from the same hash; :mod:`semoco_motion.augment.mirror`),
             before the yaw. Give ``stats`` that describe it
-            (:func:`semoco_motion.mirror.mirror_mixed_stats`).
+            (:func:`semoco_motion.augment.mirror.mirror_mixed_stats`).
         pose_augment: windows mode: the share of windows whose upper body is
-            jittered (:mod:`semoco_motion.pose_jitter`), before the mirror and
+            jittered (:mod:`semoco_motion.augment.pose_jitter`), before the mirror and
             the yaw; give ``stats`` that describe it
-            (:func:`semoco_motion.pose_jitter.jittered_stats`).
+            (:func:`semoco_motion.augment.pose_jitter.jittered_stats`).
         pose_augment_scale: multiplies the jitter's angle limits.
         pose_augment_legs: the jitter turns the legs too and recomputes the foot
-            contacts (``legs`` of :func:`semoco_motion.pose_jitter.jitter_window`).
+            contacts (``legs`` of :func:`semoco_motion.augment.pose_jitter.jitter_window`).
         oversample: windows mode: ``{source: n}`` gives each clip whose
             ``meta["source"]`` is ``source`` ``n`` windows per epoch at any start
             (:func:`dense_window_starts`) instead of ``max_windows`` at the stride,
@@ -567,7 +561,7 @@ class CorpusDataset(IterableDataset):
         """Windows as the model reads them: augmentations carried out, normalised, padded.
 
         The pose jitter runs on :data:`AUGMENT_CHUNK` consecutive windows at once
-        (:func:`~semoco_motion.pose_jitter.jitter_windows`: one materialisation and one
+        (:func:`~semoco_motion.augment.pose_jitter.jitter_windows`: one materialisation and one
         FK instead of one per window); each window's offsets, mirror and yaw come from
         its own (seed, epoch, key, start) as planned by :meth:`_windows`, so a window is
         the same whatever it is batched with.
@@ -750,7 +744,6 @@ __all__ = [
     "iter_corpus_samples",
     "iter_samples",
     "load_manifest",
-    "node_rank_world",
     "split_shards",
     "window_anchor",
     "window_starts",

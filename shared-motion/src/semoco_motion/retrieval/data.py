@@ -30,7 +30,7 @@ from semoco_motion.retrieval.features import (
 from semoco_motion.retrieval.losses import normalize_caption
 from semoco_motion.stats import NormStats, RunningStats
 from semoco_motion.text.store import TextFeatureStore
-from semoco_motion.training import validation_loader
+from semoco_motion.train.loop import validation_loader
 from semoco_motion.umr import MIN_FRAMES
 
 

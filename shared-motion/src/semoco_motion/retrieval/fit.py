@@ -29,11 +29,11 @@ from lightning.pytorch.loggers import CSVLogger
 
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.errors import MotionInputError
-from semoco_motion.progress import ProgressLog
 from semoco_motion.retrieval.data import DataConfig, RetrievalDataModule
 from semoco_motion.retrieval.module import RetrievalModule
 from semoco_motion.text.store import TextFeatureStore
-from semoco_motion.training import argument_errors
+from semoco_motion.train.cli import argument_errors
+from semoco_motion.train.progress import ProgressLog
 
 BUILTIN_CONFIGS = ("paper", "tiny", "tiny_evaluator")
 _SECTIONS = {"seed", "threads", "model", "loss", "optim", "data", "module", "checkpoint", "trainer"}
@@ -141,7 +141,7 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
         save_top_k=-1,
         save_last=True,
     )
-    # a progress bar on a terminal, a periodic log line elsewhere (semoco_motion.progress)
+    # a progress bar on a terminal, a periodic log line elsewhere (semoco_motion.train.progress)
     callbacks = [periodic, ProgressLog()]
     trainer_kwargs = dict(config.get("trainer", {}))
     if dm.has_val:

@@ -15,8 +15,8 @@ from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics.retrieval import DEFAULT_KS, gallery_retrieval
 from semoco_motion.retrieval.losses import LossConfig, near_duplicates, tmr_loss
 from semoco_motion.retrieval.model import RetrievalConfig, RetrievalModel
-from semoco_motion.schedules import warmup_cosine
-from semoco_motion.training import check_adamw_settings, writes_step_logs
+from semoco_motion.train.loop import writes_step_logs
+from semoco_motion.train.schedule import check_adamw_settings, warmup_cosine
 
 
 @dataclass

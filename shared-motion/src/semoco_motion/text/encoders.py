@@ -78,7 +78,7 @@ class TextEncoder:
         raise NotImplementedError
 
     def encode(self, texts: list[str], batch_size: int = 64, progress: Any = None) -> tuple[Tensor, Tensor]:
-        """Token features of ``texts``; ``progress.update(n)`` (a ``semoco_motion.progress`` counter) per batch.
+        """Token features of ``texts``; ``progress.update(n)`` (a ``semoco_motion.train.progress`` counter) per batch.
 
         Returns:
             ``features`` float32 ``[B, L, C]`` on the CPU, zero at padded

@@ -188,7 +188,7 @@ def build_text_store(
             todo[key] = caption
     if log:
         log(f"{len(todo)} new captions to encode with {encoder.encoder_id} ({len(known)} already stored)")
-    from semoco_motion.progress import progress  # imports Lightning: only when encoding
+    from semoco_motion.train.progress import progress  # imports Lightning: only when encoding
 
     items = list(todo.items())
     # a bar on a terminal, a line every 30 s elsewhere; only for callers that asked for notes (the CLI)

@@ -68,6 +68,6 @@ trainer:
       init_args:
         logging_interval: step
     # Lightning's bar on a terminal, one log line every 30 s elsewhere (semoco_motion.progress)
-    - class_path: semoco_motion.progress.ProgressLog
+    - class_path: semoco_motion.train.progress.ProgressLog
       init_args:
         every_s: 30

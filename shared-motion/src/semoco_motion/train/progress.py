@@ -8,7 +8,7 @@ Every Lightning command of the project (``semoco-motion retrieval fit``,
     # or in a LightningCLI YAML config (keep enable_progress_bar at its default, true):
     trainer:
       callbacks:
-        - class_path: semoco_motion.progress.ProgressLog
+        - class_path: semoco_motion.train.progress.ProgressLog
           init_args: {every_s: 30}
 
 On a terminal (stderr, where progress goes, is a TTY) Lightning's own
@@ -58,7 +58,7 @@ from typing import IO, Any, Literal
 import lightning.pytorch as pl
 import torch
 
-from semoco_motion.training import unvalidated_tail
+from semoco_motion.train.loop import unvalidated_tail
 
 __all__ = ["ProgressLines", "ProgressLog", "format_duration", "progress", "quiet_lightning"]
 
