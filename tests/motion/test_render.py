@@ -11,11 +11,18 @@ import pytest
 import torch
 from PIL import Image
 
-from semoco_motion import render
 from semoco_motion.errors import MotionInputError
 from semoco_motion.kinematics import forward_kinematics
 from semoco_motion.motion import Motion
-from semoco_motion.render import RenderClip, render_frame, render_motions, save_still
+from semoco_motion.render import (
+    RenderClip,
+    joint_sides,
+    render_frame,
+    render_motions,
+    save_still,
+    scene,
+    text,
+)
 from semoco_motion.rotations import axis_angle_to_matrix
 from semoco_motion.skeleton import soma77
 
@@ -217,7 +224,7 @@ def test_bad_clips_name_the_clip(tmp_path: Path) -> None:
 
 
 def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    real_frame = render._Scene.frame
+    real_frame = scene.Scene.frame
     calls = {"n": 0}
 
     def flaky(self, k):
@@ -226,7 +233,7 @@ def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Monke
             raise RuntimeError("boom")
         return real_frame(self, k)
 
-    monkeypatch.setattr(render._Scene, "frame", flaky)
+    monkeypatch.setattr(scene.Scene, "frame", flaky)
     for name in ("fail.gif", "fail.mp4"):
         if name.endswith(".mp4"):
             pytest.importorskip("imageio_ffmpeg")
@@ -247,18 +254,18 @@ def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Monke
 
 def test_sides_from_names_or_x_sign() -> None:
     names = ("Hips", "LeftLeg", "right_knee", "Spine")
-    assert render._sides(np.zeros((4, 3)), names).tolist() == [0, 1, -1, 0]
+    assert joint_sides(np.zeros((4, 3)), names).tolist() == [0, 1, -1, 0]
     first = np.array([[0.0, 1.0, 0.0], [0.1, 0.5, 0.0], [-0.1, 0.5, 0.0], [0.005, 1.4, 0.0]])
-    assert render._sides(first, None).tolist() == [0, 1, -1, 0]
+    assert joint_sides(first, None).tolist() == [0, 1, -1, 0]
 
 
 def test_caption_wrapping() -> None:
-    font = render._font(12)
-    lines = render._wrap("word " * 80, font, 150, 4)
+    font = text.load_font(12)
+    lines = text.wrap("word " * 80, font, 150, 4)
     assert len(lines) == 4 and lines[-1].endswith("...")
-    assert all(render._text_width(font, line) <= 150 for line in lines)
-    long_word = render._wrap("x" * 200, font, 100, 10)
-    assert all(render._text_width(font, line) <= 100 for line in long_word)
+    assert all(text.text_width(font, line) <= 150 for line in lines)
+    long_word = text.wrap("x" * 200, font, 100, 10)
+    assert all(text.text_width(font, line) <= 100 for line in long_word)
 
 
 def test_ten_second_clip_renders_quickly(tmp_path: Path) -> None:
