@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semoco_motion.synth.actions import FAMILIES, Performer, draw_performer, frames, still
+from semoco_motion.synth.actions import FAMILIES
+from semoco_motion.synth.actions.performer import Performer, draw_performer, frames, still
 from semoco_motion.synth.body import Channels
 from semoco_motion.synth.curves import FPS
 from semoco_motion.synth.steps import State, neutral_feet

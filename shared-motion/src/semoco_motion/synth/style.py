@@ -47,12 +47,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semoco_motion.synth.actions import (
+from semoco_motion.synth.actions.performer import (
     ELBOW_DOWN,
     ELBOW_OUT,
     NEUTRAL_ELBOW,
     Performer,
-    _blend,
+    blend,
     hand_blend,
     hand_keyframes,
     neutral_hand,
@@ -160,8 +160,8 @@ def add_posture_style(ch: Channels, perf: Performer, rng: np.random.Generator, v
     target = hand + (1.0 - hold[..., None]) * arm_motion
     for side in (0, 1):
         ch.hand[:, side] = hand_blend(ch.hand[:, side], target[:, side], w[:, side])
-        ch.elbow[:, side] = _blend(ch.elbow[:, side], elbow[:, side], w[:, side])
-        ch.curl[:, side] = _blend(ch.curl[:, side], curl[:, side], w[:, side])
+        ch.elbow[:, side] = blend(ch.elbow[:, side], elbow[:, side], w[:, side])
+        ch.curl[:, side] = blend(ch.curl[:, side], curl[:, side], w[:, side])
     return {"variety": float(variety), "arm_poses": names}
 
 
