@@ -23,7 +23,7 @@ from pathlib import Path
 
 from torch.utils.data import DataLoader
 
-from semoco_motion.corpus import CorpusDataset, Source, build_corpus, collate, reader
+from semoco_motion.corpus import CorpusDataset, Source, build_corpus, collate, dataset
 from semoco_motion.corpus.sources import LoadResult, RawClip
 
 BATCH = 32
@@ -99,15 +99,15 @@ def main(argv: list[str] | None = None) -> None:
         tiny_need = BATCH / TINY_STEP_S
         print(f"with tiny.yaml's augmentations, one tiny step consumes {BATCH} windows in {TINY_STEP_S} s: "
               f"{tiny_need:.1f} windows/s needed")  # fmt: skip
-        chunk = reader.AUGMENT_CHUNK
+        chunk = dataset.AUGMENT_CHUNK
         try:
             for size in (1, chunk):
-                reader.AUGMENT_CHUNK = size
+                dataset.AUGMENT_CHUNK = size
                 rate = windows_per_second(corpus, 0, args.batches, **TINY_AUGMENT)
                 print(f"augmented reader, 0 workers, {size:2d} windows a jitter pass: {rate:8.1f} windows/s  "
                       f"({rate / tiny_need:5.1f}x the tiny codec's need)")  # fmt: skip
         finally:
-            reader.AUGMENT_CHUNK = chunk
+            dataset.AUGMENT_CHUNK = chunk
 
 
 if __name__ == "__main__":

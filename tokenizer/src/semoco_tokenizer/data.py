@@ -51,7 +51,8 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 from semoco_motion.augment.heading import heading_symmetric_stats
 from semoco_motion.augment.mirror import mirror_mixed_stats
 from semoco_motion.augment.pose_jitter import jittered_stats
-from semoco_motion.corpus.reader import CorpusDataset, collate, load_manifest
+from semoco_motion.corpus.dataset import CorpusDataset
+from semoco_motion.corpus.reader import collate, load_manifest
 from semoco_motion.errors import MotionInputError
 from semoco_motion.stats import NormStats
 from semoco_motion.train.loop import validation_loader

@@ -27,8 +27,9 @@ windows or clips, normalised, split by node and worker) or
 
 from semoco_motion.corpus.build import DEFAULT_SEED, FORMAT, SAMPLE_FORMAT, build_corpus
 from semoco_motion.corpus.cli import add_corpus_commands
+from semoco_motion.corpus.dataset import CorpusDataset
 from semoco_motion.corpus.info import corpus_info
-from semoco_motion.corpus.reader import CorpusDataset, collate, iter_corpus_samples, load_manifest
+from semoco_motion.corpus.reader import collate, iter_corpus_samples, load_manifest
 from semoco_motion.corpus.sources import LoadResult, RawClip, Source, parse_source
 
 __all__ = [
