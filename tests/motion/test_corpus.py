@@ -16,6 +16,7 @@ from torch.utils.data import DataLoader
 from semoco_motion import MotionInputError
 from semoco_motion.corpus import CorpusDataset, Source, build_corpus, collate, iter_corpus_samples
 from semoco_motion.corpus import build as build_mod
+from semoco_motion.corpus import splits as splits_mod
 from semoco_motion.corpus.cli import main as corpus_main
 from semoco_motion.corpus.reader import corpus_shards, split_shards, window_starts
 from semoco_motion.corpus.shards import ShardWriter, read_shard
@@ -114,9 +115,9 @@ def test_same_seed_gives_byte_identical_corpus_for_any_worker_count(corpus, tmp_
         assert {(m.mtime, m.uid, m.gid, m.uname, m.gname) for m in tar} == {(0, 0, 0, "", "")}
     # the seed decides the split: another seed assigns the groups differently
     groups = {"fake": [f"fake/g{i}" for i in range(40)]}
-    assert build_mod.assign_splits(groups, {}, 20260717) != build_mod.assign_splits(groups, {}, 7)
-    assert build_mod.assign_splits(groups, {}, 7) == build_mod.assign_splits(groups, {}, 7)
-    counts = list(build_mod.assign_splits(groups, {}, 7).values())
+    assert splits_mod.assign_splits(groups, {}, 20260717) != splits_mod.assign_splits(groups, {}, 7)
+    assert splits_mod.assign_splits(groups, {}, 7) == splits_mod.assign_splits(groups, {}, 7)
+    counts = list(splits_mod.assign_splits(groups, {}, 7).values())
     assert [counts.count(s) for s in ("train", "val", "test")] == [32, 2, 6]
 
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semoco_motion.corpus import build as build_mod
 from semoco_motion.corpus import build_corpus
+from semoco_motion.corpus import splits as splits_mod
 from semoco_motion.corpus.reader import iter_corpus_samples
 from semoco_motion.corpus.shards import DamagedShardError, DamageLog, ShardWriter, iter_shard, npy_bytes
 
@@ -138,14 +138,14 @@ def test_a_truncated_corpus_shard_is_skipped_with_the_rest_of_its_shard(corpus, 
 
 
 def test_split_counts_give_every_split_a_group_from_three_groups():
-    assert build_mod.split_counts(11) == ([8, 1, 2], True)
-    assert build_mod.split_counts(3) == ([1, 1, 1], True)
-    assert build_mod.split_counts(5) == ([3, 1, 1], True)
-    assert build_mod.split_counts(40) == ([32, 2, 6], False)
-    assert build_mod.split_counts(2) == ([2, 0, 0], False)  # fewer than three: nothing to give
-    assert build_mod.split_counts(11, (0.8, 0.0, 0.2)) == ([9, 0, 2], False)  # a zero ratio stays empty
+    assert splits_mod.split_counts(11) == ([8, 1, 2], True)
+    assert splits_mod.split_counts(3) == ([1, 1, 1], True)
+    assert splits_mod.split_counts(5) == ([3, 1, 1], True)
+    assert splits_mod.split_counts(40) == ([32, 2, 6], False)
+    assert splits_mod.split_counts(2) == ([2, 0, 0], False)  # fewer than three: nothing to give
+    assert splits_mod.split_counts(11, (0.8, 0.0, 0.2)) == ([9, 0, 2], False)  # a zero ratio stays empty
     for n in range(3, 60):
-        counts, _ = build_mod.split_counts(n)
+        counts, _ = splits_mod.split_counts(n)
         assert sum(counts) == n and min(counts) >= 1
         # the 80:5:15 target: at most one group moved from the rounded cut
         a = int(np.floor(0.8 * n + 0.5))
@@ -156,11 +156,11 @@ def test_assign_splits_tops_up_only_seeded_groups_and_says_so():
     groups = {"src": [f"src/g{i}" for i in range(5)], "official": ["official/a", "official/b", "official/c"]}
     overrides = {"official": {"official/a": "train", "official/b": "train", "official/c": "train"}}
     notes: list[str] = []
-    split = build_mod.assign_splits(groups, overrides, 7, notes=notes)
+    split = splits_mod.assign_splits(groups, overrides, 7, notes=notes)
     assert [split[f"src/g{i}"] for i in range(5)].count("val") == 1
     assert {split[g] for g in groups["official"]} == {"train"}  # a split file keeps its assignment
     assert len(notes) == 1 and notes[0].startswith("src: 5 groups")
-    assert split == build_mod.assign_splits(groups, overrides, 7)
+    assert split == splits_mod.assign_splits(groups, overrides, 7)
 
 
 def test_a_small_synthetic_corpus_has_every_split_and_says_so(tmp_path):

@@ -20,7 +20,7 @@ and ``duplicates`` when copies were merged into it).
 One sample is one motion; several captions of one motion are one sample
 with several captions, each counting as one text-motion pair.
 
-Read with :class:`~semoco_motion.corpus.reader.CorpusDataset` (training
+Read with :class:`~semoco_motion.corpus.dataset.CorpusDataset` (training
 windows or clips, normalised, split by node and worker) or
 :func:`~semoco_motion.corpus.reader.iter_corpus_samples` (evaluation).
 """

@@ -45,12 +45,10 @@ import io
 import json
 import multiprocessing as mp
 import os
-import re
 import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -58,282 +56,30 @@ import torch
 
 import semoco_motion
 from semoco_motion.atomic import atomic_write_text
-from semoco_motion.canonical import CORPUS_FPS, standardize
-from semoco_motion.corpus.shards import ShardInfo, ShardWriter, json_bytes, npy_bytes
-from semoco_motion.corpus.sources import LoadResult, RawClip, Source, WorkItem, call_loader, parse_source
+from semoco_motion.canonical import CORPUS_FPS
+from semoco_motion.corpus.shards import ShardInfo, ShardWriter, json_bytes
+from semoco_motion.corpus.sources import Source, WorkItem, parse_source
+from semoco_motion.corpus.splits import DEFAULT_RATIOS, SPLITS, assign_splits, carve_windows, order_key
+from semoco_motion.corpus.staging import (
+    HASH_QUANTUM,
+    ItemResult,
+    StagedSample,
+    init_worker,
+    process_packed,
+    read_staged,
+)
 from semoco_motion.errors import MotionInputError
-from semoco_motion.skeleton import soma77
 from semoco_motion.stats import RunningStats
-from semoco_motion.umr import SOMA77_LAYOUT, encode_umr
+from semoco_motion.umr import SOMA77_LAYOUT
 
 FORMAT = "semoco-corpus/1"
 SAMPLE_FORMAT = "semoco-corpus-sample/1"
 DEFAULT_SEED = 20260717
-SPLITS = ("train", "val", "test")
-DEFAULT_RATIOS = (0.80, 0.05, 0.15)
-#: Quantum of the content hash: records and anchor are rounded to this before hashing.
-HASH_QUANTUM = 1e-3
 MANIFEST = "manifest.json"
 STATS = "stats.json"
 SKIPPED = "skipped.json"
 _STAGE = ".stage"
 _MEMBERS = ("records.npy", "anchor.npy", "joints.npy")
-
-
-@dataclass
-class StagedSample:
-    """A standardised clip whose arrays wait in the staging folder."""
-
-    item: int
-    clip: int
-    id: str
-    source: str
-    group: str
-    captions: list[str]
-    annotations: list[dict]
-    actions: list[str]
-    provenance: dict
-    frames: int
-    content_hash: str
-    stage_file: str
-    sizes: tuple[int, int, int]
-    duplicates: list[str] = field(default_factory=list)
-    window: str = ""
-
-    @property
-    def seconds(self) -> float:
-        return self.frames / CORPUS_FPS
-
-    @property
-    def key(self) -> str:
-        return sample_key(self.id)
-
-
-@dataclass
-class ItemResult:
-    index: int
-    samples: list[StagedSample]
-    skipped: list[dict]
-    inputs: dict[str, str]
-
-
-def sample_key(sample_id: str) -> str:
-    """A WebDataset-safe key for ``sample_id``: readable prefix + 10 hex digits of its SHA-1.
-
-    Keys hold only ``[A-Za-z0-9_-]`` (a ``.`` would end the key, a ``/`` would
-    make a folder) and stay short enough for plain USTAR member names.
-    """
-    readable = re.sub(r"[^A-Za-z0-9_-]+", "_", sample_id).strip("_")[:48]
-    return f"{readable}-{hashlib.sha1(sample_id.encode()).hexdigest()[:10]}"
-
-
-def content_hash(records: np.ndarray, anchor: np.ndarray, quantum: float = HASH_QUANTUM) -> str:
-    """SHA-256 of ``records [N-1, D]`` and ``anchor [A]`` rounded to multiples of ``quantum``.
-
-    Identical motions (the same file submitted twice, or re-saved at float32)
-    hash equal; it is not a near-duplicate detector.
-    """
-    h = hashlib.sha256(f"umr:{records.shape}:{anchor.shape}:{quantum}".encode())
-    for a in (records, anchor):
-        q = np.round(np.asarray(a, dtype=np.float64) / quantum).astype("<i8")
-        h.update(q.tobytes())
-    return h.hexdigest()
-
-
-def _reason(e: BaseException) -> str:
-    return str(e) if isinstance(e, MotionInputError) else f"{type(e).__name__}: {e}"
-
-
-def _stage_clip(raw: RawClip, source: str, path: Path, item: int, clip: int) -> StagedSample:
-    m = raw.motion
-    if not m.skeleton.same_topology(soma77()):
-        raise MotionInputError(f"{raw.clip_id}: importer gave skeleton {m.skeleton.name!r}, expected SOMA77")
-    motion, canon = standardize(m, CORPUS_FPS)
-    umr = encode_umr(motion)
-    records = umr.records.numpy().astype(np.float32)
-    anchor = umr.anchor.numpy().astype(np.float32)
-    joints = motion.joints().to(torch.float32).numpy()
-    if not (np.isfinite(records).all() and np.isfinite(anchor).all() and np.isfinite(joints).all()):
-        raise MotionInputError(f"{raw.clip_id}: encoding gave NaN or infinite values")
-    blobs = [npy_bytes(records), npy_bytes(anchor), npy_bytes(joints)]
-    path.write_bytes(b"".join(blobs))
-    provenance = dict(raw.provenance)
-    provenance["canonical"] = canon.to_dict()
-    # annotations stay parallel to captions, so that merging duplicates can carry them along
-    annotations = list(raw.annotations)[: len(raw.captions)]
-    annotations += [{} for _ in range(len(raw.captions) - len(annotations))]
-    return StagedSample(
-        item=item,
-        clip=clip,
-        id=f"{source}/{raw.clip_id}",
-        source=source,
-        group=f"{source}/{raw.group}",
-        captions=list(raw.captions),
-        annotations=annotations,
-        actions=list(raw.actions),
-        provenance=provenance,
-        frames=motion.num_frames,
-        content_hash=content_hash(records, anchor),
-        stage_file=path.name,
-        sizes=(len(blobs[0]), len(blobs[1]), len(blobs[2])),
-        window=raw.window,
-    )
-
-
-def process_item(index: int, item: WorkItem, stage_dir: str | Path) -> ItemResult:
-    """Import one work item: load, standardise, encode, stage. Failures become skipped entries."""
-    stage_dir = Path(stage_dir)
-    try:
-        loaded: LoadResult = call_loader(item)
-    except Exception as e:  # any defect of one input file must not stop the build
-        return ItemResult(index, [], [{"source": item.source, "file": item.name, "reason": _reason(e)}], {})
-    skipped = [{"source": item.source, **s} for s in loaded.skipped]
-    samples: list[StagedSample] = []
-    for k, raw in enumerate(loaded.clips):
-        try:
-            samples.append(_stage_clip(raw, item.source, stage_dir / f"{index:08d}-{k:04d}.bin", index, k))
-        except Exception as e:
-            skipped.append({"source": item.source, "file": raw.clip_id, "reason": _reason(e)})
-    return ItemResult(index, samples, skipped, loaded.inputs)
-
-
-def _process_packed(args: tuple[int, WorkItem, str]) -> ItemResult:
-    return process_item(*args)
-
-
-def _init_worker() -> None:
-    # one thread per process: K workers x all cores each would oversubscribe the CPU, and the
-    # in-process path uses one thread too, so that results do not depend on the worker count
-    torch.set_num_threads(1)
-
-
-def _read_staged(stage_dir: Path, s: StagedSample) -> dict[str, bytes]:
-    data = (stage_dir / s.stage_file).read_bytes()
-    a, b, _ = s.sizes
-    return {"records.npy": data[:a], "anchor.npy": data[a : a + b], "joints.npy": data[a + b :]}
-
-
-def _order(seed: int, *parts: str) -> str:
-    return hashlib.sha256(":".join([str(seed), *parts]).encode()).hexdigest()
-
-
-def split_counts(n: int, ratios: tuple[float, float, float] = DEFAULT_RATIOS) -> tuple[list[int], bool]:
-    """Groups per split (train, val, test) for ``n`` seeded groups, and whether a split was topped up.
-
-    The cuts are ``round(0.80 n)`` and ``round(0.85 n)``; with ``n >= 3``, a
-    split with a positive ratio that the rounding left empty gets one group
-    from the largest split (e.g. 11 groups: 9 / 0 / 2 -> 8 / 1 / 2), so a
-    small corpus still has validation data to choose a checkpoint on and
-    test data to report.
-    """
-    total = sum(ratios)
-    train_end, val_end = ratios[0] / total, (ratios[0] + ratios[1]) / total
-    a, b = int(np.floor(train_end * n + 0.5)), int(np.floor(val_end * n + 0.5))
-    counts = [a, b - a, n - b]
-    topped = False
-    if n >= 3:
-        for i in (1, 2, 0):
-            if ratios[i] > 0 and counts[i] == 0:
-                donor = max(range(3), key=lambda j: (counts[j], -j))
-                counts[donor] -= 1
-                counts[i] += 1
-                topped = True
-    return counts, topped
-
-
-def assign_splits(
-    groups: dict[str, list[str]],
-    overrides: dict[str, dict[str, str]],
-    seed: int,
-    ratios: tuple[float, float, float] = DEFAULT_RATIOS,
-    notes: list[str] | None = None,
-) -> dict[str, str]:
-    """``{group: split}`` for the groups of every source.
-
-    Args:
-        groups: ``{source label: [group ids]}``.
-        overrides: ``{source label: {group id: split}}`` (official splits).
-        seed: split seed.
-        ratios: train, val, test fractions (normalised to sum 1).
-        notes: when given, a line is appended for every source whose split was topped up.
-
-    Per source, groups without an override are ordered by
-    ``sha256(seed:source:group)`` and cut by :func:`split_counts`: the first
-    ``round(0.80 n)`` go to train, the next up to ``round(0.85 n)`` to val,
-    the rest to test, with every split given at least one group when the
-    source has at least three.
-    """
-    total = sum(ratios)
-    if total <= 0 or any(r < 0 for r in ratios):
-        raise MotionInputError(f"split ratios {ratios} must be non-negative with a positive sum")
-    out: dict[str, str] = {}
-    for source, gs in groups.items():
-        fixed = overrides.get(source, {})
-        free = sorted(g for g in set(gs) if g not in fixed)
-        free.sort(key=lambda g: _order(seed, "split", source, g))
-        n = len(free)
-        (a, n_val, _), topped = split_counts(n, ratios)
-        b = a + n_val
-        if topped and notes is not None:
-            notes.append(
-                f"{source}: {n} groups; every split given at least one group "
-                f"(train {a}, val {n_val}, test {n - b} groups)"
-            )
-        for i, g in enumerate(free):
-            out[g] = "train" if i < a else "val" if i < b else "test"
-        for g in set(gs):
-            if g in fixed:
-                out[g] = fixed[g]
-    return out
-
-
-def carve_windows(srcs: Sequence[Source], results: Sequence[ItemResult]) -> dict[str, dict[str, str]]:
-    """Give every window a split list names its own group; ``{source: {group: split}}`` of those groups.
-
-    A sample of recording ``GROUP`` cut as window ``LABEL``
-    (:class:`~semoco_motion.corpus.sources.WindowSplit`) moves to the group
-    ``<source>/GROUP#LABEL``; the recording's other windows keep its group.
-    The windows are known only once the workers have cut the recordings, so
-    the check runs here, in the main process, before de-duplication.
-
-    Raises:
-        MotionInputError: a named window that the recording does not have, that
-            was skipped, or whose recording gave no clips (one line naming the
-            split list, the entry, and the windows the recording has).
-    """
-    out: dict[str, dict[str, str]] = {}
-    for src in srcs:
-        if not src.window_splits:
-            continue
-        prefix = f"{src.label}/"
-        wanted = {(w.group, w.window): w for w in src.window_splits}
-        windows_of: dict[str, list[str]] = {w.group: [] for w in src.window_splits}
-        for s in (s for r in results for s in r.samples if s.source == src.label):
-            group = s.group.removeprefix(prefix)
-            if group in windows_of:
-                windows_of[group].append(s.window)
-            w = wanted.get((group, s.window))
-            if w is not None:
-                s.group = f"{prefix}{w.group}#{w.window}"
-        skipped = {s["file"]: s["reason"] for r in results for s in r.skipped if s.get("source") == src.label}
-        for w in src.window_splits:
-            have = windows_of[w.group]
-            if w.window in have:
-                continue
-            where = f"{w.split_file}: entry {w.entry!r}"
-            clip = f"{w.file}#{w.window}"
-            if clip in skipped:
-                raise MotionInputError(
-                    f"{where}: window {w.window!r} of {w.file} was skipped: {skipped[clip]}"
-                )
-            if not have:
-                why = f": {skipped[w.file]}" if w.file in skipped else ""
-                raise MotionInputError(f"{where}: recording {w.file} gave no clips{why}")
-            raise MotionInputError(
-                f"{where}: recording {w.file} has no window {w.window!r}; its windows are {', '.join(have)}"
-            )
-        out[src.label] = {f"{prefix}{w.group}#{w.window}": w.split for w in src.window_splits}
-    return out
 
 
 def _summary(samples: list[StagedSample]) -> dict:
@@ -467,14 +213,14 @@ def build_corpus(
             torch.set_num_threads(1)
             try:
                 for job in jobs:
-                    results.append(_process_packed(job))
+                    results.append(process_packed(job))
                     bar.update(1)
             finally:
                 torch.set_num_threads(threads)
         else:
-            with mp.get_context("spawn").Pool(min(workers, len(items)), initializer=_init_worker) as pool:
+            with mp.get_context("spawn").Pool(min(workers, len(items)), initializer=init_worker) as pool:
                 # imap keeps item order, so the output is identical to workers=1
-                for res in pool.imap(_process_packed, jobs, chunksize=1):
+                for res in pool.imap(process_packed, jobs, chunksize=1):
                     results.append(res)
                     bar.update(1)
         bar.close()
@@ -546,10 +292,10 @@ def _finish(
     shards: dict[str, list[ShardInfo]] = {}
     bar = progress_bar(len(kept), "corpus shards", "clip", progress)
     for split in SPLITS:
-        ordered = sorted(by_split[split], key=lambda s: _order(seed, "order", split, s.key))
+        ordered = sorted(by_split[split], key=lambda s: order_key(seed, "order", split, s.key))
         with ShardWriter(building / split, max_bytes, root=building) as writer:
             for s in ordered:
-                members = _read_staged(stage, s)
+                members = read_staged(stage, s)
                 if split == "train":
                     stats.update(np.load(io.BytesIO(members["records.npy"]), allow_pickle=False))
                 members["json"] = json_bytes(_sample_meta(s, split))
@@ -658,16 +404,4 @@ def _pretty(obj: object) -> str:
     return json.dumps(obj, indent=1, sort_keys=False, ensure_ascii=False) + "\n"
 
 
-__all__ = [
-    "DEFAULT_SEED",
-    "FORMAT",
-    "SAMPLE_FORMAT",
-    "SPLITS",
-    "assign_splits",
-    "build_corpus",
-    "carve_windows",
-    "content_hash",
-    "process_item",
-    "sample_key",
-    "split_counts",
-]
+__all__ = ["DEFAULT_SEED", "FORMAT", "SAMPLE_FORMAT", "build_corpus", "progress_bar", "resolve_sources"]

@@ -43,7 +43,8 @@ How a recording is cut (first that applies): its HumanML3D caption file's
 time ranges (AMASS), its timeline file, fixed windows, else the whole file.
 
 Every source turns into a list of :class:`WorkItem` (one per input file or
-synthetic clip). A work item names its loader by ``"module:function"`` and
+synthetic clip). A work item names its loader by ``"module:function"`` (the built-in kinds'
+loaders are :mod:`semoco_motion.corpus.loaders`) and
 carries plain arguments, so it pickles under the ``spawn`` start method and
 any importable function can be a loader (tests and plugins use
 :meth:`Source.from_loader`).
@@ -62,24 +63,15 @@ import numpy as np
 from semoco_motion.errors import MotionInputError
 from semoco_motion.exports import file_sha256
 from semoco_motion.io.humanml3d import (
-    caption_segments,
     find_split_dir,
-    read_caption_file,
     read_split_lists,
 )
 from semoco_motion.io.timeline import (
-    Segment,
-    cut_motion,
-    find_timeline,
     fixed_windows,
-    read_timeline,
-    segment_frames,
 )
 from semoco_motion.motion import Motion
 
 SOURCE_KINDS = ("synthetic", "bvh", "amass")
-#: Built-in BVH joint maps tried, in this order, when a bvh source names none.
-BVH_MAP_CANDIDATES = ("cmu", "lafan1", "mixamo", "boxing")
 
 
 @dataclass
@@ -407,7 +399,7 @@ def parse_source(
         work = [
             WorkItem(
                 label,
-                "semoco_motion.corpus.sources:load_synthetic",
+                "semoco_motion.corpus.loaders:load_synthetic",
                 (syn_seed, i, variety),
                 f"synthetic[{i}]",
             )
@@ -448,7 +440,7 @@ def parse_source(
             work.append(
                 WorkItem(
                     label,
-                    "semoco_motion.corpus.sources:load_bvh",
+                    "semoco_motion.corpus.loaders:load_bvh",
                     (str(root), rel, joint_map, scale, timeline_dir, window, overlap),
                     rel,
                 )
@@ -475,7 +467,7 @@ def parse_source(
         work.append(
             WorkItem(
                 label,
-                "semoco_motion.corpus.sources:load_amass",
+                "semoco_motion.corpus.loaders:load_amass",
                 (
                     str(root),
                     rel,
@@ -492,226 +484,6 @@ def parse_source(
     return Source(kind, label, spec, work, overrides, inputs, windows)
 
 
-# --- loaders (run in worker processes) -------------------------------------------------
-
-
-def load_synthetic(seed: int, index: int, variety: float = 1.0) -> LoadResult:
-    """Clip ``index`` of the synthetic corpus with ``seed`` and posture ``variety``."""
-    from semoco_motion.synth import synthesize_clip
-
-    clip = synthesize_clip(seed, index, variety=variety)
-    captions = [str(c) for c in clip.captions]
-    raw = RawClip(
-        motion=clip.motion,
-        clip_id=f"{index:06d}",
-        group=str(clip.group),
-        captions=captions,
-        actions=[str(a) for a in clip.actions],
-        annotations=[{"kind": "synthetic", "index": index} for _ in captions],
-        provenance={
-            "importer": "synthetic",
-            "seed": seed,
-            "index": index,
-            "params": jsonable(clip.params),
-            "spans": jsonable(getattr(clip, "spans", [])),
-        },
-    )
-    return LoadResult([raw], [], {})
-
-
-def _segments_for(
-    motion: Motion,
-    recording: Path,
-    root: Path,
-    timeline_dir: str | None,
-    window: float | None,
-    overlap: float,
-    result: LoadResult,
-) -> tuple[list[Segment], str, str | None]:
-    """Segments of a caption-less recording: ``(segments, cutting method, annotation file)``."""
-    timeline = find_timeline(recording, root, Path(timeline_dir) if timeline_dir else None)
-    if timeline is not None:
-        name = display_path(timeline, Path(timeline_dir) if timeline_dir else None, root)
-        result.inputs[f"timeline:{name}"] = file_sha256(timeline)
-        return read_timeline(timeline), "timeline", name
-    if window is not None:
-        duration = (motion.num_frames - 1) / motion.fps
-        return fixed_windows(duration, window, overlap), "window", None
-    return [Segment(0.0, None)], "whole", None
-
-
-def _cut(
-    motion: Motion,
-    segments: list[Segment],
-    rel: str,
-    method: str,
-    annotation_kind: str,
-    annotation_file: str | None,
-    provenance: dict,
-    result: LoadResult,
-) -> None:
-    """Cut ``motion`` by ``segments`` into :class:`RawClip` s appended to ``result``."""
-    group = Path(rel).with_suffix("").as_posix()
-    for seg in segments:
-        clip_id = f"{rel}#{seg.label()}"
-        try:
-            clip = cut_motion(motion, seg)
-        except MotionInputError as e:
-            result.skipped.append({"file": clip_id, "reason": str(e)})
-            continue
-        start, _ = segment_frames(seg, motion.fps, motion.num_frames)
-        annotations = [
-            {"kind": annotation_kind, "file": annotation_file, "line": line} for line in seg.lines
-        ] or [{"kind": annotation_kind, "file": annotation_file} for _ in seg.captions]
-        result.clips.append(
-            RawClip(
-                motion=clip,
-                clip_id=clip_id,
-                group=group,
-                captions=list(seg.captions),
-                actions=list(seg.actions),
-                annotations=annotations,
-                provenance={
-                    **provenance,
-                    "cut": method,
-                    "range_s": [seg.start_s, seg.end_s],
-                    "frames_in_source": [start, start + clip.num_frames],
-                },
-                window=seg.label(),
-            )
-        )
-
-
-def retarget_summary(report: Any) -> dict:
-    """The provenance-sized part of a :class:`~semoco_motion.retarget.RetargetReport`."""
-    fields = (
-        "joint_map",
-        "source_skeleton",
-        "scale",
-        "rest_poses_agree",
-        "mean_bone_direction_error_deg",
-        "max_bone_direction_error_deg",
-    )
-    out = {f: jsonable(getattr(report, f)) for f in fields if hasattr(report, f)}
-    if isinstance(out.get("joint_map"), str) and out["joint_map"].endswith(".json"):
-        out["joint_map"] = Path(out["joint_map"]).name  # no absolute paths in shards
-    if hasattr(report, "unmapped_joints"):
-        out["unmapped_joints"] = len(report.unmapped_joints)
-    return out
-
-
-def _retarget_guessing(motion: Motion):
-    """Retarget with the first built-in map whose joint names the skeleton has."""
-    from semoco_motion.retarget import retarget_to_soma77
-
-    errors = []
-    for candidate in BVH_MAP_CANDIDATES:
-        try:
-            # name resolution runs first and fails fast on a foreign rig
-            return retarget_to_soma77(motion, candidate)
-        except MotionInputError as e:
-            errors.append(f"{candidate}: {e}")
-    raise MotionInputError(
-        "no built-in joint map fits this skeleton; name one as bvh:DIR:MAP (a built-in name or a JSON file). "
-        + " | ".join(errors)
-    )
-
-
-def load_bvh(
-    root: str,
-    rel: str,
-    joint_map: str | None,
-    scale: float,
-    timeline_dir: str | None,
-    window: float | None,
-    overlap: float,
-) -> LoadResult:
-    """One BVH recording -> SOMA77 clips (whole, by timeline, or by fixed windows).
-
-    Without a map, a file on SOMA77 itself (what ``write_bvh`` writes) is read as it
-    is (:func:`semoco_motion.retarget.soma77_as_is`, as ``semoco-motion import``
-    does; provenance ``retarget: null``), any other is retargeted with the first
-    built-in map that fits.
-    """
-    from semoco_motion.io.bvh import read_bvh_full
-    from semoco_motion.retarget import retarget_to_soma77, soma77_as_is
-
-    root_p = Path(root)
-    path = root_p / rel
-    result = LoadResult(inputs={rel: file_sha256(path)})
-    data = read_bvh_full(path, scale)
-    source_motion = data.to_motion()
-    as_is = soma77_as_is(data) if joint_map is None else None
-    if as_is is not None:
-        motion, report = as_is, None
-    elif joint_map is None:
-        motion, report = _retarget_guessing(source_motion)
-    else:
-        motion, report = retarget_to_soma77(source_motion, joint_map)
-    motion.source = rel
-    segments, method, annotation_file = _segments_for(
-        motion, path, root_p, timeline_dir, window, overlap, result
-    )
-    provenance = {
-        "importer": "bvh",
-        "file": rel,
-        "source_fps": float(source_motion.fps),
-        "source_frames": source_motion.num_frames,
-        "source_skeleton": source_motion.skeleton.name,
-        "file_scale": scale,
-        "retarget": None if report is None else retarget_summary(report),
-    }
-    _cut(motion, segments, rel, method, "timeline", annotation_file, provenance, result)
-    return result
-
-
-def load_amass(
-    root: str,
-    rel: str,
-    texts_dir: str | None,
-    caption_file: str | None,
-    timeline_dir: str | None,
-    window: float | None,
-    overlap: float,
-) -> LoadResult:
-    """One AMASS ``.npz`` -> SOMA77 clips, cut by its caption ranges, timeline, windows, or whole.
-
-    With a caption folder, a motion without a caption file is skipped
-    (reported as such): a text-motion corpus has no use for it, and leaving it
-    out keeps the pair tables honest.
-    """
-    from semoco_motion.io.amass import read_amass_soma77
-
-    root_p = Path(root)
-    path = root_p / rel
-    result = LoadResult(inputs={rel: file_sha256(path)})
-    if texts_dir is not None and caption_file is None:
-        result.skipped.append({"file": rel, "reason": f"no caption file in {Path(texts_dir).name}/"})
-        return result
-    motion, report, info = read_amass_soma77(path)
-    motion.source = rel
-    provenance = {"importer": "amass", "file": rel, **info, "retarget": retarget_summary(report)}
-    if caption_file is not None:
-        cf = Path(caption_file)
-        cf_name = display_path(cf, Path(texts_dir) if texts_dir else None)
-        result.inputs[f"captions:{cf_name}"] = file_sha256(cf)
-        errors: list[tuple[int, str]] = []
-        lines = read_caption_file(cf, errors)
-        for lineno, reason in errors:
-            result.skipped.append({"file": f"{cf_name}:{lineno}", "reason": reason.split(": ", 1)[-1]})
-        if not lines:
-            result.skipped.append({"file": rel, "reason": f"{cf_name}: no valid caption lines"})
-            return result
-        segments = caption_segments(lines)
-        _cut(motion, segments, rel, "captions", "humanml3d", cf_name, provenance, result)
-        return result
-    segments, method, annotation_file = _segments_for(
-        motion, path, root_p, timeline_dir, window, overlap, result
-    )
-    _cut(motion, segments, rel, method, "timeline", annotation_file, provenance, result)
-    return result
-
-
 __all__ = [
     "SOURCE_KINDS",
     "LoadResult",
@@ -721,10 +493,7 @@ __all__ = [
     "WorkItem",
     "call_loader",
     "caption_file_for",
-    "file_sha256",
+    "display_path",
     "jsonable",
-    "load_amass",
-    "load_bvh",
-    "load_synthetic",
     "parse_source",
 ]
