@@ -12,7 +12,6 @@ from semoco_motion.rotations import (
     matrix_to_euler,
     matrix_to_quaternion,
     matrix_to_rotation_6d,
-    quaternion_multiply,
     quaternion_slerp,
     quaternion_to_matrix,
     rotation_6d_to_matrix,
@@ -72,9 +71,6 @@ def test_quaternion_and_axis_angle(rotations):
     assert torch.allclose(axis_angle_to_matrix(matrix_to_axis_angle(rotations)), rotations, atol=1e-10)
     aa = torch.tensor([[0.0, 0.0, 0.0], [1e-9, 0, 0], [0, 3.0, 0]], dtype=torch.float64)
     assert torch.allclose(quaternion_to_matrix(axis_angle_to_quaternion(aa)), axis_angle_to_matrix(aa))
-    # composition: q1 * q2 is R1 @ R2
-    assert torch.allclose(quaternion_to_matrix(quaternion_multiply(q[:-1], q[1:])), rotations[:-1] @ rotations[1:],
-                          atol=1e-12)  # fmt: skip
 
 
 def test_slerp_halfway_and_gradients():

@@ -80,25 +80,6 @@ def standardize_quaternion(q: Tensor) -> Tensor:
     return torch.where(q[..., :1] < 0, -q, q)
 
 
-def quaternion_multiply(a: Tensor, b: Tensor) -> Tensor:
-    """Hamilton product ``a * b`` (apply b, then a)."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        dim=-1,
-    )
-
-
-def quaternion_conjugate(q: Tensor) -> Tensor:
-    return torch.cat([q[..., :1], -q[..., 1:]], dim=-1)
-
-
 def quaternion_to_matrix(q: Tensor) -> Tensor:
     q = q / _safe_norm(q, keepdim=True)
     w, x, y, z = q.unbind(-1)
@@ -150,10 +131,6 @@ def quaternion_slerp(q0: Tensor, q1: Tensor, t: Tensor | float) -> Tensor:
     w1 = torch.where(near, t, torch.sin(t * theta) / sin_theta.clamp_min(1e-6))
     q = w0 * q0 + w1 * q1
     return q / _safe_norm(q, keepdim=True)
-
-
-def slerp_matrices(r0: Tensor, r1: Tensor, t: Tensor | float) -> Tensor:
-    return quaternion_to_matrix(quaternion_slerp(matrix_to_quaternion(r0), matrix_to_quaternion(r1), t))
 
 
 # --- 6D -------------------------------------------------------------------------------
