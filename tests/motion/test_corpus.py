@@ -307,7 +307,7 @@ def test_refuses_to_overwrite_unless_asked(tmp_path):
     small = Source.from_loader("fake", LOADER, [(i, n, g, caps) for i, (n, g, caps) in enumerate(CLIPS[:3])])
     build_corpus([small], out, progress=False)
     before = (out / "manifest.json").read_bytes()
-    with pytest.raises(MotionInputError, match="--overwrite"):
+    with pytest.raises(MotionInputError, match="overwrite option"):
         build_corpus([small], out, progress=False)
     assert (out / "manifest.json").read_bytes() == before
     build_corpus([small], out, progress=False, overwrite=True, seed=1)

@@ -116,7 +116,7 @@ class NormStats:
         Per-channel z-scores divide a channel the training data barely moves (a
         neck joint, a finger) by its tiny spread: a recording that moves it
         lands tens of spreads out at the encoder, and the decoder would have
-        to emit as many to put it back (issue 9). A floor in the channels'
+        to emit as many to put it back. A floor in the channels'
         own units (6D rotation components lie in [-1, 1]) bounds that.
         """
         std = self.std.copy()

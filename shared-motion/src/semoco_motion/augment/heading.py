@@ -3,8 +3,7 @@
 A corpus clip is canonicalised at its first frame (facing +Z), but real
 recordings turn: a window taken after a turn starts at any heading, and so do
 the frames inside a long clip. A codec trained on clips that mostly keep
-facing +Z never learns to reproduce other headings (issue 9: heading errors
-beyond 90 degrees on a third of CMU 01_01's frames). Rotating the whole
+facing +Z never learns to reproduce other headings. Rotating the whole
 window by a yaw ``theta`` about +y gives an equally valid motion; in UMR
 (:mod:`semoco_motion.umr`) it touches only the channels expressed in the
 canonical world frame:

@@ -1,9 +1,8 @@
-"""Pose augmentation of UMR windows: smooth random rotations of the upper body, optionally the legs (issue 9).
+"""Pose augmentation of UMR windows: smooth random rotations of the upper body, optionally the legs.
 
 The embedded corpus is synthetic: its spine, neck, arms and hands keep close
 to the synthesizer's relaxed pose, so a codec trained on it reconstructs a
-recording's raised arms, bent trunk or turned head as that relaxed pose (the
-real held-out recordings' root-relative hands were 0.47 m off). The corpus
+recording's raised arms, bent trunk or turned head as that relaxed pose. The corpus
 cannot be made to cover every pose, but a codec's training windows can:
 :func:`jitter_window` adds to each upper-body joint a rotation offset that
 moves smoothly across the window, in the joint's parent frame,

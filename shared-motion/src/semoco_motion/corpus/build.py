@@ -107,7 +107,7 @@ def _check_out(out: Path, overwrite: bool) -> None:
         raise MotionInputError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
         if not overwrite:
-            raise MotionInputError(f"{out}: a corpus (or other files) already exists there; pass --overwrite")
+            raise MotionInputError(f"{out}: a corpus (or other files) already exists there; replace it with the overwrite option")
         if not (out / MANIFEST).is_file():
             raise MotionInputError(
                 f"{out}: not empty and has no {MANIFEST}; refusing to delete a folder that is not a corpus"

@@ -1,11 +1,10 @@
-"""``corpus coverage``: how far each clip's poses lie from the training split's (issue 9).
+"""``corpus coverage``: how far each clip's poses lie from the training split's.
 
 For every clip of a split (by default the real recordings of the test
 split), the per-frame distance to the nearest training pose
 (:mod:`semoco_motion.metrics.coverage`), summarised per clip, per recording
 group and over all frames. The codec's per-clip MPJPE-22
-(``semoco-tokenizer evaluate``'s ``per_sequence``) sat 4 to 23 mm above it
-on every real window of the embedded corpus measured: what no training pose
+(``semoco-tokenizer evaluate``'s ``per_sequence``) follows it: what no training pose
 comes near, the codec does not reconstruct. With ``jitter_draws`` the reference also holds
 pose-augmented copies of every training clip
 (:func:`semoco_motion.augment.pose_jitter.jitter_window`, the whole clip as one

@@ -188,7 +188,7 @@ class DamagedShardError(MotionInputError):
 
 
 class DamageLog:
-    """What a reader skipped because it was damaged (``--skip-damaged``); ``None`` in its place = stop.
+    """What a reader skipped because it was damaged (the skip-damaged option); ``None`` in its place = stop.
 
     :meth:`record` keeps ``{"shard", "member", "problem"}`` for the report.
     """

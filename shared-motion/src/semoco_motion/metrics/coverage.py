@@ -1,9 +1,7 @@
-"""Pose coverage: how far each frame's body pose lies from the nearest pose of a reference set (issue 9).
+"""Pose coverage: how far each frame's body pose lies from the nearest pose of a reference set.
 
 A codec trained on a small corpus reconstructs a recording about as well as
-the recording's poses are covered by its training poses: on the embedded
-corpus the per-window MPJPE-22 of the real recordings follows this distance
-almost exactly (README, "What make demo does", stage 4). The distance of a
+the recording's poses are covered by its training poses. The distance of a
 frame is the MPJPE-22 between its body pose and the nearest reference pose,
 both pelvis-centred and turned to face +Z (per frame, by
 :func:`~semoco_motion.canonical.facing_yaw`), so that neither where the body
@@ -48,11 +46,9 @@ def nearest_pose_distance_mm(
     Euclidean distance of the stacked coordinates (one matrix product per chunk,
     ``torch.cdist``), then the mean per-joint distance to each of them. The
     per-joint mean and the stacked distance order poses almost alike (one lies
-    between 1/K and 1/sqrt(K) of the other), but not exactly: on the embedded
-    corpus's nine held-out windows against its 196k training poses, 4,096
-    candidates came within 0.22 mm of the exhaustive minimum on every window (equal
-    on six) in 15 s against the exhaustive search's 3.5 minutes (two threads); 64 candidates were
-    up to 2.2 mm high, 1,024 up to 0.45.
+    between 1/K and 1/sqrt(K) of the other), but not exactly: 4,096 candidates came within
+    0.22 mm of the exhaustive minimum on the embedded corpus's held-out windows, in a
+    fourteenth of its time.
 
     Args:
         query: ``[N, K, 3]`` poses (:func:`canonical_body_poses`).

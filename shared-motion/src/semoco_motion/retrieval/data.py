@@ -198,7 +198,7 @@ class RetrievalDataModule(L.LightningDataModule):
         if missing:
             raise MotionInputError(
                 f"{len(missing)} captions of split {split!r} are not in text store {self.store.path} "
-                f"(first: {missing[0]!r}); run `semoco-motion text cache --corpus {self.corpus} ...`"
+                f"(first: {missing[0]!r}); encode the captions of corpus {self.corpus} with `semoco-motion text cache`"
             )
 
     def setup(self, stage: str | None = None) -> None:

@@ -52,7 +52,7 @@ def _set(config: dict, dotted: str, value: object) -> None:
     for part in parents:
         node = node.setdefault(part, {})
         if not isinstance(node, dict):
-            raise MotionInputError(f"--set {dotted}: {part!r} is not a section")
+            raise MotionInputError(f"override {dotted}: {part!r} is not a section")
     node[leaf] = value
 
 
@@ -85,7 +85,7 @@ def load_config(name_or_path: str | Path, overrides: list[str] | None = None) ->
     for item in overrides or []:
         key, sep, raw = item.partition("=")
         if not sep:
-            raise MotionInputError(f"--set {item!r}: expected key.sub=value")
+            raise MotionInputError(f"override {item!r}: expected key.sub=value")
         _set(config, key.strip(), _override_value(raw))
     unknown = set(config) - _SECTIONS
     if unknown:
@@ -123,8 +123,8 @@ def fit(config: dict, corpus: str | Path, text_store: str | Path, out_dir: str |
     if not dm.has_val and not data_cfg.allow_empty_val:
         raise MotionInputError(
             f"{corpus}: the {data_cfg.val_split!r} split has no usable clip, so no validation R-sum and no "
-            "best.ckpt; rebuild the corpus with more groups or other --split ratios, or pass "
-            "--set data.allow_empty_val=true to train without validation"
+            "best.ckpt; rebuild the corpus with more groups or other split ratios, or set "
+            "data.allow_empty_val to true to train without validation"
         )
     module_cfg = dict(config.get("module", {}))
     module = RetrievalModule(

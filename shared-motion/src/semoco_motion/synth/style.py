@@ -6,7 +6,7 @@ clip stands with the same hanging arms, level head and straight back, while
 real recordings turn and nod the head, bend and twist the back, rotate the
 wrists and hold idle hands on the hips, crossed in front, up in a guard or
 by the sides. A codec trained on the relaxed stance alone reconstructs such
-motion as the relaxed stance (issue 9: about 200 mm MPJPE on CMU boxing).
+motion as the relaxed stance.
 
 :func:`add_posture_style` draws, per clip, from its own random stream:
 

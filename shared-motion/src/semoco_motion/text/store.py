@@ -64,7 +64,7 @@ class TextFeatureStore:
         index = read_json(
             index_path,
             missing=f"{self.path}: not a text feature store (no {INDEX_NAME}); make one with "
-            "`semoco-motion text cache --corpus DIR --encoder minilm --out DIR`",
+            "`semoco-motion text cache`",
             fmt=STORE_FORMAT,
         )
         self.encoder_id: str = index["encoder_id"]
@@ -86,7 +86,7 @@ class TextFeatureStore:
             raise TextStoreMismatchError(
                 f"text store {self.path} holds features of encoder {self.encoder_id!r}, but {expected_by} "
                 f"expects encoder {encoder_id!r}; use a store made with that encoder "
-                "(semoco-motion text cache --encoder ...)"
+                "(`semoco-motion text cache`, its encoder option)"
             )
 
     def __len__(self) -> int:
