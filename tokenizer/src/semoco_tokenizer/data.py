@@ -3,7 +3,7 @@
 Paper appendix "SeMoCo Architecture and Training Details": training uses
 64-frame windows (16 packets), sampled with stride 32, at most four windows
 per clip per sample. The windows come from
-:class:`semoco_motion.corpus.reader.CorpusDataset` (``mode="windows"``:
+:class:`semoco_motion.corpus.dataset.CorpusDataset` (``mode="windows"``:
 normalised records ``[64, 499]``, a mask, and, when asked, the joint
 positions ``[65, 77, 3]`` of frames ``start .. start + 64``).
 

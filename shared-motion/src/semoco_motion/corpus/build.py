@@ -16,12 +16,12 @@ Pipeline:
    appears twice. Several captions of one motion are one sample with several
    captions; the pair count is the number of captions.
 4. Split by group (recording), per source, 80:5:15: a window that a split
-   list names (``NAME#LABEL,split``) is its own group (:func:`carve_windows`,
+   list names (``NAME#LABEL,split``) is its own group (:func:`~semoco_motion.corpus.splits.carve_windows`,
    before step 3); groups with an official split keep it; the rest are
    ordered by ``sha256(seed, source, group)`` (a seeded permutation that
    does not depend on library versions) and cut at 80 % and 85 %; a source
    of at least three groups gives every split at least one
-   (:func:`split_counts`; the manifest's ``split_notes`` says so).
+   (:func:`~semoco_motion.corpus.splits.split_counts`; the manifest's ``split_notes`` says so).
 5. Write each split's samples, in a seeded order, into size-capped tar shards;
    compute normalisation statistics from the train records; write
    ``stats.json``, ``skipped.json`` and, last, ``manifest.json``.
@@ -107,7 +107,9 @@ def _check_out(out: Path, overwrite: bool) -> None:
         raise MotionInputError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
         if not overwrite:
-            raise MotionInputError(f"{out}: a corpus (or other files) already exists there; replace it with the overwrite option")
+            raise MotionInputError(
+                f"{out}: a corpus (or other files) already exists there; replace it with the overwrite option"
+            )
         if not (out / MANIFEST).is_file():
             raise MotionInputError(
                 f"{out}: not empty and has no {MANIFEST}; refusing to delete a folder that is not a corpus"

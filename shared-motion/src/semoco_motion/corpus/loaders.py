@@ -13,10 +13,7 @@ from typing import Any
 from semoco_motion.corpus.sources import LoadResult, RawClip, display_path, jsonable
 from semoco_motion.errors import MotionInputError
 from semoco_motion.exports import file_sha256
-from semoco_motion.io.humanml3d import (
-    caption_segments,
-    read_caption_file,
-)
+from semoco_motion.io.humanml3d import caption_segments, read_caption_file
 from semoco_motion.io.timeline import (
     Segment,
     cut_motion,

@@ -35,7 +35,7 @@ an entry ``NAME#LABEL`` names one clip of it by the part of its clip id after
 recording's group with ``#LABEL`` appended) in the named split, so that a part of a real recording can be
 validation motion while the rest stays in the recording's split. The clips
 exist only once a worker has cut the recording, so a window entry is checked
-after the import (:func:`semoco_motion.corpus.build.carve_windows`): a window
+after the import (:func:`semoco_motion.corpus.splits.carve_windows`): a window
 the recording does not have stops the build with the windows it does have.
 A window entry whose recording is not in the folder stops it at parse time.
 
@@ -62,13 +62,8 @@ import numpy as np
 
 from semoco_motion.errors import MotionInputError
 from semoco_motion.exports import file_sha256
-from semoco_motion.io.humanml3d import (
-    find_split_dir,
-    read_split_lists,
-)
-from semoco_motion.io.timeline import (
-    fixed_windows,
-)
+from semoco_motion.io.humanml3d import find_split_dir, read_split_lists
+from semoco_motion.io.timeline import fixed_windows
 from semoco_motion.motion import Motion
 
 SOURCE_KINDS = ("synthetic", "bvh", "amass")

@@ -15,15 +15,7 @@ from torch import Tensor
 from semoco_motion.errors import MotionInputError
 from semoco_motion.kinematics import forward_kinematics, global_to_local
 from semoco_motion.motion import Motion
-from semoco_motion.retarget.geometry import (
-    align,
-    angle_deg,
-    parallel,
-    project_so3,
-    twisted,
-    unit,
-    wahba,
-)
+from semoco_motion.retarget.geometry import align, angle_deg, parallel, project_so3, twisted, unit, wahba
 from semoco_motion.retarget.maps import JointMap, get_joint_map, resolve_joint_map
 from semoco_motion.skeleton import Skeleton, soma77
 

@@ -19,12 +19,7 @@ from semoco_motion.synth.actions.performer import (
     still,
     time_axis,
 )
-from semoco_motion.synth.body import (
-    ANKLE_TO_TOE,
-    LEG_REACH,
-    SHOULDER_IN_CHEST,
-    Channels,
-)
+from semoco_motion.synth.body import ANKLE_TO_TOE, LEG_REACH, SHOULDER_IN_CHEST, Channels
 from semoco_motion.synth.curves import (
     FPS,
     apply,
@@ -37,12 +32,7 @@ from semoco_motion.synth.curves import (
     smoothstep,
     window,
 )
-from semoco_motion.synth.steps import (
-    LEFT,
-    RIGHT,
-    State,
-    neutral_feet,
-)
+from semoco_motion.synth.steps import LEFT, RIGHT, State, neutral_feet
 
 
 def draw_kick(rng: np.random.Generator, perf: Performer, position: str) -> dict:

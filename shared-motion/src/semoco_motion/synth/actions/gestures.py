@@ -17,20 +17,9 @@ from semoco_motion.synth.actions.performer import (
     still,
     time_axis,
 )
-from semoco_motion.synth.body import (
-    L_FOREARM,
-    SHOULDER_IN_CHEST,
-    Channels,
-)
-from semoco_motion.synth.curves import (
-    keyframes,
-    window,
-)
-from semoco_motion.synth.steps import (
-    LEFT,
-    RIGHT,
-    State,
-)
+from semoco_motion.synth.body import L_FOREARM, SHOULDER_IN_CHEST, Channels
+from semoco_motion.synth.curves import keyframes, window
+from semoco_motion.synth.steps import LEFT, RIGHT, State
 
 
 def draw_wave(rng: np.random.Generator, perf: Performer, position: str) -> dict:

@@ -15,17 +15,8 @@ from semoco_motion.synth.actions.performer import (
     still,
     time_axis,
 )
-from semoco_motion.synth.body import (
-    SHOULDER_IN_CHEST,
-    Channels,
-)
-from semoco_motion.synth.curves import (
-    FPS,
-    gaussian_smooth,
-    heading_vectors,
-    minjerk,
-    window,
-)
+from semoco_motion.synth.body import SHOULDER_IN_CHEST, Channels
+from semoco_motion.synth.curves import FPS, gaussian_smooth, heading_vectors, minjerk, window
 from semoco_motion.synth.steps import (
     LEFT,
     RIGHT,

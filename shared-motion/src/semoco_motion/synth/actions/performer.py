@@ -10,23 +10,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from semoco_motion.synth.body import (
-    HIP_OFFSET,
-    LEG_REACH,
-    SHOULDER_IN_CHEST,
-    STAND_HEIGHT,
-    Channels,
-)
-from semoco_motion.synth.curves import (
-    FPS,
-    minjerk,
-)
-from semoco_motion.synth.steps import (
-    LEFT,
-    RIGHT,
-    Stance,
-    State,
-)
+from semoco_motion.synth.body import HIP_OFFSET, LEG_REACH, SHOULDER_IN_CHEST, STAND_HEIGHT, Channels
+from semoco_motion.synth.curves import FPS, minjerk
+from semoco_motion.synth.steps import LEFT, RIGHT, Stance, State
 
 GRAVITY = 9.81
 #: height of the hip joints relative to the root with a level pelvis (negative: below)

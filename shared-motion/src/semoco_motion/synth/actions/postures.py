@@ -20,29 +20,9 @@ from semoco_motion.synth.actions.performer import (
     still,
     time_axis,
 )
-from semoco_motion.synth.body import (
-    ANKLE_TO_TOE,
-    L_SHIN,
-    L_THIGH,
-    SHOULDER_IN_CHEST,
-    Channels,
-)
-from semoco_motion.synth.curves import (
-    apply,
-    bump,
-    heading_vectors,
-    keyframes,
-    rot_x,
-    window,
-)
-from semoco_motion.synth.steps import (
-    LEFT,
-    RIGHT,
-    Plant,
-    State,
-    Swing,
-    feet_from_swings,
-)
+from semoco_motion.synth.body import ANKLE_TO_TOE, L_SHIN, L_THIGH, SHOULDER_IN_CHEST, Channels
+from semoco_motion.synth.curves import apply, bump, heading_vectors, keyframes, rot_x, window
+from semoco_motion.synth.steps import LEFT, RIGHT, Plant, State, Swing, feet_from_swings
 
 
 def draw_bow(rng: np.random.Generator, perf: Performer, position: str) -> dict:
