@@ -151,7 +151,7 @@ def _tiny_codec(corpus: Path, out: Path) -> Path:
     from semoco_motion.stats import NormStats
     from semoco_tokenizer.export import export_checkpoint
     from semoco_tokenizer.models import SeMoCo
-    from semoco_tokenizer.module import build_codec_config
+    from semoco_tokenizer.train.module import build_codec_config
 
     torch.manual_seed(0)
     config = build_codec_config("tiny", {"semantic_loss": False})
@@ -186,7 +186,9 @@ def bad_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     from semoco_motion.retrieval.corpus import corpus_captions
     from semoco_motion.text.encoders import get_text_encoder
     from semoco_motion.text.store import build_text_store
-    from semoco_tokenizer.cache import cache_packets, encode_motion_file, packet_shards
+    from semoco_tokenizer.cache import CacheOptions, cache_packets
+    from semoco_tokenizer.motion_files import EncodeOptions, encode_motion_file
+    from semoco_tokenizer.packets import packet_shards
 
     from ..conftest import random_motion
 
@@ -227,7 +229,7 @@ def bad_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
 
     f["codec"] = _tiny_codec(corpus, root / "tok")
     good = root / "packets.npz"
-    encode_motion_file(f["motion"], f["codec"], good)
+    encode_motion_file(EncodeOptions(f["motion"], f["codec"], good))
     with np.load(good, allow_pickle=False) as z:
         codes = z["codes"]
     bad = codes.copy()
@@ -239,7 +241,7 @@ def bad_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     f["packets_float"] = _packets_variant(good, root / "pfloat.npz", codes=codes.astype(np.float32))
     f["packets_shape"] = _packets_variant(good, root / "pshape.npz", codes=codes[:, :, None])
 
-    cache_packets(f["codec"], corpus, root / "packets", splits=["test"])
+    cache_packets(CacheOptions(f["codec"], corpus, root / "packets", splits=("test",)))
     shard = packet_shards(root / "packets", "test")[0]
     f["packet_shard"] = shard
     with tarfile.open(shard) as tar:

@@ -1,7 +1,7 @@
 """Fixtures for the generator's training tests: a tiny packet cache and a hash-encoder text store.
 
 No codec is trained: the packets are written directly in the cache's format
-(:mod:`semoco_tokenizer.cache`: ``codes.npy`` int16 ``[T, 16]``, ``anchor.npy``,
+(:mod:`semoco_tokenizer.packets`: ``codes.npy`` int16 ``[T, 16]``, ``anchor.npy``,
 ``json``; ``meta.json`` with the codebook sizes, codec id and shard list). The
 codes follow the caption (each caption's action gives its own code pattern), so
 a model can learn them.
@@ -18,7 +18,7 @@ import torch
 
 from semoco_motion.corpus.shards import ShardWriter, json_bytes, npy_bytes
 from semoco_motion.text import HashTextEncoder, build_text_store
-from semoco_tokenizer.cache import META_FORMAT, SAMPLE_FORMAT
+from semoco_tokenizer.packets import META_FORMAT, SAMPLE_FORMAT
 
 CODEBOOK = 8
 CODEC_ID = "semoco-test0000codec0"

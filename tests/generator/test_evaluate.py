@@ -29,7 +29,7 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> dict:
     from semoco_motion.retrieval.data import RetrievalDataModule
     from semoco_motion.retrieval.module import RetrievalModule
     from semoco_motion.stats import NormStats
-    from semoco_tokenizer.cache import cache_packets
+    from semoco_tokenizer.cache import CacheOptions, cache_packets
     from semoco_tokenizer.export import export_checkpoint
     from semoco_tokenizer.models import CodecConfig, SeMoCo
 
@@ -80,7 +80,7 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> dict:
     codec_dir = root / "codec"
     codec_meta = export_checkpoint(root / "codec.ckpt", codec_dir)
     packets = root / "packets"
-    cache_packets(codec_dir, corpus, packets)
+    cache_packets(CacheOptions(codec_dir, corpus, packets))
     torch.set_num_threads(threads)
     return {"root": root, "corpus": corpus, "text": text, "evaluator": evaluator, "codec": codec_dir,
             "codec_meta": codec_meta, "packets": packets, "codec_ckpt": root / "codec.ckpt"}  # fmt: skip
@@ -196,10 +196,10 @@ def test_regenerate_mode_and_reproducible(pipeline: dict, tmp_path: Path) -> Non
 
 
 def test_refusals(pipeline: dict, tmp_path: Path) -> None:
-    from semoco_generator.data import read_packet_meta
     from semoco_generator.evaluate import check_inputs
     from semoco_motion.retrieval import RetrievalModel
     from semoco_tokenizer.inference import load_codec
+    from semoco_tokenizer.packets import read_packet_meta
 
     _, meta = tiny_generator(pipeline)
     _, _, codec_meta = load_codec(pipeline["codec"])

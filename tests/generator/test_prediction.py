@@ -49,7 +49,7 @@ def _tiny_codec(out: Path) -> Path:
     """An untrained tiny codec with identity statistics, exported through `semoco-tokenizer export`."""
     from semoco_tokenizer.export import export_checkpoint
     from semoco_tokenizer.models import SeMoCo
-    from semoco_tokenizer.module import build_codec_config
+    from semoco_tokenizer.train.module import build_codec_config
 
     torch.manual_seed(0)
     config = build_codec_config("tiny", {"semantic_loss": False})

@@ -46,7 +46,7 @@ def tiny_teacher(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory, tiny_corpus: Path, tiny_teacher: Path) -> dict:
     """Six steps of ``fit --config tiny.yaml`` with the semantic loss on; best and last checkpoints."""
-    from semoco_tokenizer.lightning_cli import run_lightning
+    from semoco_tokenizer.train.cli import run_lightning
 
     root = tmp_path_factory.mktemp("codec") / "run"
     codec = json.dumps({"semantic_dim": TEACHER_WIDTH})

@@ -15,11 +15,12 @@ import torch
 
 from semoco_motion.corpus.shards import DamagedShardError, DamageLog
 from semoco_motion.errors import MotionInputError
-from semoco_tokenizer.cache import cache_packets, iter_packet_samples, packet_shards, read_packet_sample
-from semoco_tokenizer.data import CodecDataModule
+from semoco_tokenizer.cache import CacheOptions, cache_packets
 from semoco_tokenizer.inference import check_packets
 from semoco_tokenizer.models import SeMoCo
-from semoco_tokenizer.module import build_codec_config
+from semoco_tokenizer.packets import iter_packet_samples, packet_shards, read_packet_sample
+from semoco_tokenizer.train.data import CodecDataModule
+from semoco_tokenizer.train.module import build_codec_config
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +80,7 @@ def _truncate(shard: Path) -> None:
 
 def test_damaged_packet_shards_are_named_or_skipped(tiny_codec, tiny_corpus, tmp_path):
     out = tmp_path / "p"
-    cache_packets(tiny_codec, tiny_corpus, out, splits=["test"])
+    cache_packets(CacheOptions(tiny_codec, tiny_corpus, out, splits=("test",)))
     shards = packet_shards(out, "test")
     total = sum(1 for _ in iter_packet_samples(out, "test"))
     first_key = next(iter(iter_packet_samples(out, "test")))["key"]
@@ -120,9 +121,9 @@ def test_cache_stops_cleanly_on_a_damaged_corpus_or_skips_and_counts(tiny_codec,
     corpus, victim = _corrupt_first_test_member(tiny_corpus, tmp_path / "c")
     out = tmp_path / "p"
     with pytest.raises(DamagedShardError, match=victim.replace(".", r"\.")):
-        cache_packets(tiny_codec, corpus, out, splits=["train", "test"])
+        cache_packets(CacheOptions(tiny_codec, corpus, out, splits=("train", "test")))
     assert not out.exists()  # the train shards written before the damage went with it
-    result = cache_packets(tiny_codec, corpus, out, splits=["test"], skip_damaged=True)
+    result = cache_packets(CacheOptions(tiny_codec, corpus, out, splits=("test",), skip_damaged=True))
     assert result["counts"]["test"]["damaged"] == 1 and result["damaged"][0]["member"] == victim
     meta = json.loads((out / "meta.json").read_text())
     assert meta["total"]["damaged"] == 1 and meta["damaged"][0]["member"] == victim

@@ -10,8 +10,9 @@ import torch
 
 from semoco_motion.corpus import iter_corpus_samples
 from semoco_tokenizer import cache as cache_mod
-from semoco_tokenizer.cache import cache_packets, iter_packet_samples
+from semoco_tokenizer.cache import CacheOptions, cache_packets
 from semoco_tokenizer.inference import encode_records, load_codec
+from semoco_tokenizer.packets import iter_packet_samples
 
 SPLITS = ("train", "val", "test")
 
@@ -19,7 +20,7 @@ SPLITS = ("train", "val", "test")
 @pytest.fixture(scope="module")
 def packets(tiny_codec, tiny_corpus, tmp_path_factory):
     out = tmp_path_factory.mktemp("packets") / "packets"
-    result = cache_packets(tiny_codec, tiny_corpus, out, rank=0, world_size=1, shard_mb=0.05)
+    result = cache_packets(CacheOptions(tiny_codec, tiny_corpus, out, rank=0, world_size=1, shard_mb=0.05))
     return out, result
 
 
@@ -51,9 +52,9 @@ def test_cached_packets_equal_a_direct_encode(packets, tiny_codec, tiny_corpus):
 
 def test_two_ranks_write_disjoint_shards_covering_every_clip(tiny_codec, tiny_corpus, tmp_path):
     out = tmp_path / "packets"
-    first = cache_packets(tiny_codec, tiny_corpus, out, rank=1, world_size=2)
+    first = cache_packets(CacheOptions(tiny_codec, tiny_corpus, out, rank=1, world_size=2))
     assert not first["merged"] and not (out / "meta.json").exists()  # rank 0 is not done yet
-    second = cache_packets(tiny_codec, tiny_corpus, out, rank=0, world_size=2)
+    second = cache_packets(CacheOptions(tiny_codec, tiny_corpus, out, rank=0, world_size=2))
     assert second["merged"]
     m = json.loads((out / "meta.json").read_text())
     assert m["world_size"] == 2 and m["unlisted_files"] == []
@@ -71,7 +72,7 @@ def test_two_ranks_write_disjoint_shards_covering_every_clip(tiny_codec, tiny_co
         assert m["counts"][split]["clips"] == len(corpus_keys)
         assert not list((out / split).glob(".staging*"))
     with pytest.raises(FileExistsError):
-        cache_packets(tiny_codec, tiny_corpus, out, rank=0, world_size=2)
+        cache_packets(CacheOptions(tiny_codec, tiny_corpus, out, rank=0, world_size=2))
 
 
 def test_short_clips_are_skipped_and_counted(tiny_codec, tiny_corpus, tmp_path, monkeypatch):
@@ -80,7 +81,7 @@ def test_short_clips_are_skipped_and_counted(tiny_codec, tiny_corpus, tmp_path, 
     }
     cut = sorted(lengths.values())[3]
     monkeypatch.setattr(cache_mod, "MIN_RECORDS", cut)
-    result = cache_packets(tiny_codec, tiny_corpus, tmp_path / "p", splits=["test"])
+    result = cache_packets(CacheOptions(tiny_codec, tiny_corpus, tmp_path / "p", splits=("test",)))
     short = sorted(k for k, n in lengths.items() if n < cut)
     assert short and result["counts"]["test"]["skipped"] == len(short)
     m = json.loads((tmp_path / "p" / "meta.json").read_text())

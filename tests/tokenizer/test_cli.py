@@ -19,7 +19,7 @@ from semoco_motion.skeleton import soma77
 from semoco_motion.umr import materialize_motion
 from semoco_tokenizer.cli import build_parser, main
 from semoco_tokenizer.inference import decode_codes, encode_records, load_codec
-from semoco_tokenizer.lightning_cli import config_path
+from semoco_tokenizer.train.cli import config_path
 
 from .conftest import FAST, tiny_logger
 
@@ -166,9 +166,10 @@ def _anchor(packets):
 
 
 def test_decode_a_packet_shard_sample(tiny_codec, tiny_corpus, tmp_path):
-    from semoco_tokenizer.cache import cache_packets, iter_packet_samples
+    from semoco_tokenizer.cache import CacheOptions, cache_packets
+    from semoco_tokenizer.packets import iter_packet_samples
 
-    cache_packets(tiny_codec, tiny_corpus, tmp_path / "p", splits=["test"])
+    cache_packets(CacheOptions(tiny_codec, tiny_corpus, tmp_path / "p", splits=("test",)))
     s = next(iter(iter_packet_samples(tmp_path / "p", "test")))
     out = tmp_path / "m.npz"
     assert main(["decode", "--shard", s["shard"], "--key", s["key"], "--codec", str(tiny_codec),
@@ -178,10 +179,10 @@ def test_decode_a_packet_shard_sample(tiny_codec, tiny_corpus, tmp_path):
 
 
 def test_ablation_writes_one_table(tiny_corpus, tiny_teacher, tmp_path):
-    from semoco_tokenizer.ablation import run_ablation
+    from semoco_tokenizer.train.ablation import AblationOptions, run_ablation
 
-    run_ablation(tiny_corpus, tmp_path / "abl", teacher=tiny_teacher, max_steps=2,
-                          variants=["single_chain", "semoco"], max_clips=2, extra_args=FAST)  # fmt: skip
+    run_ablation(AblationOptions(tiny_corpus, tmp_path / "abl", teacher=tiny_teacher, max_steps=2,
+                                 variants=("single_chain", "semoco"), max_clips=2, extra_args=tuple(FAST)))  # fmt: skip
     md = (tmp_path / "abl" / "ablation.md").read_text()
     assert "| single_chain | Single-chain | no |" in md and "| semoco | Split-branch | yes |" in md
     assert "Paper, full test split" in md

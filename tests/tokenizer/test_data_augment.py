@@ -10,7 +10,7 @@ from semoco_motion.mirror import mirror_mixed_stats
 from semoco_motion.pose_jitter import jittered_channels
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT
-from semoco_tokenizer.data import CodecDataModule
+from semoco_tokenizer.train.data import CodecDataModule
 
 
 def test_augmented_module_describes_the_augmented_data(tiny_corpus):

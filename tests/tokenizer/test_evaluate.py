@@ -11,14 +11,14 @@ import torch
 from PIL import Image
 
 from semoco_motion.metrics import foot_skate_m_s, jerk_m_s3, reconstruction_report
-from semoco_tokenizer.evaluate import PhysicsPool, ReconPool, evaluate_codec
+from semoco_tokenizer.evaluate import EvaluateOptions, PhysicsPool, ReconPool, evaluate_codec
 
 
 @pytest.fixture(scope="module")
 def report(tiny_codec, tiny_corpus, tiny_teacher, tiny_run, tmp_path_factory):
     out = tmp_path_factory.mktemp("eval") / "report.json"
-    evaluate_codec(tiny_codec, tiny_corpus, "test", out, per_level=True, teacher=tiny_teacher,
-                   checkpoint=tiny_run["best"], max_clips=4)  # fmt: skip
+    evaluate_codec(EvaluateOptions(tiny_codec, tiny_corpus, out, per_level=True, teacher=tiny_teacher,
+                                   checkpoint=tiny_run["best"], max_clips=4))  # fmt: skip
     return json.loads(out.read_text())
 
 
@@ -58,7 +58,9 @@ def test_report_has_every_field(report, tiny_codec):
 
 
 def test_levels_option_changes_the_bitrate(tiny_codec, tiny_corpus, tmp_path):
-    r = evaluate_codec(tiny_codec, tiny_corpus, "test", tmp_path / "r.json", levels=2, max_clips=2, gif=False)
+    r = evaluate_codec(
+        EvaluateOptions(tiny_codec, tiny_corpus, tmp_path / "r.json", levels=2, max_clips=2, gif=False)
+    )
     assert r["levels"] == 2 and r["codes_used"] == 3 and r["bitrate_bps"] == 12.5 * 3 * 6
     assert r["semantic"] is None and "gif" not in r["files"]
 
@@ -94,7 +96,7 @@ def test_per_recording_pools_the_windows_of_each_real_recording(tiny_codec, tmp_
     split.write_text("01_01,test\n")
     corpus = tmp_path / "corpus"
     build_corpus(["synthetic:3", f"bvh:{bvh}:window=8:name=mocap:split={split}"], corpus, progress=False)
-    r = evaluate_codec(tiny_codec, corpus, "test", tmp_path / "r.json", gif=False)
+    r = evaluate_codec(EvaluateOptions(tiny_codec, corpus, tmp_path / "r.json", gif=False))
     (key,) = r["per_recording"]
     assert key.startswith("mocap/")
     assert r["per_recording"][key] == pytest.approx(r["per_source"]["mocap"])

@@ -10,9 +10,9 @@ from safetensors.torch import load_file
 
 from semoco_motion.corpus import iter_corpus_samples
 from semoco_motion.errors import MotionInputError
-from semoco_tokenizer.data import manifest_sha256
+from semoco_tokenizer.codec_folder import file_sha256
+from semoco_tokenizer.corpus_pass import manifest_sha256
 from semoco_tokenizer.export import checkpoint_entry
-from semoco_tokenizer.exported import file_sha256
 from semoco_tokenizer.inference import decode_codes, encode_records, load_codec, num_packets
 from semoco_tokenizer.models import CodecConfig, SeMoCo
 

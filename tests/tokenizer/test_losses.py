@@ -9,9 +9,9 @@ from semoco_motion.canonical import canonicalize
 from semoco_motion.skeleton import SMPL22_IN_SOMA77
 from semoco_motion.stats import RunningStats
 from semoco_motion.umr import SOMA77_LAYOUT, encode_umr, materialize_motion
-from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss, records_to_joints
 from semoco_tokenizer.models import CodecConfig, SemanticHead, SeMoCo, semantic_loss
 from semoco_tokenizer.models.config import LossWeights
+from semoco_tokenizer.train.losses import LOSS_TERMS, CodecLoss, records_to_joints
 
 
 @pytest.fixture

@@ -17,11 +17,11 @@ import yaml
 
 from semoco_motion.schedules import warmup_cosine
 from semoco_motion.skeleton import get_skeleton
-from semoco_tokenizer.data import CodecDataModule, target_joints, teacher_inputs
-from semoco_tokenizer.lightning_cli import BUILTIN_CONFIGS, config_path
-from semoco_tokenizer.losses import CodecLoss
 from semoco_tokenizer.models import CodecConfig, SeMoCo
-from semoco_tokenizer.module import SeMoCoModule, build_codec_config
+from semoco_tokenizer.train.cli import BUILTIN_CONFIGS, config_path
+from semoco_tokenizer.train.data import CodecDataModule, target_joints, teacher_inputs
+from semoco_tokenizer.train.losses import CodecLoss
+from semoco_tokenizer.train.module import SeMoCoModule, build_codec_config
 
 from .conftest import FAST, TEACHER_WIDTH, tiny_logger
 

@@ -4,7 +4,7 @@ The generator reads what the tokenizer half exports: packet shards
 (``packets/{split}/shard-r*.tar``, listed in ``packets/meta.json``; each
 sample holds ``codes.npy`` int16 ``[T, 16]``, column 0 the semantic code, and
 a ``json`` with the key, captions and codec id, see
-:mod:`semoco_tokenizer.cache`) and the caption feature store
+:mod:`semoco_tokenizer.packets`) and the caption feature store
 (:class:`semoco_motion.text.store.TextFeatureStore`). No codec and no text
 encoder runs during training.
 
@@ -44,7 +44,7 @@ shuffle; every rank plans the whole split and takes every W-th batch, padded
 with a zero-weight batch so that all ranks run the same number of validation
 steps (under DDP each one is a collective).
 
-Resumable position (the approach of :mod:`semoco_tokenizer.data`): every
+Resumable position (the approach of :mod:`semoco_tokenizer.train.data`): every
 choice above is a hash of ``(seed, epoch, rank, worker, key)``, so an epoch's
 sequence of batches is a pure function of the reader. Each training batch is
 tagged with its reader (worker) and the reader's position after it: ``(epoch,
@@ -60,8 +60,6 @@ reader restarts at the next epoch, with a warning.
 
 from __future__ import annotations
 
-import io
-import json
 import random
 import warnings
 from collections.abc import Iterator
@@ -74,9 +72,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from semoco_motion.atomic import read_json
 from semoco_motion.corpus.reader import buffer_shuffle, node_rank_world, split_shards
-from semoco_motion.corpus.shards import iter_shard
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text.store import TextFeatureStore
 from semoco_motion.training import (
@@ -85,7 +81,7 @@ from semoco_motion.training import (
     stream_position,
     validation_loader,
 )
-from semoco_tokenizer.cache import META_FORMAT, packet_shards
+from semoco_tokenizer.packets import iter_shard_samples, meta_codec_id, packet_shards, read_packet_meta
 
 #: Version of the data-position entry in a checkpoint.
 POSITION_FORMAT = "semoco-generator-data-position/1"
@@ -99,27 +95,6 @@ MAX_PACKETS = 300
 # --- packets ------------------------------------------------------------------------------
 
 
-def read_packet_meta(packet_dir: str | Path) -> dict[str, Any]:
-    """``packets/meta.json``, checked to be a packet cache's.
-
-    Raises:
-        MotionInputError: no meta.json, bad JSON, or another format.
-    """
-    path = Path(packet_dir) / "meta.json"
-    meta = read_json(
-        path,
-        missing=f"{packet_dir}: no meta.json (make packets with `semoco-tokenizer cache --codec DIR "
-        "--corpus DIR --out DIR`)",
-        fmt=META_FORMAT,
-    )
-    return meta
-
-
-def meta_codec_id(meta: dict[str, Any]) -> str:
-    """The id of the codec that wrote a packet cache."""
-    return str(meta["codec"]["id"])
-
-
 def split_packet_shards(packet_dir: str | Path, split: str) -> list[str]:
     """The shards of a packet split as ``meta.json`` lists them.
 
@@ -130,18 +105,6 @@ def split_packet_shards(packet_dir: str | Path, split: str) -> list[str]:
     if not shards:
         raise MotionInputError(f"{packet_dir}: no {split!r} packet shards listed in meta.json")
     return shards
-
-
-def iter_packet_shard(shard: str) -> Iterator[tuple[str, np.ndarray, dict[str, Any]]]:
-    """``(key, codes int16 [T, 16], json dict)`` for every sample of one packet shard, in order."""
-    for k, members in iter_shard(shard):
-        key = k.rsplit("/", 1)[-1]
-        try:
-            codes = np.load(io.BytesIO(members["codes.npy"]), allow_pickle=False)
-            info = json.loads(members["json"])
-        except KeyError as e:
-            raise MotionInputError(f"{shard}: sample {key!r} lacks member {e}") from None
-        yield key, codes, info
 
 
 def eos_targets(lengths: Tensor, truncated: Tensor, steps: int) -> tuple[Tensor, Tensor]:
@@ -281,8 +244,8 @@ class PacketTextStream(IterableDataset):
 
     def _examples(self, epoch: int, worker: int, num_workers: int) -> Iterator[dict]:
         for shard in self.reader_shards(epoch, worker, num_workers):
-            for key, codes, info in iter_packet_shard(shard):
-                ex = self.example(key, codes, info, shard, epoch)
+            for sample in iter_shard_samples(shard):
+                ex = self.example(sample["key"], sample["codes"], sample["meta"], shard, epoch)
                 if ex is not None:
                     yield ex
 

@@ -91,8 +91,8 @@ from semoco_motion.retrieval.features import (
     resample_positions,
 )
 from semoco_motion.text.store import TextFeatureStore
-from semoco_tokenizer.cache import iter_packet_samples
 from semoco_tokenizer.inference import load_codec
+from semoco_tokenizer.packets import iter_packet_samples
 
 REPORT_FORMAT = "semoco-generator-eval/1"
 ROWS = ("real", "codec", "model", "null_text")
@@ -399,7 +399,7 @@ def evaluate_generator(
     ``model_meta`` is the export's config.json (:func:`semoco_generator.export.load_generator`):
     ``codec.id``, ``text_encoder.id``, ``canonical_anchor``, ``architecture``, ``model_id``, ``training``.
     """
-    from semoco_generator.data import read_packet_meta
+    from semoco_tokenizer.packets import read_packet_meta
 
     # before anything is read: a predictor would only fail later, on its missing start anchor
     require_task(model_meta, model_dir, "text-to-motion", "evaluate")

@@ -82,8 +82,8 @@ def canonical_anchor(packet_dir: str | Path, codec_id: str) -> tuple[np.ndarray,
     Raises:
         MotionInputError: packets of another codec, or no train clips.
     """
-    from semoco_generator.data import meta_codec_id, read_packet_meta, split_packet_shards
-    from semoco_tokenizer.cache import iter_packet_samples
+    from semoco_generator.data import split_packet_shards
+    from semoco_tokenizer.packets import iter_packet_samples, meta_codec_id, read_packet_meta
 
     found = meta_codec_id(read_packet_meta(packet_dir))
     if found != codec_id:

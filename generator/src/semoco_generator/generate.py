@@ -145,7 +145,7 @@ def write_samples(
     from semoco_motion.io.bvh import write_bvh
     from semoco_motion.io.npz import save_motion
     from semoco_motion.render import render_motions
-    from semoco_tokenizer.cache import NPZ_FORMAT
+    from semoco_tokenizer.packets import NPZ_FORMAT
 
     entries = []
     with staged_dir(out_dir) as staging:

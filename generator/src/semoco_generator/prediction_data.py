@@ -134,8 +134,7 @@ def prepare_prediction(
         MotionInputError: the test split asked for, a missing codec or corpus, an output that
             exists without ``overwrite``, bad ``observe_seconds``/``stride_seconds``.
     """
-    from semoco_tokenizer.cache import clip_progress, shard_samples
-    from semoco_tokenizer.data import manifest_sha256
+    from semoco_tokenizer.corpus_pass import clip_progress, manifest_sha256, shard_samples
     from semoco_tokenizer.inference import load_codec
 
     if "test" in splits:

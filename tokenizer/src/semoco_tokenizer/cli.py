@@ -28,7 +28,7 @@ import sys
 from semoco_motion.errors import MotionInputError
 from semoco_motion.training import console_parser, run_console
 from semoco_tokenizer import __version__
-from semoco_tokenizer.lightning_cli import run_lightning
+from semoco_tokenizer.train.cli import run_lightning
 
 # --- argparse commands ------------------------------------------------------------------
 
@@ -51,12 +51,16 @@ def _export(a: argparse.Namespace) -> int:
 
 
 def _cache(a: argparse.Namespace) -> int:
-    from semoco_tokenizer.cache import cache_packets
+    from semoco_tokenizer.cache import CacheOptions, cache_packets
 
-    result = cache_packets(
+    options = CacheOptions(
         a.codec, a.corpus, a.out, rank=a.rank, world_size=a.world_size, splits=a.splits,
         shard_mb=a.shard_mb, overwrite=a.overwrite, device=a.device, skip_damaged=a.skip_damaged,
     )  # fmt: skip
+    try:
+        result = cache_packets(options)
+    except FileExistsError as e:
+        raise FileExistsError(f"{e} (--overwrite)") from None
     _print(
         {
             **{k: result[k] for k in ("rank", "world_size", "counts", "merged")},
@@ -67,35 +71,36 @@ def _cache(a: argparse.Namespace) -> int:
 
 
 def _encode(a: argparse.Namespace) -> int:
-    from semoco_tokenizer.cache import encode_motion_file
+    from semoco_tokenizer.motion_files import EncodeOptions, encode_motion_file
 
-    info = encode_motion_file(a.motion, a.codec, a.out, device=a.device)
+    info = encode_motion_file(EncodeOptions(a.motion, a.codec, a.out, device=a.device))
     _print(info)
     return 0
 
 
 def _decode(a: argparse.Namespace) -> int:
-    from semoco_tokenizer.cache import decode_packets_file
+    from semoco_tokenizer.motion_files import DecodeOptions, decode_packets_file
 
     if (a.packets is None) == (a.shard is None):
         raise MotionInputError("decode: give either a packets .npz or --shard SHARD --key KEY")
     if a.shard is not None and a.key is None:
         raise MotionInputError(f"{a.shard}: decode --shard needs --key")
-    info = decode_packets_file(
-        a.packets, a.codec, a.out, levels=a.levels, shard=a.shard, key=a.key, world=a.world, device=a.device
-    )
+    options = DecodeOptions(a.codec, a.out, packets_path=a.packets, shard=a.shard, key=a.key, levels=a.levels,
+                            world=a.world, device=a.device)  # fmt: skip
+    info = decode_packets_file(options)
     _print(info)
     return 0
 
 
 def _evaluate(a: argparse.Namespace) -> int:
-    from semoco_tokenizer.evaluate import evaluate_codec
+    from semoco_tokenizer.evaluate import EvaluateOptions, evaluate_codec
 
-    report = evaluate_codec(
-        a.codec, a.corpus, a.split, a.out, levels=a.levels, per_level=a.per_level, teacher=a.teacher,
+    options = EvaluateOptions(
+        a.codec, a.corpus, a.out, split=a.split, levels=a.levels, per_level=a.per_level, teacher=a.teacher,
         checkpoint=a.checkpoint, max_clips=a.max_clips, gif=not a.no_gif, device=a.device,
         skip_damaged=a.skip_damaged,
     )  # fmt: skip
+    report = evaluate_codec(options)
     o = report["overall"]
     _print({"out": str(a.out), "num_clips": o["num_clips"], "mpjpe22_mm": o["mpjpe22_mm"],
             "mpjpe77_mm": o["mpjpe77_mm"], "pa_mpjpe22_mm": o["pa_mpjpe22_mm"], "files": report["files"],
@@ -104,12 +109,13 @@ def _evaluate(a: argparse.Namespace) -> int:
 
 
 def _ablation(a: argparse.Namespace) -> int:
-    from semoco_tokenizer.ablation import run_ablation
+    from semoco_tokenizer.train.ablation import AblationOptions, run_ablation
 
-    result = run_ablation(
+    options = AblationOptions(
         a.corpus, a.out, teacher=a.teacher, max_steps=a.max_steps, base_config=a.config,
         variants=a.variants, split=a.split, max_clips=a.max_clips,
     )  # fmt: skip
+    result = run_ablation(options)
     _print({"table": result["files"], "variants": [r["variant"] for r in result["rows"]]})
     return 0
 

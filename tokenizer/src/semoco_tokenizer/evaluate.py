@@ -2,7 +2,7 @@
 "Reconstruction Diagnostics", "Semantic Branch Design", "Evaluation Protocols").
 
 For every clip of a corpus split (clips under 8 records are skipped and
-counted): records -> packets (:func:`~semoco_tokenizer.export.encode_records`)
+counted): records -> packets (:func:`~semoco_tokenizer.inference.encode_records`)
 -> records from the semantic code plus the first K kinematic levels (all 15
 by default) -> joints by UMR materialisation from the clip's true anchor,
 compared with the corpus's ground-truth joints.
@@ -28,7 +28,7 @@ What the report measures (all errors in mm, pelvis aligned):
   (fraction whose training EMA count is below the dead-code threshold).
 * ``semantic`` (with ``--teacher``): windows of 64 records (stride 32, at most
   4 per clip, full windows only), the teacher reading frames start+1 ..
-  start+64 as in training (``semoco_tokenizer.data``):
+  start+64 as in training (``semoco_tokenizer.train.data``):
 
   - ``teacher_space``: cosine between the teacher descriptor of the
     reconstructed window and of the ground-truth window, and teacher-neighbour
@@ -57,6 +57,7 @@ from __future__ import annotations
 import json
 from collections import defaultdict
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -77,12 +78,13 @@ from semoco_motion.metrics import (
 )
 from semoco_motion.skeleton import get_skeleton
 from semoco_motion.umr import materialize_motion
-from semoco_tokenizer.cache import clip_progress, shard_samples
-from semoco_tokenizer.data import TEACHER_FRAMES, manifest_sha256
-from semoco_tokenizer.export import checkpoint_entry, column_names, packet_codebooks, semantic_embeddings
+from semoco_tokenizer.corpus_pass import clip_progress, manifest_sha256, shard_samples
+from semoco_tokenizer.export import checkpoint_entry
 from semoco_tokenizer.inference import decode_codes, encode_records, load_codec, normalise
 from semoco_tokenizer.models import SemanticHead
+from semoco_tokenizer.models.columns import column_names, packet_codebooks, semantic_embeddings
 from semoco_tokenizer.plots import plot_cdf, plot_levels, plot_training
+from semoco_tokenizer.train.data import TEACHER_FRAMES
 
 REPORT_FORMAT = "semoco-codec-eval/1"
 RECON_KEYS = (
@@ -261,36 +263,56 @@ def _reconstruct(
     return materialize_motion(rec, anchor, skeleton, codec.config.fps).joints().float()
 
 
-def evaluate_codec(
-    codec_dir: str | Path,
-    corpus_dir: str | Path,
-    split: str,
-    out_path: str | Path,
-    *,
-    levels: int | None = None,
-    per_level: bool = False,
-    teacher: str | Path | None = None,
-    checkpoint: str | Path | None = None,
-    max_clips: int | None = None,
-    gif: bool = True,
-    device: str = "cpu",
-    skip_damaged: bool = False,
-) -> dict[str, Any]:
-    """Evaluate an exported codec on a corpus split and write the report and plots (module docstring).
+@dataclass(frozen=True)
+class EvaluateOptions:
+    """What :func:`evaluate_codec` reads, writes and measures.
 
     Args:
+        codec_dir: exported codec folder (reads).
+        corpus_dir: corpus folder (reads).
+        out_path: report ``.json`` (writes; the plots go beside it).
+        split: the corpus split evaluated.
         levels: kinematic levels used after the semantic code (0..15); None = all.
         per_level: also evaluate every prefix k = 0..15 (reconstruction only) and plot the curve.
         teacher: exported retrieval model for the semantic agreement (optional).
         checkpoint: the training checkpoint of this codec, for the semantic head's cosine (optional).
-        max_clips: evaluate only the first N usable clips of the split.
+        max_clips: evaluate only the first N usable clips of the split (N >= 1).
         gif: render the worst / median GIF.
+        device: where the codec and the teacher run.
         skip_damaged: skip damaged shards and samples (listed under ``damaged`` in the report)
             instead of stopping at the first.
+    """
+
+    codec_dir: str | Path
+    corpus_dir: str | Path
+    out_path: str | Path
+    split: str = "test"
+    levels: int | None = None
+    per_level: bool = False
+    teacher: str | Path | None = None
+    checkpoint: str | Path | None = None
+    max_clips: int | None = None
+    gif: bool = True
+    device: str = "cpu"
+    skip_damaged: bool = False
+
+    def __post_init__(self) -> None:
+        if self.levels is not None and self.levels < 0:
+            raise MotionInputError(f"levels {self.levels}: must be at least 0")
+        if self.max_clips is not None and self.max_clips < 1:
+            raise MotionInputError(f"max clips {self.max_clips}: must be at least 1")
+
+
+def evaluate_codec(options: EvaluateOptions) -> dict[str, Any]:
+    """Evaluate an exported codec on a corpus split and write the report and plots (module docstring).
 
     Returns:
-        the report dictionary (also written to ``out_path``).
+        the report dictionary (also written to ``options.out_path``).
     """
+    o = options
+    codec_dir, corpus_dir, split, out_path, device = o.codec_dir, o.corpus_dir, o.split, o.out_path, o.device
+    levels, per_level, max_clips = o.levels, o.per_level, o.max_clips
+    teacher, checkpoint = o.teacher, o.checkpoint
     codec, stats, meta = load_codec(codec_dir, device)
     config = codec.config
     if levels is not None and not 0 <= levels < config.num_codes:
@@ -315,7 +337,7 @@ def evaluate_codec(
     clips: list[dict[str, Any]] = []
     skipped: list[dict[str, Any]] = []
     desc_rec, desc_gt, desc_head = [], [], []
-    damaged = DamageLog() if skip_damaged else None
+    damaged = DamageLog() if o.skip_damaged else None
     total = shard_samples(corpus_dir, corpus_shards(corpus_dir, split))
     bar = clip_progress(
         total if max_clips is None or total is None else min(total, max_clips), f"evaluate {split}"
@@ -420,7 +442,7 @@ def evaluate_codec(
             {"MPJPE-22": [c["mpjpe22_mm"] for c in clips], "MPJPE-77": [c["mpjpe77_mm"] for c in clips]},
             f"Per-sequence reconstruction error ({split}, n={len(clips)}, {used} codes/packet)",
         ))  # fmt: skip
-        if gif:
+        if o.gif:
             files["gif"] = str(_render_worst_median(codec, stats, skeleton, corpus_dir, split, worst, median,
                                                     levels, f"{stem}.worst_median.gif"))  # fmt: skip
     if per_level:

@@ -1,4 +1,4 @@
-"""Exported codec directories and the inference helpers every command uses.
+"""Writing an exported codec folder from a training checkpoint.
 
 ``semoco-tokenizer export CKPT --out codec/`` writes::
 
@@ -13,7 +13,8 @@
 
 The codec id is ``semoco-`` + the first 16 hex digits of the SHA-256 of
 ``model.safetensors``, so two exports of the same weights share an id and
-any change of a weight changes it. Loading and running an exported codec is
+any change of a weight changes it. The folder's format and its checked reader
+are :mod:`semoco_tokenizer.codec_folder`; loading and running an exported codec is
 :mod:`semoco_tokenizer.inference` (``load_codec``, ``encode_records``,
 ``decode_codes``), which needs neither Lightning nor pickle and checks the id.
 """
@@ -27,47 +28,14 @@ from typing import Any
 
 import torch
 from safetensors.torch import save_file
-from torch import Tensor
 
 from semoco_motion.atomic import atomic_path, atomic_write_text
 from semoco_motion.errors import MotionInputError
-from semoco_tokenizer.exported import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, file_sha256
-from semoco_tokenizer.models import CodecConfig, EMACodebook, SeMoCo, SplitQuantizer
+from semoco_tokenizer.codec_folder import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, file_sha256
+from semoco_tokenizer.models import CodecConfig, SeMoCo
+from semoco_tokenizer.models.columns import column_names
 
 HEAD_PREFIX = "semantic_head."
-
-
-# --- the codec's codebooks -------------------------------------------------------------
-
-
-def packet_codebooks(codec: SeMoCo) -> list[EMACodebook]:
-    """The codebook of every packet column, in column order (column 0 = the semantic code)."""
-    q = codec.quantizer
-    if isinstance(q, SplitQuantizer):
-        return [q.semantic, *q.kinematic.codebooks]
-    return list(q.chain.codebooks)
-
-
-def column_names(config: CodecConfig) -> list[str]:
-    """Human names of the packet columns: ``semantic, kin1 .. kin15`` (single chain: ``level0 ..``)."""
-    if config.quantizer == "split":
-        return ["semantic", *(f"kin{i}" for i in range(1, config.num_codes))]
-    return [f"level{i}" for i in range(config.num_codes)]
-
-
-@torch.no_grad()
-def semantic_embeddings(codec: SeMoCo, codes: Tensor) -> Tensor:
-    """The quantized semantic embeddings z_sem that the head G reads, from packets.
-
-    ``codes [B, T, >= 1]`` -> ``[B, T, latent]``: the projected semantic code
-    (split), or the quantized sum of the ``semantic_levels`` prefix (single
-    chain). Equal in value to ``CodecOutput.semantic`` of the same packets.
-    """
-    q = codec.quantizer
-    if isinstance(q, SplitQuantizer):
-        return q.sem_out(q.semantic.lookup(codes[..., 0].long()))
-    n = len(codec.config.semantic_levels)
-    return q.chain.decode(codes[..., :n].long())
 
 
 # --- ids ------------------------------------------------------------------------------

@@ -14,8 +14,8 @@ statistics, pads them to a multiple of four by repeating the last record
 (:func:`semoco_tokenizer.models.pad_to_packets`) and encodes them, giving
 ``ceil(records / 4)`` packets; :func:`decode_codes` inverts that and trims
 the padding. ``SeMoCo.from_pretrained(dir)`` is ``load_codec(dir)[0]``;
-both read the export through :mod:`semoco_tokenizer.exported`, which imports
-neither, so the imports run one way (cli -> inference -> models -> exported).
+both read the export through :mod:`semoco_tokenizer.codec_folder`, which imports
+neither, so the imports run one way (cli -> inference -> models -> codec_folder).
 :func:`check_packets` validates packets (dtype, shape, codebook range) before
 :func:`decode_codes` runs, naming the source, the column and the packet.
 """
@@ -30,8 +30,9 @@ from torch import Tensor
 
 from semoco_motion.errors import MotionInputError
 from semoco_motion.stats import NormStats
-from semoco_tokenizer.exported import read_export
+from semoco_tokenizer.codec_folder import read_export
 from semoco_tokenizer.models import SeMoCo, pad_to_packets
+from semoco_tokenizer.models.columns import column_names
 
 
 def load_codec(directory: str | Path, device: str | torch.device = "cpu") -> tuple[SeMoCo, NormStats, dict]:
@@ -103,8 +104,6 @@ def check_packets(
         MotionInputError: naming ``source`` (the file, or shard and key), and for a code outside
             its codebook the packet, the column and the code.
     """
-    from semoco_tokenizer.export import column_names
-
     config = codec.config
     c = torch.as_tensor(codes) if isinstance(codes, Tensor) else torch.from_numpy(np.asarray(codes))
     if c.dtype.is_floating_point or c.dtype.is_complex or c.dtype == torch.bool:

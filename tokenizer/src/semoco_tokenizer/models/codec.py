@@ -245,7 +245,7 @@ class SeMoCo(nn.Module):
         Without the semantic head (training only). The normalisation statistics
         and the packet metadata come with :func:`semoco_tokenizer.inference.load_codec`.
         """
-        from semoco_tokenizer.exported import read_export
+        from semoco_tokenizer.codec_folder import read_export
 
         meta, weights = read_export(directory)
         return cls.from_export(meta, weights, Path(directory)).to(device).eval()

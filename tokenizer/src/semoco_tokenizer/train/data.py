@@ -37,7 +37,6 @@ next epoch and warns.
 
 from __future__ import annotations
 
-import hashlib
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -61,16 +60,12 @@ from semoco_motion.training import (
     validation_loader,
 )
 from semoco_motion.umr import SOMA77_LAYOUT
+from semoco_tokenizer.corpus_pass import manifest_sha256
 
 #: Version of the data-position entry in a checkpoint.
 POSITION_FORMAT = "semoco-codec-data-position/1"
 #: Windows of this many records have a teacher input (the paper's 64 frames).
 TEACHER_FRAMES = 64
-
-
-def manifest_sha256(corpus_dir: str | Path) -> str:
-    """SHA-256 of the corpus's ``manifest.json`` bytes (identifies the corpus a model was trained on)."""
-    return hashlib.sha256((Path(corpus_dir) / "manifest.json").read_bytes()).hexdigest()
 
 
 def teacher_inputs(batch: dict[str, Any], frames: int = TEACHER_FRAMES) -> tuple[Tensor, Tensor]:

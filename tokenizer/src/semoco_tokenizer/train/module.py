@@ -55,10 +55,10 @@ from semoco_motion.training import (
     this_rank_rng,
     writes_step_logs,
 )
-from semoco_tokenizer.data import target_joints, teacher_inputs
-from semoco_tokenizer.export import packet_codebooks
-from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss
 from semoco_tokenizer.models import CodecConfig, CodecOutput, SeMoCo, semantic_loss
+from semoco_tokenizer.models.columns import packet_codebooks
+from semoco_tokenizer.train.data import target_joints, teacher_inputs
+from semoco_tokenizer.train.losses import LOSS_TERMS, CodecLoss
 
 #: Version of the ``checkpoint["semoco"]`` entry.
 CHECKPOINT_FORMAT = "semoco-codec-checkpoint/1"

@@ -1,7 +1,7 @@
 """The Lightning-CLI plumbing of ``semoco-tokenizer fit`` / ``validate``: built-in configs and the CLI class.
 
 One home for it, imported by the command line (:mod:`semoco_tokenizer.cli`) and
-the ablation runner (:mod:`semoco_tokenizer.ablation`), so that neither imports
+the ablation runner (:mod:`semoco_tokenizer.train.ablation`), so that neither imports
 the other. The CLI class and the config-name resolution are
 :mod:`semoco_motion.training`'s, shared with the generator.
 """
@@ -36,8 +36,8 @@ def config_path(name_or_path: str | Path) -> Path:
 
 def run_lightning(command: str, args: list[str]) -> Any:
     """Run ``fit`` or ``validate`` through :class:`lightning.pytorch.cli.LightningCLI`; return the CLI object."""
-    from semoco_tokenizer.data import CodecDataModule
-    from semoco_tokenizer.module import SeMoCoModule
+    from semoco_tokenizer.train.data import CodecDataModule
+    from semoco_tokenizer.train.module import SeMoCoModule
 
     args = resolve_config_args(args, config_path)
     # one loss weight on the command line keeps the config's others (README, "Codec")

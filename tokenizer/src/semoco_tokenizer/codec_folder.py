@@ -1,4 +1,4 @@
-"""Reading an exported codec directory (``model.safetensors`` + ``config.json``), checked, without a model.
+"""The exported codec folder (``model.safetensors`` + ``config.json``): its format and its checked reader.
 
 The file format of ``semoco-tokenizer export`` (:mod:`semoco_tokenizer.export`
 writes it). This module imports nothing else of the package, so that both the

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +58,7 @@ PAPER_TABLE = {
 
 def variant_codec(variant: str) -> dict[str, Any]:
     """The ``model.codec`` overrides of a variant's config file."""
-    from semoco_tokenizer.lightning_cli import config_path
+    from semoco_tokenizer.train.cli import config_path
 
     if variant not in ALL_VARIANTS:
         raise MotionInputError(f"unknown variant {variant!r}; known: {ALL_VARIANTS}")
@@ -103,45 +104,66 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_ablation(
-    corpus: str | Path,
-    out_dir: str | Path,
-    *,
-    teacher: str | Path | None = None,
-    max_steps: int | None = None,
-    base_config: str = "tiny",
-    variants: list[str] | tuple[str, ...] | None = None,
-    split: str = "test",
-    max_clips: int | None = None,
-    extra_args: list[str] | None = None,
-) -> dict[str, Any]:
-    """Train, export and evaluate every variant; write ``ablation.md`` and ``ablation.json``.
+@dataclass(frozen=True)
+class AblationOptions:
+    """What :func:`run_ablation` trains, where, and how long.
 
     Args:
         corpus: corpus directory.
         out_dir: where the runs and the tables go.
         teacher: teacher directory (required by the semantic variants; also used for
             the teacher-space agreement of every variant).
-        max_steps: training steps per variant (default: the base config's).
+        max_steps: training steps per variant (default: the base config's; >= 1).
         base_config: config name or path the variants are laid over.
         variants: subset of :data:`ALL_VARIANTS` (default :data:`DEFAULT_VARIANTS`).
+        split: the corpus split every variant is evaluated on.
+        max_clips: evaluate only the first N clips (N >= 1).
         extra_args: further ``fit`` arguments given to every run (e.g. ``--trainer.val_check_interval 5``).
+    """
+
+    corpus: str | Path
+    out_dir: str | Path
+    teacher: str | Path | None = None
+    max_steps: int | None = None
+    base_config: str = "tiny"
+    variants: tuple[str, ...] | None = None
+    split: str = "test"
+    max_clips: int | None = None
+    extra_args: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.variants is not None:
+            object.__setattr__(self, "variants", tuple(self.variants))
+            for v in self.variants:
+                if v not in ALL_VARIANTS:
+                    raise MotionInputError(f"unknown variant {v!r}; known: {ALL_VARIANTS}")
+        object.__setattr__(self, "extra_args", tuple(self.extra_args))
+        if self.max_steps is not None and self.max_steps < 1:
+            raise MotionInputError(f"max steps {self.max_steps}: must be at least 1")
+        if self.max_clips is not None and self.max_clips < 1:
+            raise MotionInputError(f"max clips {self.max_clips}: must be at least 1")
+
+
+def run_ablation(options: AblationOptions) -> dict[str, Any]:
+    """Train, export and evaluate every variant; write ``ablation.md`` and ``ablation.json``.
 
     Returns:
         ``{"rows": [...], "files": {...}, ...}`` as written to ``ablation.json``.
     """
-    from semoco_tokenizer.evaluate import evaluate_codec
+    from semoco_tokenizer.evaluate import EvaluateOptions, evaluate_codec
     from semoco_tokenizer.export import export_checkpoint
-    from semoco_tokenizer.lightning_cli import config_path, run_lightning
-    from semoco_tokenizer.module import build_codec_config
+    from semoco_tokenizer.train.cli import config_path, run_lightning
+    from semoco_tokenizer.train.module import build_codec_config
 
-    variants = list(variants or DEFAULT_VARIANTS)
-    base_path = config_path(base_config)
+    opts = options
+    corpus, teacher, max_steps, split = opts.corpus, opts.teacher, opts.max_steps, opts.split
+    variants = list(opts.variants or DEFAULT_VARIANTS)
+    base_path = config_path(opts.base_config)
     base = yaml.safe_load(base_path.read_text())
     base_model = base.get("model") or {}
     base_codec = dict(base_model.get("codec") or {})
     preset = base_model.get("preset", "paper")
-    out = Path(out_dir)
+    out = Path(opts.out_dir)
     rows = []
     for v in variants:
         codec = {**base_codec, **variant_codec(v)}
@@ -149,7 +171,7 @@ def run_ablation(
             codec["semantic_dim"] = _teacher_width(teacher)
         config = build_codec_config(preset, codec)
         if config.semantic_loss and teacher is None:
-            raise MotionInputError(f"variant {v} distils the teacher: pass --teacher DIR")
+            raise MotionInputError(f"variant {v} distils the teacher: give a teacher directory")
         run_dir = out / v
         logger = {"class_path": "lightning.pytorch.loggers.CSVLogger",
                   "init_args": {"save_dir": str(run_dir), "name": "fit"}}  # fmt: skip
@@ -163,7 +185,7 @@ def run_ablation(
             if isinstance(interval, int) and max_steps < interval:
                 # validate at least once, so that every variant's checkpoint is chosen on val
                 args += ["--trainer.val_check_interval", str(max_steps)]
-        args += list(extra_args or [])
+        args += list(opts.extra_args)
         start = time.time()
         cli = run_lightning("fit", args)
         seconds = time.time() - start
@@ -172,11 +194,11 @@ def run_ablation(
         if not best:
             raise RuntimeError(f"variant {v}: training wrote no checkpoint")
         export_checkpoint(best, run_dir / "codec")
-        report = evaluate_codec(
-            run_dir / "codec", corpus, split, run_dir / "report.json", teacher=teacher,
+        report = evaluate_codec(EvaluateOptions(
+            run_dir / "codec", corpus, run_dir / "report.json", split=split, teacher=teacher,
             checkpoint=best if config.semantic_loss and teacher is not None else None,
-            max_clips=max_clips, gif=False,
-        )  # fmt: skip
+            max_clips=opts.max_clips, gif=False,
+        ))  # fmt: skip
         sem = report.get("semantic") or {}
         head = sem.get("head") or {}
         layout, semdist, route = LABELS[v]
