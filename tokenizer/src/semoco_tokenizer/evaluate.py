@@ -26,7 +26,7 @@ What the report measures (all errors in mm, pelvis aligned):
   code histogram; at most the codebook size), ``dead_ratio`` (fraction of
   entries never used on this split, 1 - usage) and ``ema_dead_ratio``
   (fraction whose training EMA count is below the dead-code threshold).
-* ``semantic`` (with ``--teacher``): windows of 64 records (stride 32, at most
+* ``semantic`` (with a ``teacher``): windows of 64 records (stride 32, at most
   4 per clip, full windows only), the teacher reading frames start+1 ..
   start+64 as in training (``semoco_tokenizer.train.data``):
 
@@ -36,7 +36,7 @@ What the report measures (all errors in mm, pelvis aligned):
     nearest ground-truth descriptors of the reconstruction's descriptor
     (gallery: all windows of the split). This measures how much of what the
     teacher sees survives the codec; it is not the paper's Cos column.
-  - ``head`` (needs ``--checkpoint``, since the export leaves the head out):
+  - ``head`` (needs the training ``checkpoint``, since the export leaves the head out):
     the paper's Cos and R@10 of table "Semantic Branch Design": cosine between
     G(z_sem) of the window (the window's 64 records encoded alone, as in
     training) and the teacher descriptor of the ground-truth window, and R@k

@@ -1,11 +1,11 @@
 """The tokenizer's plots, drawn with matplotlib (Agg, no display): evaluation and training curves.
 
 * :func:`plot_cdf` - per-sequence MPJPE CDF of an evaluation (``report.cdf.png``);
-* :func:`plot_levels` - reconstruction error by packet prefix (``report.levels.png``, ``--per-level``);
+* :func:`plot_levels` - reconstruction error by packet prefix (``report.levels.png``, ``per_level``);
 * :func:`plot_training` - from a Lightning ``CSVLogger`` run (``metrics.csv``): training loss
   (per logged step, with a running mean) and validation loss against steps (``loss.png``), and
   each packet column's codebook perplexity on the training batches (``perplexity.png``).
-  ``semoco-tokenizer plot RUN_DIR`` and ``evaluate --checkpoint`` call it.
+  ``semoco-tokenizer plot RUN_DIR`` and an evaluation with a training checkpoint call it.
 
 Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas
 directly (never ``pyplot``), so plotting changes no global backend state, and

@@ -39,30 +39,30 @@ class LossWeights:
     semantic: float = 0.15
     #: L1 on the de-normalised root-rotation 6D channels (not in the paper: 0). The joint-space
     #: terms barely see a turn of a body near the vertical axis, so a codec trained on every
-    #: heading (heading_augment) otherwise outputs one heading whatever the input (issue 9).
+    #: heading (heading_augment) otherwise outputs one heading whatever the input.
     root_rotation: float = 0.0
     #: L1 on the normalised records themselves, every channel (not in the paper: 0). The
     #: joint-space terms reach a joint's rotation only through forward kinematics; this term
-    #: gives each channel its own gradient (issue 9).
+    #: gives each channel its own gradient.
     records: float = 0.0
     #: L1 on the pelvis-aligned joint positions (not in the paper: 0): the pose alone, as
-    #: MPJPE measures it, without the window's integrated root path (issue 9).
+    #: MPJPE measures it, without the window's integrated root path.
     local_joints: float = 0.0
     #: the same L1 on the 22 body joints only (the SMPL-22 joints MPJPE-22 reads; not in the paper: 0).
     #: Over all 77 joints the 48 finger joints, which ride on the arms, hold 62% of the pose's gradient
-    #: and the legs 13%, and the feet were the worst-reconstructed joints (issue 9).
+    #: and the legs 13%.
     body_joints: float = 0.0
     #: L1s on the first and second frame differences of the pelvis-aligned positions (not in the
     #: paper: 0): the pose's own velocity and acceleration terms, against a jittery pose.
     local_velocity: float = 0.0
     local_acceleration: float = 0.0
     #: L1 on the root joint's own path (position integrated over the window; not in the paper: 0),
-    #: which the joint-space L1 sees only through the mean of 77 joints' error signs (issue 9).
+    #: which the joint-space L1 sees only through the mean of 77 joints' error signs.
     root_path: float = 0.0
     #: the squared pelvis-aligned error on the 22 body joints (m^2, mean over joints and frames; not in
     #: the paper: 0). Every other term is an L1, which seeks the median: where the latent does not
-    #: tell a rare pose from a common one the decoder outputs the common one (a thigh behind the
-    #: body came back forward); a squared term seeks the mean and weighs large misses more (issue 9).
+    #: tell a rare pose from a common one the decoder outputs the common one; a squared term seeks
+    #: the mean and weighs large misses more.
     body_joints_l2: float = 0.0
 
 

@@ -180,7 +180,7 @@ class CodecDataModule(L.LightningDataModule):
             validation loss, no ``best-*.ckpt``); off, ``fit`` refuses such a corpus.
         heading_augment: turn every training window by a random yaw about +y
             (:mod:`semoco_motion.heading`; not in the paper, whose corpus covers
-            every heading: issue 9). The statistics (:attr:`stats`, saved with the
+            every heading). The statistics (:attr:`stats`, saved with the
             codec) are then the corpus's made heading-symmetric, so that they
             describe the augmented data; validation windows are not turned.
         mirror_augment: mirror every training window left/right with probability
@@ -188,7 +188,7 @@ class CodecDataModule(L.LightningDataModule):
             statistics become those of the mixture.
         pose_augment: the share of training windows whose upper body (spine,
             neck, head, arms, hands) is turned by smooth random offsets
-            (:mod:`semoco_motion.pose_jitter`; not in the paper: issue 9, the
+            (:mod:`semoco_motion.pose_jitter`; not in the paper: the
             synthetic corpus does not cover the poses of real recordings); the
             statistics mix in moments measured on ``pose_stats_windows`` jittered
             training windows, so that they describe the augmented data.
@@ -314,8 +314,8 @@ class CodecDataModule(L.LightningDataModule):
         if not self.has_split(self.val_split) and (stage == "validate" or not self.allow_empty_val):
             raise MotionInputError(
                 f"{self.corpus_dir}: the {self.val_split!r} split is empty, so no validation loss and no "
-                "best checkpoint; rebuild the corpus with more groups or other --split ratios, or pass "
-                "--data.allow_empty_val true to train without validation"
+                "best checkpoint; rebuild the corpus with more groups or other split ratios, or set "
+                "data.allow_empty_val: true to train without validation"
             )
 
     def _dataset(self, split: str, train: bool) -> CorpusDataset:

@@ -9,7 +9,7 @@ then compared by
     L1(P, P^) + 0.5 L1(dP, dP^) + 0.25 L1(d2P, d2P^) + 0.5 skate(P^) + 0.02 L_VQ (+ 0.15 L_sem)
 
 and, each only when its ``LossWeights`` entry is set (none is the paper's; all 0 by
-default; issue 9, ``configs/tiny.yaml`` says what each measured):
+default; ``configs/tiny.yaml`` says which the tiny config turns on and why):
 
 * ``root_rotation``: L1 on the de-normalised root-rotation 6D channels;
 * ``local_joints_m``: the joint L1 on pelvis-aligned positions (the pose alone,

@@ -153,15 +153,15 @@ class SeMoCoModule(L.LightningModule):
             return
         if self.teacher_dir is None:
             raise MotionInputError(
-                "the codec config has semantic_loss on, which needs the frozen teacher: pass "
-                "--model.teacher_dir DIR (an exported retrieval model), or set codec.semantic_loss: false"
+                "the codec config has semantic_loss on, which needs the frozen teacher: set "
+                "model.teacher_dir (an exported retrieval model), or model.codec.semantic_loss: false"
             )
         teacher = load_teacher(self.teacher_dir, self.device)
         width = int(teacher.config.latent_dim)
         if width != self.config.semantic_dim:
             raise MotionInputError(
                 f"teacher {self.teacher_dir} gives {width}-D descriptors but the codec's semantic head "
-                f"outputs {self.config.semantic_dim}: set --model.codec.semantic_dim {width}"
+                f"outputs {self.config.semantic_dim}: set model.codec.semantic_dim to {width}"
             )
         self._teacher = [teacher]
 
