@@ -67,7 +67,7 @@ trainer:
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:
         logging_interval: step
-    # Lightning's bar on a terminal, one log line every 30 s elsewhere (semoco_motion.progress)
+    # Lightning's bar on a terminal, one log line every 30 s elsewhere (semoco_motion.train.progress)
     - class_path: semoco_motion.train.progress.ProgressLog
       init_args:
         every_s: 30

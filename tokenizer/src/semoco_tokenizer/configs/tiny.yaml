@@ -21,7 +21,7 @@
 # root-rotation term it outputs one heading whatever the input). Used here. Mirroring
 # measured neutral (README, "Commands") and stays off.
 # Pose augmentation (issue 9): half the training windows get smooth random upper-body offsets
-# (semoco_motion.pose_jitter). 600 steps, MPJPE-22 on validation, real (the held-out last 6.9 s of
+# (semoco_motion.augment.pose_jitter). 600 steps, MPJPE-22 on validation, real (the held-out last 6.9 s of
 # CMU 01_01) / synthetic: none 73.1 / 69.6 mm; pose_augment 0.5: 67.1 / 66.4; 1.0: 68.6 / 76.1;
 # 0.5 at angle scale 1.5: 64.0 / 71.5; 0.5 with dropout 0: 65.1 / 65.4 (used here: the tiny codec
 # underfits, so the paper's dropout 0.2 only slows it); 0.5 at width 96: 68.4 / 66.3 (no gain);
@@ -115,7 +115,7 @@ seed_everything: 3407
 # The reader adds its time in the same process (one worker with one compute thread hid none of it: 150 steps,
 # 57 s against 60 s with two threads and no worker): 0.137 s a batch with the pose jitter window by window
 # (6 ms a window, most of it the per-call overhead of materialisation and FK), 0.064 s since it jitters 32
-# windows in one pass (semoco_motion.pose_jitter.jitter_windows; the same batches bit for bit).
+# windows in one pass (semoco_motion.augment.pose_jitter.jitter_windows; the same batches bit for bit).
 threads: 2
 model:
   preset: tiny
@@ -190,7 +190,7 @@ trainer:
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:
         logging_interval: step
-    # Lightning's bar on a terminal, one log line every 30 s elsewhere (semoco_motion.progress)
+    # Lightning's bar on a terminal, one log line every 30 s elsewhere (semoco_motion.train.progress)
     - class_path: semoco_motion.train.progress.ProgressLog
       init_args:
         every_s: 30

@@ -3,7 +3,7 @@
 Paper appendix "SeMoCo Architecture and Training Details": training uses
 64-frame windows (16 packets), sampled with stride 32, at most four windows
 per clip per sample. The windows come from
-:class:`semoco_motion.corpus.dataset.CorpusDataset` (``mode="windows"``:
+:class:`semoco_motion.corpus.reader.CorpusDataset` (``mode="windows"``:
 normalised records ``[64, 499]``, a mask, and, when asked, the joint
 positions ``[65, 77, 3]`` of frames ``start .. start + 64``).
 
@@ -37,7 +37,6 @@ next epoch and warns.
 
 from __future__ import annotations
 
-import hashlib
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -58,16 +57,12 @@ from semoco_motion.stats import NormStats
 from semoco_motion.train.loop import validation_loader
 from semoco_motion.train.resume import data_position_state, restore_data_position, stream_position
 from semoco_motion.umr import SOMA77_LAYOUT
+from semoco_tokenizer.corpus_pass import manifest_sha256
 
 #: Version of the data-position entry in a checkpoint.
 POSITION_FORMAT = "semoco-codec-data-position/1"
 #: Windows of this many records have a teacher input (the paper's 64 frames).
 TEACHER_FRAMES = 64
-
-
-def manifest_sha256(corpus_dir: str | Path) -> str:
-    """SHA-256 of the corpus's ``manifest.json`` bytes (identifies the corpus a model was trained on)."""
-    return hashlib.sha256((Path(corpus_dir) / "manifest.json").read_bytes()).hexdigest()
 
 
 def teacher_inputs(batch: dict[str, Any], frames: int = TEACHER_FRAMES) -> tuple[Tensor, Tensor]:
@@ -182,7 +177,7 @@ class CodecDataModule(L.LightningDataModule):
             validation loss, no ``best-*.ckpt``); off, ``fit`` refuses such a corpus.
         heading_augment: turn every training window by a random yaw about +y
             (:mod:`semoco_motion.augment.heading`; not in the paper, whose corpus covers
-            every heading: issue 9). The statistics (:attr:`stats`, saved with the
+            every heading). The statistics (:attr:`stats`, saved with the
             codec) are then the corpus's made heading-symmetric, so that they
             describe the augmented data; validation windows are not turned.
         mirror_augment: mirror every training window left/right with probability
@@ -190,7 +185,7 @@ class CodecDataModule(L.LightningDataModule):
             statistics become those of the mixture.
         pose_augment: the share of training windows whose upper body (spine,
             neck, head, arms, hands) is turned by smooth random offsets
-            (:mod:`semoco_motion.augment.pose_jitter`; not in the paper: issue 9, the
+            (:mod:`semoco_motion.augment.pose_jitter`; not in the paper: the
             synthetic corpus does not cover the poses of real recordings); the
             statistics mix in moments measured on ``pose_stats_windows`` jittered
             training windows, so that they describe the augmented data.
@@ -316,8 +311,8 @@ class CodecDataModule(L.LightningDataModule):
         if not self.has_split(self.val_split) and (stage == "validate" or not self.allow_empty_val):
             raise MotionInputError(
                 f"{self.corpus_dir}: the {self.val_split!r} split is empty, so no validation loss and no "
-                "best checkpoint; rebuild the corpus with more groups or other --split ratios, or pass "
-                "--data.allow_empty_val true to train without validation"
+                "best checkpoint; rebuild the corpus with more groups or other split ratios, or set "
+                "data.allow_empty_val: true to train without validation"
             )
 
     def _dataset(self, split: str, train: bool) -> CorpusDataset:

@@ -51,10 +51,10 @@ from semoco_motion.stats import NormStats
 from semoco_motion.train.loop import writes_step_logs
 from semoco_motion.train.resume import rng_state, set_rng_state, this_rank_rng
 from semoco_motion.train.schedule import adamw_warmup_cosine
-from semoco_tokenizer.data import target_joints, teacher_inputs
-from semoco_tokenizer.export import packet_codebooks
-from semoco_tokenizer.losses import LOSS_TERMS, CodecLoss
 from semoco_tokenizer.models import CodecConfig, CodecOutput, SeMoCo, semantic_loss
+from semoco_tokenizer.models.columns import packet_codebooks
+from semoco_tokenizer.train.data import target_joints, teacher_inputs
+from semoco_tokenizer.train.losses import LOSS_TERMS, CodecLoss
 
 #: Version of the ``checkpoint["semoco"]`` entry.
 CHECKPOINT_FORMAT = "semoco-codec-checkpoint/1"
@@ -149,15 +149,15 @@ class SeMoCoModule(L.LightningModule):
             return
         if self.teacher_dir is None:
             raise MotionInputError(
-                "the codec config has semantic_loss on, which needs the frozen teacher: pass "
-                "--model.teacher_dir DIR (an exported retrieval model), or set codec.semantic_loss: false"
+                "the codec config has semantic_loss on, which needs the frozen teacher: set "
+                "model.teacher_dir (an exported retrieval model), or model.codec.semantic_loss: false"
             )
         teacher = load_teacher(self.teacher_dir, self.device)
         width = int(teacher.config.latent_dim)
         if width != self.config.semantic_dim:
             raise MotionInputError(
                 f"teacher {self.teacher_dir} gives {width}-D descriptors but the codec's semantic head "
-                f"outputs {self.config.semantic_dim}: set --model.codec.semantic_dim {width}"
+                f"outputs {self.config.semantic_dim}: set model.codec.semantic_dim to {width}"
             )
         self._teacher = [teacher]
 
