@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO_DIR ?= runs/demo
 
-.PHONY: install demo test test-fast lint format bench clean
+.PHONY: install demo results test test-fast lint format bench clean
 
 install: $(STAMP)
 
@@ -20,6 +20,13 @@ $(STAMP): requirements-dev.txt shared-motion/pyproject.toml tokenizer/pyproject.
 
 demo: $(STAMP)
 	DEMO_DIR=$(DEMO_DIR) PATH=$(abspath $(BIN)):$$PATH bash scripts/demo.sh
+	$(MAKE) results DEMO_DIR=$(DEMO_DIR)
+
+# The README's results block and docs/results.md, from the demo's reports (scripts/results.py;
+# standard library only). Commit docs/results/*.json with the rendered docs.
+results:
+	python3 scripts/results.py extract $(DEMO_DIR)/reports --out docs/results
+	python3 scripts/results.py render
 
 test: $(STAMP)
 	HF_HUB_OFFLINE=1 PATH=$(abspath $(BIN)):$$PATH $(BIN)/pytest -q
