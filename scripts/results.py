@@ -67,19 +67,24 @@ def _recon(block: dict[str, Any]) -> dict[str, Any]:
 def extract_tokenizer(r: dict[str, Any]) -> dict[str, Any]:
     physics = r.get("physics") or {}
     semantic = (r.get("semantic") or {}).get("teacher_space") or {}
-    books = r.get("codebooks") or []
+    books = r.get("codebooks") or {}
+    books = list(books.values()) if isinstance(books, dict) else list(books)
     return {
         "codec_id": r.get("codec_id"),
         "split": r.get("split"),
         "bitrate_bps": _num(r.get("bitrate_bps")),
         "overall": _recon(r.get("overall") or {}),
         "per_source": {s: _recon(b) for s, b in sorted((r.get("per_source") or {}).items())},
-        "jerk_m_s3": {k: _num((physics.get(k) or {}).get("jerk_m_s3")) for k in ("reconstruction", "ground_truth")},
+        "jerk_m_s3": {
+            k: _num((physics.get(k) or {}).get("jerk_m_s3")) for k in ("reconstruction", "ground_truth")
+        },
         "foot_skate_m_s": {
             k: _num((physics.get(k) or {}).get("foot_skate_m_s")) for k in ("reconstruction", "ground_truth")
         },
         "teacher_cos": _num(semantic.get("cos")),
-        "min_codebook_usage": min((_num(b.get("usage")) or 0.0 for b in books), default=None),
+        "min_codebook_usage": min(
+            (_num(b.get("usage")) or 0.0 for b in books if isinstance(b, dict)), default=None
+        ),
     }
 
 
@@ -189,7 +194,9 @@ EXTRACTORS = {
 
 def git_commit(where: Path) -> str | None:
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, check=True)
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, check=True
+        )
     except (OSError, subprocess.CalledProcessError):
         return None
     return out.stdout.strip() or None
@@ -245,7 +252,11 @@ def _ms(x: dict[str, Any] | None, digits: int = 3) -> str:
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header), *("| " + " | ".join(r) + " |" for r in rows)]
+    return [
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+        *("| " + " | ".join(r) + " |" for r in rows),
+    ]
 
 
 def _stamp(d: dict[str, Any]) -> str:
@@ -344,7 +355,9 @@ def render_bench(benches: list[tuple[str, dict[str, Any]]]) -> list[str]:
     rows = []
     for name, d in benches:
         figures = {k: v for k, v in d.items() if isinstance(v, int | float) and not isinstance(v, bool)}
-        rows.append([name, ", ".join(f"{k} {_f(v, 3 if abs(v) < 100 else 0)}" for k, v in figures.items()) or "-"])
+        rows.append(
+            [name, ", ".join(f"{k} {_f(v, 3 if abs(v) < 100 else 0)}" for k, v in figures.items()) or "-"]
+        )
     return ["**Benchmarks** (`make bench`)", "", *_table(["benchmark", "figures"], rows), ""]
 
 
@@ -353,7 +366,9 @@ def load(results: Path) -> dict[str, dict[str, Any]]:
 
 
 def load_bench(bench: Path) -> list[tuple[str, dict[str, Any]]]:
-    return [(p.stem, json.loads(p.read_text())) for p in sorted(bench.glob("*.json"))] if bench.is_dir() else []
+    return (
+        [(p.stem, json.loads(p.read_text())) for p in sorted(bench.glob("*.json"))] if bench.is_dir() else []
+    )
 
 
 def render_summary(r: dict[str, dict[str, Any]]) -> list[str]:
@@ -442,7 +457,9 @@ def replace_block(readme: str, block: str) -> str:
     return readme[: start + len(BEGIN)] + "\n" + block + readme[end:]
 
 
-def render(repo: Path = REPO, check: bool = False, results: Path | None = None, bench: Path | None = None) -> int:
+def render(
+    repo: Path = REPO, check: bool = False, results: Path | None = None, bench: Path | None = None
+) -> int:
     """Render (or with ``check`` compare) the README block and ``docs/results.md``; 1 when they differ."""
     r = load(results or repo / "docs" / "results")
     benches = load_bench(bench or repo / "runs" / "bench")
