@@ -31,8 +31,8 @@ else
     echo "      the real-data part of the demo is skipped."
 fi
 echo "== 2. corpus: synthetic text-paired clips (+ the Debian BVH recordings as a real source)"
-# variety=0: the synthesizer's posture style (issue 9) off: on the validation split it cut the tiny
-# generator's text-to-motion R@3 from 0.52x real motion's to 0.23x (README, "The embedded default")
+# variety=0: the synthesizer's posture style off; at this scale it costs the tiny generator more than
+# it gives (docs/experiments.md)
 SOURCES=(--source "synthetic:${DEMO_SYNTHETIC:-800}:variety=0")
 if [ -d "$BVH_DIR" ]; then
     # 8 s windows; 01_01 trains, but its last window (01_01#14.93-22.93) is the real validation motion;
@@ -90,8 +90,8 @@ tokenizer_report() {
     semoco-tokenizer evaluate --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --split test \
         --teacher "$DEMO_DIR/teacher" --out "$DEMO_DIR/reports/tokenizer.json"
     if [ -d "$BVH_DIR" ]; then
-        # how near the training split's poses come to the held-out recordings' (the codec's error
-        # follows this distance: README, stage 4)
+        # how near the training split's poses come to the held-out recordings' (a codec trained on
+        # the split reconstructs a clip no better than this distance: docs/data.md, "Coverage")
         stage "4. pose coverage of the real test clips"
         semoco-motion corpus coverage "$DEMO_DIR/corpus" --split test --source mocap \
             --out "$DEMO_DIR/reports/coverage.json"
@@ -112,7 +112,7 @@ tokenizer_report() {
 # The generator and the motion predictor read only the codec, the packets and the corpus: side by
 # side, one thread each (the generator's tiny.yaml asks for two threads when it runs alone). The
 # generator's lane also trains the evaluator (its evaluation reads it): the predictor's lane is the
-# longer one (README, the stage table)
+# longer one
 # (one command per line, not `a && b`: set -e does not stop inside a function run left of &&)
 generator_lane() {
     export OMP_NUM_THREADS=1  # every command of this lane on one thread
@@ -143,12 +143,8 @@ predictor_lane() {
     echo "== 6. motion predictor: prediction windows, train (predictor_tiny.yaml), export, evaluate, predict GIFs"
     stage "6. predictor windows (prefix encoded alone)"
     if [ ! -f "$DEMO_DIR/predpackets/meta.json" ]; then
-        # every train and val clip: on validation (first 20 clips, 20 samples, ADE-22 from the clip start + inside
-        # the clips) 300 clips gave 1.309 m, all clips 1.210 (600 steps). The real training recordings start a
-        # window every packet (0.08 s: 188 windows instead of 8, README): on the whole validation split, two seeds,
-        # the same sum 1.147 -> 1.046 m, the real windows from the start 1.058 / 0.916 -> 0.273 / 0.239. A window
-        # every 1 s instead of 2 s (4,056 training windows instead of 2,293; whole validation split, seeds 3407 / 1,
-        # 600 steps): 1.213 / 1.240 -> 1.198 / 1.194 m (predictor_tiny.yaml has the step count)
+        # windows of every train and val clip every 1 s, and of the real training recordings at every
+        # packet (0.08 s), so that real prefixes weigh at all (docs/experiments.md)
         semoco-generator prepare-prediction --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" --out "$DEMO_DIR/predpackets" \
             --stride 1 --source-stride mocap=0.08 --max-future 4 ${DEMO_PREDICTOR_CLIPS:+--max-clips "$DEMO_PREDICTOR_CLIPS"}
     fi
@@ -161,12 +157,10 @@ predictor_lane() {
         semoco-generator export "$best" --out "$DEMO_DIR/predictor"
     fi
     stage "6. predictor evaluate"
-    # the demo evaluates every clip of the test split with 20 samples (--samples; the paper: 50;
-    # DEMO_PREDICTOR_EVAL_CLIPS=N evaluates the first N only: the first 20 once gave a verdict the whole
-    # split reversed, README); one intra-op thread: a model this small only loses time to thread hand-offs.
-    # Temperature 0.3, chosen on the validation split (every clip, 20 samples, ADE-22 from the clip start +
-    # inside the clips, this config's two seeds 3407 / 1: 0.7 -> 1.222 / -, 0.5 -> 1.213 / 1.089, 0.4 -> 1.166 /
-    # 1.095, 0.3 -> 1.171 / 1.059 m; the 600-step models of the runs before preferred 0.5, README)
+    # every clip of the test split with 20 samples (--samples; the paper: 50; DEMO_PREDICTOR_EVAL_CLIPS=N
+    # evaluates the first N only, a smaller and less reliable sample); one intra-op thread: a model this
+    # small only loses time to thread hand-offs. Temperature 0.3, chosen on the validation split
+    # (docs/experiments.md)
     PREDICT_TEMPERATURE=0.3
     semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
         --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" ${DEMO_PREDICTOR_EVAL_CLIPS:+--max-clips "$DEMO_PREDICTOR_EVAL_CLIPS"} \

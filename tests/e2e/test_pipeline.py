@@ -1,13 +1,17 @@
-"""End-to-end smoke run: every stage of the README's pipeline, through its command line, on a tiny corpus.
+"""End-to-end smoke run: the README's "Train on your own data" recipe, as written, on a tiny corpus.
 
-Each stage reads only the files the previous stages wrote (architecture.md: no
-gradient or object crosses a stage boundary).
+The recipe is the fenced bash block of README.md between ``<!-- recipe:begin -->`` and
+``<!-- recipe:end -->``; this test runs it with its optional variables set to a short run (40
+synthetic clips, the hash text encoder, four steps per fit, small galleries), so the README's
+commands cannot drift from what works. Each stage reads only the files the previous stages wrote
+(no gradient or object crosses a stage boundary).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -16,86 +20,64 @@ from pathlib import Path
 import pytest
 
 from semoco_generator.cli import main as generator_main
-from semoco_motion.cli import main as motion_main
 from semoco_motion.io.bvh import read_bvh
 from semoco_motion.io.npz import load_motion
 from semoco_tokenizer.cli import main as tokenizer_main
 
 pytestmark = pytest.mark.slow
 
+REPO = Path(__file__).resolve().parents[2]
+# the recipe's optional variables, set to a short run (README, "Train on your own data")
+SHORT_RUN = {
+    "SOURCES": "--source synthetic:40 --split 60:20:20 --shard-mb 1",
+    "ENCODER": "hash:32",
+    "FIT": "--trainer.max_steps 4 --trainer.val_check_interval 2 --data.batch_size 4",
+    "RETRIEVAL_FIT": "--max-steps 4 --set data.batch_size=8 --set trainer.val_check_interval=2",
+    "GALLERY": "8",
+    "REPEATS": "2",
+    "EVAL_MODE": "once",
+}
 
-def test_corpus_to_packets_to_generated_motion(tmp_path, capsys):
-    corpus, feats, reports = tmp_path / "corpus", tmp_path / "textfeats", tmp_path / "reports"
-    assert motion_main(["corpus", "build", "--source", "synthetic:40", "--out", str(corpus), "--split", "60:20:20",
-                        "--shard-mb", "1", "--quiet"]) == 0  # fmt: skip
-    manifest = json.loads((corpus / "manifest.json").read_text())
+
+def readme_recipe() -> str:
+    readme = (REPO / "README.md").read_text()
+    part = readme.split("<!-- recipe:begin -->", 1)[1].split("<!-- recipe:end -->", 1)[0]
+    assert part.count("```bash") == 1, "the recipe is one fenced bash block"
+    return part.split("```bash", 1)[1].split("```", 1)[0]
+
+
+def run_recipe(out: Path) -> None:
+    """The README recipe in bash (-e: the first failing command fails the run), the CLIs on PATH."""
+    bin_dir = Path(sys.executable).parent
+    if shutil.which("semoco-motion") is None:
+        assert (bin_dir / "semoco-motion").exists(), "the console scripts are not installed"
+    env = {**os.environ, **SHORT_RUN, "OUT": str(out), "HF_HUB_OFFLINE": "1",
+           "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}"}  # fmt: skip
+    run = subprocess.run(["bash", "-euo", "pipefail", "-c", readme_recipe()], cwd=out.parent, env=env,
+                         capture_output=True, text=True)  # fmt: skip
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-5000:]
+
+
+def test_readme_recipe_from_corpus_to_generated_motion(tmp_path, capsys):
+    out = tmp_path / "run"
+    run_recipe(out)
+    manifest = json.loads((out / "corpus/manifest.json").read_text())
     assert manifest["totals"]["motions"] == 40
-
-    assert (
-        motion_main(["text", "cache", "--corpus", str(corpus), "--encoder", "hash:32", "--out", str(feats)])
-        == 0
-    )
-    assert motion_main(["retrieval", "fit", "--config", "tiny", "--corpus", str(corpus), "--text-store", str(feats),
-                        "--out", str(tmp_path / "tmr"), "--max-steps", "4", "--set", "data.batch_size=8",
-                        "--set", "trainer.val_check_interval=2"]) == 0  # fmt: skip
-    teacher = tmp_path / "teacher"
-    assert (
-        motion_main(
-            ["retrieval", "export", str(tmp_path / "tmr/checkpoints/best.ckpt"), "--out", str(teacher)]
-        )
-        == 0
-    )
-    assert motion_main(["retrieval", "evaluate", "--model", str(teacher), "--corpus", str(corpus), "--split", "test",
-                        "--text-store", str(feats), "--out", str(reports / "retrieval.json"),
-                        "--gallery-size", "8", "--repeats", "2"]) == 0  # fmt: skip
+    reports = out / "reports"
     assert json.loads((reports / "retrieval.json").read_text())["model_id"].startswith("tmr-")
-
-    run = tmp_path / "tok"
-    logger = json.dumps({"class_path": "lightning.pytorch.loggers.CSVLogger",
-                         "init_args": {"save_dir": str(run), "name": "tiny"}})  # fmt: skip
-    assert tokenizer_main(["fit", "--config", "tiny", "--data.corpus_dir", str(corpus), "--model.teacher_dir",
-                           str(teacher), "--trainer.max_steps", "4", "--trainer.val_check_interval", "2",
-                           "--data.batch_size", "8", "--trainer.default_root_dir", str(run),
-                           "--trainer.logger", logger]) in (0, None)  # fmt: skip
-    best = sorted(run.glob("tiny/version_*/checkpoints/best-*.ckpt"))[-1]
-    codec = tmp_path / "codec"
-    assert tokenizer_main(["export", str(best), "--out", str(codec)]) == 0
-    assert (
-        tokenizer_main(
-            ["cache", "--codec", str(codec), "--corpus", str(corpus), "--out", str(tmp_path / "packets")]
-        )
-        == 0
-    )
-    meta = json.loads((tmp_path / "packets/meta.json").read_text())
+    meta = json.loads((out / "packets/meta.json").read_text())
     assert meta["packet_rate"] == 12.5
-    assert tokenizer_main(["evaluate", "--codec", str(codec), "--corpus", str(corpus), "--split", "test",
-                           "--teacher", str(teacher), "--out", str(reports / "tokenizer.json")]) == 0  # fmt: skip
-    report = json.loads((reports / "tokenizer.json").read_text())
-    assert report["overall"]["mpjpe22_mm"] > 0
+    assert json.loads((reports / "tokenizer.json").read_text())["overall"]["mpjpe22_mm"] > 0
+    generator_report = json.loads((reports / "generator.json").read_text())
+    assert generator_report["results"]["overall"]["rows"]["model"]["R@3"] is not None
 
-    # the generator half reads only packets/, textfeats/ and codec/
-    gen = tmp_path / "gen"
-    gen_model = json.dumps({"width": 32, "layers": 1, "heads": 2, "kv_heads": 1, "head_dim": 16, "ffn": 64,
-                            "depth_width": 32, "depth_layers": 1, "depth_heads": 2, "depth_kv_heads": 1,
-                            "depth_ffn": 64})  # fmt: skip
-    gen_logger = json.dumps({"class_path": "lightning.pytorch.loggers.CSVLogger",
-                             "init_args": {"save_dir": str(gen), "name": "tiny"}})  # fmt: skip
-    assert generator_main(["fit", "--config", "tiny", "--data.packet_dir", str(tmp_path / "packets"),
-                           "--data.text_store", str(feats), "--model.generator", gen_model,
-                           "--data.batch_size", "4", "--trainer.max_steps", "4", "--trainer.val_check_interval", "2",
-                           "--trainer.default_root_dir", str(gen), "--trainer.logger", gen_logger]) == 0  # fmt: skip
-    best = sorted(gen.glob("tiny/version_*/checkpoints/best-*.ckpt"))[-1]
-    model = tmp_path / "model"
-    assert generator_main(["export", str(best), "--out", str(model)]) == 0
-    samples = tmp_path / "samples"
-    assert generator_main(["sample", "--model", str(model), "--codec", str(codec), "--text", "a person walks forward",
-                           "--seconds", "2", "--num-samples", "2", "--seed", "5", "--out", str(samples)]) == 0  # fmt: skip
+    codec, model, samples = out / "codec", out / "model", out / "samples"
     index = json.loads((samples / "index.json").read_text())
-    assert [e["packets"] for e in index["samples"]] == [25, 25]
+    assert [e["packets"] for e in index["samples"]] == [50]
     first = index["samples"][0]["files"]
     motion = load_motion(samples / first["motion"])
-    assert motion.num_frames == 101 and motion.skeleton.num_joints == 77
-    assert read_bvh(samples / first["bvh"]).num_frames == 101
+    assert motion.num_frames == 201 and motion.skeleton.num_joints == 77
+    assert read_bvh(samples / first["bvh"]).num_frames == 201
     assert (samples / first["gif"]).stat().st_size > 0
     # the packets file decodes with the tokenizer's own command
     assert tokenizer_main(["decode", str(samples / first["packets"]), "--codec", str(codec),
@@ -140,9 +122,6 @@ def test_corpus_to_packets_to_generated_motion(tmp_path, capsys):
     assert installed["samples"][0]["packets"] == 25
 
 
-REPO = Path(__file__).resolve().parents[2]
-
-
 def install_non_editable(venv: Path) -> Path:
     """A fresh venv holding wheels built from the three source folders (not editable).
 
@@ -150,8 +129,7 @@ def install_non_editable(venv: Path) -> Path:
     new venv's site-packages; the third-party dependencies come from this interpreter's
     site-packages through a ``.pth`` line (a plain folder on sys.path, so the editable finders of
     the development install stay inactive and pip never touches the development venv). The full
-    install from the registries (``pip install torch==2.13.0 ./shared-motion ./tokenizer
-    ./generator``, README) takes minutes, too long for every test run.
+    install from the registries (README, "Install") takes minutes, too long for every test run.
     """
     import zipfile
 

@@ -7,14 +7,8 @@
 # scaled to 600 steps, 6 and 30, kept at the 2,000 steps below (measured with them). The
 # learning rate is 2e-3 instead of 2.5e-4: a model this small, trained this briefly, needs
 # the larger step (a deviation for the demo only).
-# Steps, chosen on the validation split (ADE-22 from the clip start + inside the clips, 20
-# samples at temperature 0.5, seeds 3407 / 1, the demo's windows cut every 1 s, README):
-# 600 steps 1.198 / 1.194 m (validation loss 11.3), 1,200 steps 1.214 / 1.089 (9.64);
-# with windows every 2 s, 600 steps: 1.213 / 1.240. On the 1,600-step codec at temperature 0.3,
-# a sample / the consensus of the 20 samples (the medoid, README): 1,200 steps 1.139 / 1.001 and
-# 1.226 / 1.075 (validation loss 9.37), 1,600 steps 1.199 / 1.070 and 1.107 / 1.058, 2,000 steps
-# 1.100 / 0.955 and 1.060 / 1.008 (8.21 and 8.07), 2,400 steps (one sample only) 1.145 and 1.048 (7.82):
-# 2,000 steps, the longest that keeps make demo within its 30 minutes on a slow run of the machine.
+# 2,000 steps, chosen on the validation split's ADE-22 (docs/experiments.md): the longest
+# that keeps make demo within its budget.
 #   semoco-generator prepare-prediction --codec runs/demo/codec --corpus runs/demo/corpus \
 #       --out runs/demo/predpackets
 #   semoco-generator fit --config predictor_tiny --data.prediction_dir runs/demo/predpackets

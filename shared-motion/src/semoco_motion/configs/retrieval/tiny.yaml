@@ -1,4 +1,4 @@
-# A retrieval model that trains in about a minute on two CPU cores (300 steps on the demo corpus):
+# A retrieval model that trains in about a minute on one CPU core (the demo corpus):
 # the demo's semantic TEACHER. Same objective and data pipeline as paper.yaml; smaller and shorter,
 # and trained on 2 s crops, the length of the 64-frame windows it describes for the tokenizer.
 # The demo's EVALUATOR, which judges whole clips, is tiny_evaluator.yaml.
@@ -13,8 +13,7 @@ model:
   ff_dim: 128
   dropout: 0.1
   # no dropout on the attention weights (the residual and feed-forward dropouts stay): with it
-  # PyTorch's CPU attention falls back to the unfused kernel, 6x slower (300 steps 71 -> 62 s here,
-  # at the evaluator's 10 s crops 2.3 -> 0.95 s a step); validation R-sum 6.07 -> 5.79 (one seed each)
+  # PyTorch's CPU attention falls back to its unfused kernel, several times slower
   attention_dropout: 0.0
   temperature_init: 0.1
 
