@@ -228,7 +228,8 @@ def extract(reports: Path, out: Path, commit: str | None = None, date: str | Non
         written.append(target)
     timings = read_timings(reports)
     if timings is not None:
-        stamp = date or datetime.datetime.now(datetime.UTC).date().isoformat()
+        table = reports / "timings.md" if (reports / "timings.md").is_file() else reports / ".timings.tsv"
+        stamp = date or report_date(table, {})
         target = out / "timings.json"
         target.write_text(json.dumps({"format": FORMAT, "commit": commit, "date": stamp, "stages": timings},
                                      indent=1) + "\n")  # fmt: skip
