@@ -236,3 +236,14 @@ def readme_recipe(readme: str) -> str:
     blocks = FENCE.findall(part)
     assert len(blocks) == 1, "the recipe is one fenced block"
     return blocks[0]
+
+
+LINK = re.compile(r"\]\(([^)#\s]+)(#[^)\s]*)?\)")
+
+
+def test_relative_links_point_at_files_that_exist():
+    for page in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        for target, _ in LINK.findall(page.read_text()):
+            if "://" in target:
+                continue
+            assert (page.parent / target).exists(), f"{page.relative_to(REPO)}: link to a missing {target}"
