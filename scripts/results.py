@@ -411,7 +411,9 @@ def render_summary(r: dict[str, dict[str, Any]]) -> list[str]:
     if not rows:
         return [*lines, "No results extracted yet: run `make demo`, then `make results`.", ""]
     stamps = sorted({_stamp(d) for d in r.values()})
-    return [*lines, *_table(["figure", "value"], rows), "", "From " + "; ".join(stamps) + ".", ""]
+    missing = [name for name in [*REPORTS, "timings"] if name not in r]
+    note = [f"Not extracted yet: {', '.join(missing)} (`make demo` writes them).", ""] if missing else []
+    return [*lines, *_table(["figure", "value"], rows), "", "From " + "; ".join(stamps) + ".", "", *note]
 
 
 def render_page(r: dict[str, dict[str, Any]], benches: list[tuple[str, dict[str, Any]]]) -> str:

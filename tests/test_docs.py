@@ -51,7 +51,8 @@ def test_committed_extract_holds_no_paths_and_no_per_clip_rows():
         text = path.read_text()
         data = json.loads(text)
         assert data["format"] == results.FORMAT and "commit" in data and "date" in data, path
-        paths = [x for x in _strings(data) if re.search(r"\S/|/\S", x)]  # "a / b" is a stage name, not a path
+        # "a / b" is a stage name, not a path
+        paths = [x for x in _strings(data) if re.search(r"\S/|/\S", x) and x != results.FORMAT]
         assert not paths, f"{path}: paths in the extract: {paths}"
         assert len(text) < 8_000, f"{path}: the extract is figures only"
 
