@@ -3,7 +3,7 @@
 One optimisation step as ``semoco-generator fit`` takes it: the teacher-forced
 forward of :class:`~semoco_generator.models.DualAxisLM` (Lite, 16 x 1,024
 codebooks, 2,048-D text features, random weights), the paper's loss
-(:func:`semoco_generator.losses.generator_loss`, ``lambda_code`` at its full
+(:func:`semoco_generator.train.losses.generator_loss`, ``lambda_code`` at its full
 0.3), backward, gradient clipping at 1.0 and AdamW (lr 2e-4, wd 0.01, betas
 0.9 / 0.95), fp32. Micro-batch: ``--clips`` clips (default 2) of ``--packets``
 packets (default 300, the paper's longest training clip) after 64 text
@@ -80,8 +80,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     import torch
 
-    from semoco_generator.losses import GeneratorLossWeights, generator_loss
     from semoco_generator.models import DualAxisLM, GeneratorConfig
+    from semoco_generator.train.losses import GeneratorLossWeights, generator_loss
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)

@@ -10,7 +10,7 @@ text; random weights), at 125 packets (10 s of motion at 12.5 Hz) after a
   the KV cache (``TemporalTransformer.step``) or recomputing the whole
   sequence per packet (``TemporalTransformer.forward``, what
   ``use_cache=False`` does), batch 1 and 8;
-* end to end: :func:`semoco_generator.sampling.sample_packets` with forced
+* end to end: :func:`semoco_generator.infer.sampling.sample_packets` with forced
   length 125, the depth axis included, unguided (CFG 1) and guided (CFG 3,
   conditional + null rows in one batch), batch 1 and 8; cached, and for the
   tiny config also ``use_cache=False``.
@@ -92,7 +92,7 @@ def temporal_recompute(model, text, mask, codes) -> None:
 def end_to_end(model, text, mask, packets: int, cfg: float, use_cache: bool) -> None:
     import torch
 
-    from semoco_generator.sampling import SamplingConfig, sample_packets
+    from semoco_generator.infer.sampling import SamplingConfig, sample_packets
 
     settings = SamplingConfig(cfg_scale=cfg, use_cache=use_cache)
     sample_packets(model, text, mask, settings, lengths=[packets] * text.shape[0],

@@ -143,7 +143,7 @@ def fit_args(
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory, packets: Path, text_store: Path) -> dict:
     """Six steps of ``fit --config tiny`` at test sizes, logged every 2; best and last checkpoints."""
-    from semoco_generator.lightning_cli import run_lightning
+    from semoco_generator.train.lightning_cli import run_lightning
 
     root = tmp_path_factory.mktemp("gen") / "run"
     cli = run_lightning("fit", fit_args(packets, text_store, root, 6, log_every=2))

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from semoco_generator.data import PacketDataModule, PacketTextStream, eos_targets
+from semoco_generator.train.data import PacketDataModule, PacketTextStream, eos_targets
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text import HashTextEncoder, TextFeatureStore, TextStoreMismatchError, build_text_store
 

@@ -89,7 +89,8 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> dict:
 def tiny_generator(pipeline: dict, seed: int = 0, out: Path | None = None):
     """A random tiny generator for the pipeline's codec, exported through ``semoco-generator export``'s code
     (a checkpoint in the training module's layout), and loaded back: ``(model, config.json dict)``."""
-    from semoco_generator.export import export_checkpoint, load_generator
+    from semoco_generator.export.load import load_generator
+    from semoco_generator.export.write import export_checkpoint
     from semoco_generator.models import DualAxisLM, GeneratorConfig
 
     torch.manual_seed(seed)
@@ -117,7 +118,7 @@ def run_eval(
     split: str = "test",
     **kw,
 ) -> dict:
-    from semoco_generator.evaluate import evaluate_generator
+    from semoco_generator.eval.text_to_motion import evaluate_generator
 
     if model is None:
         model, meta = tiny_generator(pipeline)
@@ -129,7 +130,7 @@ def run_eval(
 
 @pytest.mark.slow
 def test_four_rows_and_sanity(pipeline: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import semoco_generator.evaluate as ev
+    import semoco_generator.eval.text_to_motion as ev
     from semoco_motion.retrieval import RetrievalModel
     from semoco_motion.retrieval.evaluate import evaluate_retrieval
 
@@ -196,8 +197,8 @@ def test_regenerate_mode_and_reproducible(pipeline: dict, tmp_path: Path) -> Non
 
 
 def test_refusals(pipeline: dict, tmp_path: Path) -> None:
-    from semoco_generator.data import read_packet_meta
-    from semoco_generator.evaluate import check_inputs
+    from semoco_generator.eval.text_to_motion import check_inputs
+    from semoco_generator.train.data import read_packet_meta
     from semoco_motion.retrieval import RetrievalModel
     from semoco_tokenizer.inference import load_codec
 
@@ -230,7 +231,7 @@ def test_refusals(pipeline: dict, tmp_path: Path) -> None:
 def test_split_without_captions_is_refused(
     pipeline: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import semoco_generator.evaluate as ev
+    import semoco_generator.eval.text_to_motion as ev
 
     real_iter = ev.iter_clips
     monkeypatch.setattr(ev, "iter_clips", lambda c, s: ({**x, "captions": []} for x in real_iter(c, s)))

@@ -11,9 +11,10 @@ import pytest
 import torch
 
 from semoco_generator.cli import main
-from semoco_generator.export import anchor_tensor, checkpoint_entry, export_checkpoint, load_generator
-from semoco_generator.exported import CONFIG_NAME, WEIGHTS_NAME, read_export
-from semoco_generator.module import GeneratorModule
+from semoco_generator.export.format import CONFIG_NAME, WEIGHTS_NAME, read_export
+from semoco_generator.export.load import anchor_tensor, load_generator
+from semoco_generator.export.write import checkpoint_entry, export_checkpoint
+from semoco_generator.train.module import GeneratorModule
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text import TextFeatureStore
 
@@ -109,9 +110,9 @@ def test_from_pretrained_loads_without_lightning_and_models_never_import_export(
     reference, _ = load_generator(exported)
     for (k, a), (k2, b) in zip(model.state_dict().items(), reference.state_dict().items(), strict=True):
         assert k == k2 and torch.equal(a, b)
-    # the import direction: models/ reads exports through exported.py, never through export.py
-    training = {"semoco_generator.export", "semoco_generator.module", "semoco_generator.data",
-                "semoco_generator.lightning_cli"}  # fmt: skip
+    # the import direction: models/ reads exports through export/format.py, never through write.py or load.py
+    training = {"semoco_generator.export.write", "semoco_generator.export.load", "semoco_generator.train.module", "semoco_generator.train.data",
+                "semoco_generator.train.lightning_cli"}  # fmt: skip
     for path in Path(models.__file__).parent.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom | ast.Import):

@@ -8,9 +8,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from semoco_generator.data import eos_targets
-from semoco_generator.losses import PAPER_LEVEL_WEIGHTS, GeneratorLossWeights, generator_loss
 from semoco_generator.models import DualAxisOutput
+from semoco_generator.train.data import eos_targets
+from semoco_generator.train.losses import PAPER_LEVEL_WEIGHTS, GeneratorLossWeights, generator_loss
 
 K = 8
 

@@ -6,8 +6,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from semoco_generator.infer.sampling import SamplingConfig, filter_logits, guide, sample_packets
 from semoco_generator.models import Attention, DualAxisLM, GeneratorConfig, RotaryEmbedding
-from semoco_generator.sampling import SamplingConfig, filter_logits, guide, sample_packets
 
 K = 8
 TEXT_DIM = 12

@@ -15,11 +15,11 @@ import pytest
 import torch
 import yaml
 
-from semoco_generator.data import PacketDataModule
-from semoco_generator.lightning_cli import BUILTIN_CONFIGS, config_path
-from semoco_generator.losses import PAPER_LEVEL_WEIGHTS, generator_loss
 from semoco_generator.models import DualAxisLM
-from semoco_generator.module import GeneratorModule, build_generator_config
+from semoco_generator.train.data import PacketDataModule
+from semoco_generator.train.lightning_cli import BUILTIN_CONFIGS, config_path
+from semoco_generator.train.losses import PAPER_LEVEL_WEIGHTS, generator_loss
+from semoco_generator.train.module import GeneratorModule, build_generator_config
 
 from .conftest import CODEBOOK, TEXT_WIDTH, TINY_MODEL, default_clips, fit_args, write_packet_cache
 
@@ -235,7 +235,7 @@ def test_ddp_two_cpu_processes(text_store, tmp_path):
 
 
 def test_validate_a_checkpoint(tiny_run, packets, text_store, tmp_path):
-    from semoco_generator.lightning_cli import run_lightning
+    from semoco_generator.train.lightning_cli import run_lightning
 
     args = fit_args(packets, text_store, tmp_path / "val", 6)
     cli = run_lightning("validate", [*args, "--ckpt_path", str(tiny_run["best"])])

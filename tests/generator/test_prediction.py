@@ -12,12 +12,12 @@ import pytest
 import torch
 
 from semoco_generator.cli import main
-from semoco_generator.evaluate_prediction import window_metrics
-from semoco_generator.export import load_generator
+from semoco_generator.eval.prediction import window_metrics
+from semoco_generator.export.load import load_generator
+from semoco_generator.infer.prediction import sample_continuations_of
+from semoco_generator.infer.sampling import SamplingConfig, sample_packets
 from semoco_generator.models import DualAxisLM, GeneratorConfig
-from semoco_generator.module import GeneratorModule
-from semoco_generator.predict import sample_continuations_of
-from semoco_generator.prediction import (
+from semoco_generator.prediction_protocol import (
     JOINT_SETS,
     consensus_sample,
     constant_velocity,
@@ -30,8 +30,8 @@ from semoco_generator.prediction import (
     to_prefix_frame,
     zero_velocity,
 )
-from semoco_generator.prediction_data import PredictionDataModule, iter_prediction_shard
-from semoco_generator.sampling import SamplingConfig, sample_packets
+from semoco_generator.train.module import GeneratorModule
+from semoco_generator.train.prediction_data import PredictionDataModule, iter_prediction_shard
 from semoco_motion import Motion, soma77
 from semoco_motion.canonical import canonicalize
 from semoco_motion.errors import MotionInputError
@@ -321,7 +321,7 @@ def test_source_stride_densifies_the_train_split_only(predpackets, corpus, codec
 
 @pytest.fixture(scope="module")
 def predictor_export(predpackets, tmp_path_factory) -> dict:
-    from semoco_generator.lightning_cli import run_lightning
+    from semoco_generator.train.lightning_cli import run_lightning
 
     root = tmp_path_factory.mktemp("pred") / "run"
     model = json.dumps({**TINY_MODEL, "text_conditioned": False, "max_seq_len": 2049})
@@ -458,8 +458,8 @@ def test_bad_prediction_input_is_a_user_error_and_writes_nothing(predictor_expor
 def test_predictor_configs_follow_the_paper(name, count):
     import yaml
 
-    from semoco_generator.lightning_cli import config_path
-    from semoco_generator.module import build_generator_config
+    from semoco_generator.train.lightning_cli import config_path
+    from semoco_generator.train.module import build_generator_config
 
     cfg = yaml.safe_load(config_path(name).read_text())
     m, t = cfg["model"], cfg["trainer"]

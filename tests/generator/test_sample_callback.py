@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from semoco_generator.infer.sampling import SamplingConfig, sample_packets
 from semoco_generator.models import DualAxisLM, GeneratorConfig
-from semoco_generator.sampling import SamplingConfig, sample_packets
 
 
 @pytest.mark.parametrize("forced", [False, True])

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from semoco_generator.cli import main
-from semoco_generator.sampling import SamplingConfig, checked_sampling, guide
+from semoco_generator.infer.sampling import SamplingConfig, checked_sampling, guide
 from semoco_motion.errors import MotionInputError
 
 BAD = [
@@ -66,7 +66,7 @@ def test_commands_refuse_bad_settings_before_reading_anything(tmp_path, capsys):
 
 
 def test_serve_page_uses_the_same_check():
-    from semoco_generator.serve import GeneratorApp
+    from semoco_generator.serve.text_to_motion import GeneratorApp
 
     app = SimpleNamespace(encoder=SimpleNamespace(count_tokens=lambda _: 3), max_tokens=64, rate=12.5,
                           max_packets=100, generate=None)  # fmt: skip

@@ -30,7 +30,7 @@ import json
 import sys
 
 from semoco_generator import __version__
-from semoco_generator.lightning_cli import run_lightning
+from semoco_generator.train.lightning_cli import run_lightning
 from semoco_motion.errors import MotionInputError
 from semoco_motion.training import console_parser, run_console
 
@@ -40,7 +40,7 @@ def _print(obj: dict) -> None:
 
 
 def _export(a: argparse.Namespace) -> int:
-    from semoco_generator.export import export_checkpoint
+    from semoco_generator.export.write import export_checkpoint
 
     meta = export_checkpoint(a.checkpoint, a.out, packet_dir=a.packets)
     _print({"out": str(a.out), "model_id": meta["model_id"], "codec_id": meta["codec"]["id"],
@@ -66,7 +66,7 @@ def add_export_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _sample(a: argparse.Namespace) -> int:
-    from semoco_generator.generate import read_prompts, sample_to_dir
+    from semoco_generator.infer.text_to_motion import read_prompts, sample_to_dir
 
     prompts = read_prompts(a.text, a.prompts)
     index = sample_to_dir(a.model, a.codec, prompts, a.out, seconds=a.seconds, cfg_scale=a.cfg,
@@ -114,7 +114,7 @@ def _source_seconds(text: str) -> tuple[str, float]:
 
 
 def _prepare_prediction(a: argparse.Namespace) -> int:
-    from semoco_generator.prediction_data import prepare_prediction
+    from semoco_generator.train.prediction_data import prepare_prediction
 
     meta = prepare_prediction(a.codec, a.corpus, a.out, splits=tuple(a.splits), observe_seconds=a.observe,
                               stride_seconds=a.stride, source_strides=dict(a.source_stride),
@@ -125,7 +125,7 @@ def _prepare_prediction(a: argparse.Namespace) -> int:
 
 
 def _predict(a: argparse.Namespace) -> int:
-    from semoco_generator.predict import predict_to_dir
+    from semoco_generator.infer.prediction import predict_to_dir
 
     index = predict_to_dir(a.model, a.codec, a.motion, a.out, observe=a.observe, seconds=a.seconds,
                            num_samples=a.num_samples, seed=a.seed, start=a.start, joint_map=a.map, scale=a.scale,
@@ -139,7 +139,7 @@ def _predict(a: argparse.Namespace) -> int:
 
 
 def _evaluate_prediction(a: argparse.Namespace) -> int:
-    from semoco_generator.evaluate_prediction import ROWS, evaluate_prediction
+    from semoco_generator.eval.prediction import ROWS, evaluate_prediction
 
     report = evaluate_prediction(a.model, a.codec, a.corpus, a.out, split=a.split, samples=a.samples,
                                  observe=a.observe, seconds=a.seconds, start_every=a.start_every,
@@ -231,8 +231,8 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
 def add_sampling_options(parser: argparse.ArgumentParser, guidance: bool = False) -> None:
     """``--temperature`` and ``--top-p`` (and, with ``guidance``, ``--cfg``) of the commands that sample:
     ``sample``, ``predict``, ``evaluate-prediction`` (checked by
-    :func:`semoco_generator.sampling.checked_sampling`; no greedy decoding)."""
-    from semoco_generator.sampling import SamplingConfig
+    :func:`semoco_generator.infer.sampling.checked_sampling`; no greedy decoding)."""
+    from semoco_generator.infer.sampling import SamplingConfig
 
     if guidance:
         parser.add_argument("--cfg", type=float, default=SamplingConfig.cfg_scale,
@@ -245,8 +245,8 @@ def add_sampling_options(parser: argparse.ArgumentParser, guidance: bool = False
 
 
 def _evaluate(a: argparse.Namespace) -> int:
-    from semoco_generator.evaluate import evaluate_generator
-    from semoco_generator.export import load_generator
+    from semoco_generator.eval.text_to_motion import evaluate_generator
+    from semoco_generator.export.load import load_generator
 
     model, meta = load_generator(a.model, a.device)
     report = evaluate_generator(model, meta, a.model, a.codec, a.evaluator, a.packets, a.corpus, a.text_store,
@@ -300,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sample_command(sub)
     add_evaluate_command(sub)
     add_prediction_commands(sub)
-    from semoco_generator.serve_cli import add_serve_command
+    from semoco_generator.serve.cli import add_serve_command
 
     add_serve_command(sub)
     for name in INFERENCE_COMMANDS:

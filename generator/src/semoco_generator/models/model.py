@@ -9,7 +9,7 @@ Two axes over a sequence of 16-code packets at 12.5 Hz:
   t's codes so far and predicts its kinematic levels q_kin1 .. q_kin15.
 
 Training is teacher-forced on both axes (:meth:`DualAxisLM.forward`);
-sampling (``semoco_generator.sampling``) drives the same modules through
+sampling (``semoco_generator.infer.sampling``) drives the same modules through
 their KV caches. The model draws no randomness itself: which rows lose their
 text (classifier-free guidance) is the caller's ``drop_text``.
 """
@@ -89,10 +89,10 @@ class DualAxisLM(nn.Module):
         """An exported model (``semoco-generator export``) in eval mode; neither Lightning nor pickle.
 
         Raises:
-            MotionInputError: see :func:`semoco_generator.exported.read_export`, or tensors that do
+            MotionInputError: see :func:`semoco_generator.export.format.read_export`, or tensors that do
                 not fit the recorded architecture.
         """
-        from semoco_generator.exported import CONFIG_NAME, WEIGHTS_NAME, read_export
+        from semoco_generator.export.format import CONFIG_NAME, WEIGHTS_NAME, read_export
         from semoco_motion.errors import MotionInputError
 
         meta, weights = read_export(directory)

@@ -1,16 +1,16 @@
 """``serve --predictor``: pick a corpus clip or upload a BVH, watch the predictor continue it as it samples.
 
 The protocol is the one of ``semoco-generator predict``
-(:mod:`semoco_generator.prediction`): the observed frames are cut first,
+(:mod:`semoco_generator.prediction_protocol`): the observed frames are cut first,
 canonicalised and encoded on their own; the continuation is sampled after
 the prefix packets. Here every sample row streams: its
 :class:`~semoco_tokenizer.streaming.StreamingDecoder` starts from the
 OBSERVED anchor and is fed the prefix packets, then each sampled packet;
 the frames are mapped back into the clip's world frame
-(:func:`~semoco_generator.prediction.joints_to_world`) as they come. The
+(:func:`~semoco_generator.prediction_protocol.joints_to_world`) as they come. The
 input's own frames (observed and, where the clip goes on, what really came
 next) play beside the samples as "input". Downloads are the offline decode of
-prefix + continuation (:func:`~semoco_generator.prediction.decode_continuation`),
+prefix + continuation (:func:`~semoco_generator.prediction_protocol.decode_continuation`),
 exactly what ``predict`` writes.
 """
 
@@ -22,7 +22,8 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from semoco_generator.prediction import (
+from semoco_generator.infer.sampling import SamplingConfig, sample_packets
+from semoco_generator.prediction_protocol import (
     OBSERVE_SECONDS,
     PREDICT_SECONDS,
     cut_observed,
@@ -30,13 +31,13 @@ from semoco_generator.prediction import (
     encode_prefix,
     joints_to_world,
 )
-from semoco_generator.sampling import SamplingConfig, sample_packets
+from semoco_generator.serve.session import MAX_SAMPLES, Panel, Request, Result, stream_samples
 from semoco_motion.errors import MotionInputError
 from semoco_motion.motion import Motion
 from semoco_motion.viewer.clips import ViewClip
 
 if TYPE_CHECKING:
-    from semoco_generator.serve import GeneratorApp, Panel, Request, Result
+    from semoco_generator.serve.text_to_motion import GeneratorApp
 
 #: Corpus clips offered in the list (read once at start-up).
 MAX_CORPUS_CLIPS = 50
@@ -76,7 +77,7 @@ class PredictionControls:
         corpus_dir: str | Path | None,
         split: str,
     ) -> None:
-        from semoco_generator.predict import load_predictor
+        from semoco_generator.infer.prediction import load_predictor
 
         self.app, self.device = app, device
         self.predictor = load_predictor(predictor_dir, codec_dir, device, command="serve --predictor")
@@ -100,7 +101,7 @@ class PredictionControls:
 
     def _uploaded(self, panel: Panel, upload) -> None:
         """Read an uploaded BVH (retargeted with the chosen joint map) and offer it in the clip list."""
-        from semoco_generator.predict import load_input_motion
+        from semoco_generator.infer.prediction import load_input_motion
 
         name = Path(upload.name).name
         with tempfile.TemporaryDirectory() as tmp:
@@ -130,8 +131,6 @@ class PredictionControls:
         panel.say(f"Read {name}: {motion.num_frames} frames at {motion.fps:g} fps. Press Continue.")
 
     def make_request(self, panel: Panel) -> Request:
-        from semoco_generator.serve import Request
-
         motion = panel.uploaded.get(panel.clip.value) or self.corpus.get(panel.clip.value)
         if motion is None:
             raise MotionInputError("pick a corpus clip or upload a BVH first")
@@ -144,15 +143,14 @@ class PredictionControls:
                 f"observed frames plus one packet"
             )
         samples = int(panel.samples.value)
-        if not 1 <= samples <= 4:
-            raise MotionInputError(f"{samples} samples: 1 to 4")
+        if not 1 <= samples <= MAX_SAMPLES:
+            raise MotionInputError(f"{samples} samples: 1 to {MAX_SAMPLES}")
         options = {"motion": motion, "first": first, "observed": observed}
         return Request(panel, f"continuation of {motion.source}", packets, 1.0, max(0, int(panel.seed.value)),
                        samples, job=self.predict, options=options)  # fmt: skip
 
     @torch.no_grad()
     def predict(self, request: Request) -> Result:
-        from semoco_generator.serve import Result, stream_samples
         from semoco_tokenizer.streaming import StreamingDecoder
 
         p, o, k = self.predictor, request.options, request.num_samples

@@ -6,7 +6,7 @@ import argparse
 
 
 def _serve(a: argparse.Namespace) -> int:
-    from semoco_generator.serve import GeneratorApp
+    from semoco_generator.serve.text_to_motion import GeneratorApp
     from semoco_motion.viewer.app import import_viser, serve_forever
 
     import_viser()  # the user error about the optional extra comes before the model loads

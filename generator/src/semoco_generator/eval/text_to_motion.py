@@ -64,11 +64,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from semoco_generator.export import anchor_tensor
-from semoco_generator.exported import require_task
-from semoco_generator.generate import check_codes, check_pair, packets_to_motion
+from semoco_generator.export.format import require_task
+from semoco_generator.export.load import anchor_tensor
+from semoco_generator.infer.sampling import SamplingConfig, sample_packets
+from semoco_generator.infer.text_to_motion import check_codes, check_pair, packets_to_motion
 from semoco_generator.models import DualAxisLM
-from semoco_generator.sampling import SamplingConfig, sample_packets
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics import (
@@ -396,10 +396,10 @@ def evaluate_generator(
     """Evaluate ``model`` (loaded from ``model_dir`` with its export ``model_meta``); write
     ``out_path`` (JSON) and the markdown table beside it (``.md``); return the report.
 
-    ``model_meta`` is the export's config.json (:func:`semoco_generator.export.load_generator`):
+    ``model_meta`` is the export's config.json (:func:`semoco_generator.export.load.load_generator`):
     ``codec.id``, ``text_encoder.id``, ``canonical_anchor``, ``architecture``, ``model_id``, ``training``.
     """
-    from semoco_generator.data import read_packet_meta
+    from semoco_generator.train.data import read_packet_meta
 
     # before anything is read: a predictor would only fail later, on its missing start anchor
     require_task(model_meta, model_dir, "text-to-motion", "evaluate")

@@ -1,4 +1,4 @@
-"""Exported generator directories: ``semoco-generator export`` and :func:`load_generator`.
+"""Writing an exported generator directory: ``semoco-generator export``.
 
 ``semoco-generator export CKPT --out model/`` writes::
 
@@ -21,8 +21,8 @@ frame-0 pose; its 6D rotations are means of unit columns, which the decoder's
 Gram-Schmidt step turns back into rotations (the chordal mean). Validation and
 test clips play no part in it.
 
-:func:`load_generator` (and ``DualAxisLM.from_pretrained``) reads an export
-with neither Lightning nor pickle, through :mod:`semoco_generator.exported`.
+:func:`semoco_generator.export.load.load_generator` (and ``DualAxisLM.from_pretrained``)
+reads an export with neither Lightning nor pickle, through :mod:`semoco_generator.export.format`.
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ import numpy as np
 import torch
 from safetensors.torch import save
 
-from semoco_generator.exported import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, model_id_from_sha
+from semoco_generator.export.format import CONFIG_NAME, EXPORT_FORMAT, WEIGHTS_NAME, model_id_from_sha
 from semoco_generator.models import DualAxisLM, GeneratorConfig
-from semoco_motion.atomic import atomic_write_bytes, atomic_write_text, read_json
+from semoco_motion.atomic import atomic_write_bytes, atomic_write_text
 from semoco_motion.errors import MotionInputError
 from semoco_motion.exports import file_sha256
 
@@ -82,7 +82,7 @@ def canonical_anchor(packet_dir: str | Path, codec_id: str) -> tuple[np.ndarray,
     Raises:
         MotionInputError: packets of another codec, or no train clips.
     """
-    from semoco_generator.data import meta_codec_id, read_packet_meta, split_packet_shards
+    from semoco_generator.train.data import meta_codec_id, read_packet_meta, split_packet_shards
     from semoco_tokenizer.cache import iter_packet_samples
 
     found = meta_codec_id(read_packet_meta(packet_dir))
@@ -157,22 +157,4 @@ def export_checkpoint(
     return meta
 
 
-def load_generator(
-    directory: str | Path, device: str | torch.device = "cpu"
-) -> tuple[DualAxisLM, dict[str, Any]]:
-    """Load an exported generator: ``(DualAxisLM in eval mode, config.json dict)``; no Lightning, no pickle.
-
-    Raises:
-        MotionInputError: see :meth:`DualAxisLM.from_pretrained`.
-    """
-    model = DualAxisLM.from_pretrained(directory, device)
-    return model, read_json(Path(directory) / CONFIG_NAME)
-
-
-def anchor_tensor(meta: dict[str, Any]) -> torch.Tensor:
-    """The export's canonical start anchor ``[465]`` float32."""
-    return torch.tensor(meta["canonical_anchor"]["values"], dtype=torch.float32)
-
-
-__all__ = ["ANCHOR_RULE", "anchor_tensor", "canonical_anchor", "checkpoint_entry", "export_checkpoint",
-           "load_generator"]  # fmt: skip
+__all__ = ["ANCHOR_RULE", "canonical_anchor", "checkpoint_entry", "export_checkpoint"]

@@ -200,11 +200,11 @@ def sample_to_dir(
     text-to-motion model, the codec is the one its packets came from, the
     text encoder is the one it trained with, ``seconds`` is a length the
     model can produce, the sampling settings are valid
-    (:func:`semoco_generator.sampling.checked_sampling`).
+    (:func:`semoco_generator.infer.sampling.checked_sampling`).
     """
-    from semoco_generator.export import anchor_tensor, load_generator
-    from semoco_generator.exported import require_task
-    from semoco_generator.sampling import checked_sampling, sample_packets
+    from semoco_generator.export.format import require_task
+    from semoco_generator.export.load import anchor_tensor, load_generator
+    from semoco_generator.infer.sampling import checked_sampling, sample_packets
     from semoco_motion.text.encoders import get_text_encoder
     from semoco_tokenizer.inference import load_codec
 

@@ -6,7 +6,7 @@ records around it, so the first packets of a whole clip carry its future, and
 they sit in the whole clip's canonical frame (floor from the whole clip). A
 predictor trained on them would meet other prefixes at test time (issue 11).
 ``semoco-generator prepare-prediction`` therefore cuts every training window
-exactly as the test protocol does (:mod:`semoco_generator.prediction`)::
+exactly as the test protocol does (:mod:`semoco_generator.prediction_protocol`)::
 
     clip frames  S .. S+24 | S+25 ...                 (observe 0.5 s = 1 + 4 x 6 frames)
     prefix       cut, canonicalised alone, encoded alone          -> prefix.npy [6, 16]
@@ -23,7 +23,7 @@ id, codebook sizes, observe window, counts, shard list), written into a
 staging folder and renamed into place when complete.
 
 :class:`PredictionStream` reuses the generator's stream
-(:class:`semoco_generator.data.PacketTextStream`: seeded shuffle, length
+(:class:`semoco_generator.train.data.PacketTextStream`: seeded shuffle, length
 buckets, split by rank and worker, resumable position, equal validation
 steps across ranks) with examples of ``[prefix | future]`` packets and no
 text. A batch holds the generator's keys (``codes``, ``code_mask``,
@@ -47,18 +47,18 @@ import lightning as L
 import numpy as np
 import torch
 
-from semoco_generator.data import (
-    PacketDataModule,
-    PacketTextStream,
-    eos_targets,
-    split_packet_shards,
-)
-from semoco_generator.prediction import (
+from semoco_generator.prediction_protocol import (
     OBSERVE_SECONDS,
     cut_observed,
     encode_prefix,
     future_codes,
     observe_frames,
+)
+from semoco_generator.train.data import (
+    PacketDataModule,
+    PacketTextStream,
+    eos_targets,
+    split_packet_shards,
 )
 from semoco_motion.atomic import atomic_write_text, read_json
 from semoco_motion.corpus.reader import corpus_shards, decode_member, iter_samples, load_manifest
@@ -264,7 +264,7 @@ def iter_prediction_shard(shard: str) -> Iterator[tuple[str, np.ndarray, np.ndar
 class PredictionStream(PacketTextStream):
     """Batches of ``[prefix | future]`` windows without text (see the module docstring).
 
-    Args as :class:`~semoco_generator.data.PacketTextStream`, without the text store.
+    Args as :class:`~semoco_generator.train.data.PacketTextStream`, without the text store.
     """
 
     def __init__(
@@ -325,7 +325,7 @@ class PredictionDataModule(PacketDataModule):
     Args:
         prediction_dir: a cache written by ``semoco-generator prepare-prediction``.
         batch_size, val_batch_size, num_workers, shuffle_buffer, bucket_batches, seed: as
-            :class:`~semoco_generator.data.PacketDataModule`.
+            :class:`~semoco_generator.train.data.PacketDataModule`.
         max_packets: longest window in packets, prefix included (reference.md: context 2,048).
         codec_id: the packets' codec; None takes (and records) the one ``meta.json`` names.
         train_split, val_split: split names (never the test split).

@@ -43,8 +43,8 @@ import lightning as L
 import torch
 from torch import Tensor
 
-from semoco_generator.losses import GeneratorLossWeights, generator_loss
 from semoco_generator.models import DualAxisLM, DualAxisOutput, GeneratorConfig
+from semoco_generator.train.losses import GeneratorLossWeights, generator_loss
 from semoco_motion.errors import MotionInputError
 from semoco_motion.training import (
     adamw_warmup_cosine,

@@ -1,8 +1,8 @@
 """Reading an exported generator directory (``model.safetensors`` + ``config.json``), checked, without a model.
 
-The file format of ``semoco-generator export`` (:mod:`semoco_generator.export`
+The file format of ``semoco-generator export`` (:mod:`semoco_generator.export.write`
 writes it). This module imports nothing else of the package, so that the
-model (``DualAxisLM.from_pretrained``) and :func:`semoco_generator.export.load_generator`
+model (``DualAxisLM.from_pretrained``) and :func:`semoco_generator.export.load.load_generator`
 can both read exports without an import circle. Neither Lightning nor pickle
 is involved. The checks are :func:`semoco_motion.exports.read_export_folder`'s;
 every problem is a :class:`~semoco_motion.errors.MotionInputError` that names the file.

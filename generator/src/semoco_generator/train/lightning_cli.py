@@ -9,7 +9,7 @@ embedding tables take their sizes from the packet shards' meta.json").
 The same CLI trains the motion predictor (``--config predictor_tiny`` ...):
 a config whose ``data`` section names a ``prediction_dir`` (or a command line
 with ``--data.prediction_dir``) gets
-:class:`semoco_generator.prediction_data.PredictionDataModule` instead of
+:class:`semoco_generator.train.prediction_data.PredictionDataModule` instead of
 the packet + text data module; model, optimiser, checkpoints and resume are
 the same. The CLI class (with ``--threads``) and the config-name resolution
 are :mod:`semoco_motion.training`'s, shared with the tokenizer.
@@ -66,14 +66,14 @@ def is_prediction_run(args: list[str]) -> bool:
 
 def run_lightning(command: str, args: list[str]) -> Any:
     """Run ``fit`` or ``validate`` through :class:`lightning.pytorch.cli.LightningCLI`; return the CLI object."""
-    from semoco_generator.data import PacketDataModule
-    from semoco_generator.module import GeneratorModule
+    from semoco_generator.train.data import PacketDataModule
+    from semoco_generator.train.module import GeneratorModule
     from semoco_motion.progress import quiet_lightning
 
     quiet_lightning()
     args = resolve_config_args(args)
     if is_prediction_run(args):
-        from semoco_generator.prediction_data import PredictionDataModule as datamodule
+        from semoco_generator.train.prediction_data import PredictionDataModule as datamodule
     else:
         datamodule = PacketDataModule
     return run_lightning_cli(

@@ -5,7 +5,7 @@ reported separately: ``clip_start`` = S = 0, where the synthetic clips stand
 in a relaxed stance; ``inside`` = S = 2.5 s, 5 s, ... inside the clip),
 frames ``S .. S + 24`` are observed and frames ``S + 25 .. S + 124`` are
 predicted (defaults: observe 0.5 s, predict 2 s), following
-:mod:`semoco_generator.prediction` (cut first, canonicalise and encode the
+:mod:`semoco_generator.prediction_protocol` (cut first, canonicalise and encode the
 prefix alone, decode prefix + prediction together from the observed anchor,
 score in the clip's world frame against the corpus joints). Rows, all on the
 same windows:
@@ -39,8 +39,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from semoco_generator.predict import load_predictor, prediction_settings, sample_continuations_of
-from semoco_generator.prediction import (
+from semoco_generator.infer.prediction import load_predictor, prediction_settings, sample_continuations_of
+from semoco_generator.infer.sampling import SamplingConfig
+from semoco_generator.prediction_protocol import (
     JOINT_SETS,
     OBSERVE_SECONDS,
     PREDICT_SECONDS,
@@ -55,8 +56,7 @@ from semoco_generator.prediction import (
     select_joints,
     zero_velocity,
 )
-from semoco_generator.prediction_data import clip_motion
-from semoco_generator.sampling import SamplingConfig
+from semoco_generator.train.prediction_data import clip_motion
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.corpus.reader import iter_corpus_samples
 from semoco_motion.errors import MotionInputError

@@ -22,10 +22,11 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from semoco_generator.exported import require_task
-from semoco_generator.generate import check_pair, seconds_to_packets
+from semoco_generator.export.format import require_task
+from semoco_generator.infer.sampling import SamplingConfig, checked_sampling, sample_packets
+from semoco_generator.infer.text_to_motion import check_pair, seconds_to_packets
 from semoco_generator.models import DualAxisLM
-from semoco_generator.prediction import (
+from semoco_generator.prediction_protocol import (
     OBSERVE_SECONDS,
     PREDICT_SECONDS,
     ObservedPrefix,
@@ -35,7 +36,6 @@ from semoco_generator.prediction import (
     encode_prefix,
     observe_frames,
 )
-from semoco_generator.sampling import SamplingConfig, checked_sampling, sample_packets
 from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.errors import MotionInputError
 from semoco_motion.motion import Motion
@@ -92,7 +92,7 @@ def load_predictor(
     Raises:
         MotionInputError: not an export, a text-to-motion model, a codec that is not the model's.
     """
-    from semoco_generator.export import load_generator
+    from semoco_generator.export.load import load_generator
     from semoco_tokenizer.inference import load_codec
 
     model, meta = load_generator(model_dir, device)
@@ -114,7 +114,7 @@ def prediction_settings(
 
     Raises:
         MotionInputError: ``temperature`` not > 0, or ``top_p`` outside ``(0, 1]``
-            (:func:`semoco_generator.sampling.checked_sampling`).
+            (:func:`semoco_generator.infer.sampling.checked_sampling`).
     """
     return checked_sampling(1.0, temperature, top_p)
 

@@ -1,0 +1,1 @@
+"""Evaluation reports: text-to-motion (``evaluate``) and motion prediction (``evaluate-prediction``)."""

@@ -1,0 +1,1 @@
+"""Inference: sampling packets from a DualAxisLM, prompts -> motion files, observed motion -> continuations."""
