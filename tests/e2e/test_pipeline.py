@@ -115,8 +115,8 @@ def test_corpus_to_packets_to_generated_motion(tmp_path, capsys):
         ([*base, "--model", str(model), "--prompts", str(tmp_path / "missing.txt")], "missing.txt"),
         ([*base, "--model", str(model), "--prompts", str(tmp_path / "empty.txt")], "no prompts"),
         ([*base, "--model", str(model), "--text", "   "], "empty"),
-        ([*base, "--model", str(model), "--text", "a person walks", "--seconds", "0.05"], "--seconds"),
-        ([*base, "--model", str(model), "--text", "a person walks", "--seconds", "900"], "--seconds"),
+        ([*base, "--model", str(model), "--text", "a person walks", "--seconds", "0.05"], "seconds 0.05"),
+        ([*base, "--model", str(model), "--text", "a person walks", "--seconds", "900"], "seconds 900"),
         ([*base, "--model", str(other), "--text", "a person walks"], "semoco-0000000000000000"),
         (
             [*base, "--model", str(model), "--text", "a person walks", "--text-encoder", "hash:16"],

@@ -119,13 +119,15 @@ def run_eval(
     **kw,
 ) -> dict:
     from semoco_generator.eval.text_to_motion import evaluate_generator
+    from semoco_generator.options import EvaluateOptions
 
     if model is None:
         model, meta = tiny_generator(pipeline)
     args = dict(repeats=3, mode="once", gallery_size=8, batch_size=16, show_progress=False)
     args.update(kw)
-    return evaluate_generator(model, meta, "model", pipeline["codec"], pipeline["evaluator"], pipeline["packets"],
+    options = EvaluateOptions("model", pipeline["codec"], pipeline["evaluator"], pipeline["packets"],
                               pipeline["corpus"], text_store or pipeline["text"], split, out, **args)  # fmt: skip
+    return evaluate_generator(options, model, meta)
 
 
 @pytest.mark.slow

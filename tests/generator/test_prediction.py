@@ -433,10 +433,10 @@ def test_bad_prediction_input_is_a_user_error_and_writes_nothing(predictor_expor
     report = str(tmp_path / "out" / "report.json")
     # each task's evaluation refuses the other task's model, before it reads anything else; no greedy sampling
     worded = [
-        *(([*base, "--model", model, "--motion", str(clip), opt, v], (opt, v)) for opt, v in
+        *(([*base, "--model", model, "--motion", str(clip), opt, v], (opt.lstrip("-"), v)) for opt, v in
           (("--temperature", "0"), ("--temperature", "-1"), ("--top-p", "1.5"), ("--top-p", "0"))),
         (["evaluate-prediction", "--model", model, "--codec", str(codec_dir), "--corpus", "nowhere",
-          "--temperature", "0", "--out", report], ("--temperature 0",)),
+          "--temperature", "0", "--out", report], ("temperature 0",)),
         (["evaluate", "--model", model, "--codec", str(codec_dir), "--evaluator", "nowhere", "--packets",
           "nowhere", "--corpus", "nowhere", "--text-store", "nowhere", "--out", report],
          (model, "a motion-prediction model", "use `semoco-generator evaluate-prediction`")),

@@ -1,5 +1,6 @@
-"""``--cfg``, ``--temperature`` and ``--top-p``: one check (``checked_sampling``) for every command that
-samples, before anything is read or written."""
+"""``--cfg``, ``--temperature`` and ``--top-p``: one check (``check_sampling``, run by the commands'
+options) for every command that samples, before anything is read or written; the refusal names the
+setting in the library's words (CFG scale, temperature, top-p)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,9 @@ import torch
 from semoco_generator.cli import main
 from semoco_generator.infer.sampling import SamplingConfig, checked_sampling, guide
 from semoco_motion.errors import MotionInputError
+
+#: The words a refusal names each option by.
+WORDS = {"--cfg": "CFG scale", "--temperature": "temperature", "--top-p": "top-p"}
 
 BAD = [
     ("--cfg", "-1"),
@@ -38,13 +42,13 @@ def test_valid_edges_are_accepted_and_kept():
 @pytest.mark.parametrize(("option", "value"), BAD)
 def test_checked_sampling_names_the_option(option, value):
     kwargs = {"--cfg": "cfg_scale", "--temperature": "temperature", "--top-p": "top_p"}
-    with pytest.raises(MotionInputError, match=f"^{option} "):
+    with pytest.raises(MotionInputError, match=f"^{WORDS[option]} "):
         checked_sampling(**{kwargs[option]: float(value)})
 
 
 def test_commands_refuse_bad_settings_before_reading_anything(tmp_path, capsys):
     """``sample`` (all three options), ``predict`` and ``evaluate-prediction`` (no --cfg): status 2,
-    one line naming the option, though neither the model nor the codec exists; nothing written."""
+    one line naming the setting, though neither the model nor the codec exists; nothing written."""
     out = tmp_path / "out"
     nowhere = str(tmp_path / "nowhere")
     sample = ["sample", "--model", nowhere, "--codec", nowhere, "--text", "a person walks", "--out", str(out)]
@@ -57,12 +61,39 @@ def test_commands_refuse_bad_settings_before_reading_anything(tmp_path, capsys):
         capsys.readouterr()
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith(f"semoco-generator: error: {argv[-2]} "), (argv, err)
+        assert len(err) == 1 and err[0].startswith(f"semoco-generator: error: {WORDS[argv[-2]]} "), (
+            argv,
+            err,
+        )
         assert not out.exists()
     # a valid value gets past the check: the missing model is what is refused then
     capsys.readouterr()
     assert main([*sample, "--cfg", "0", "--temperature", "0.5", "--top-p", "1"]) == 2
     assert nowhere in capsys.readouterr().err
+
+
+def test_a_seed_out_of_range_is_one_line_not_a_traceback(tmp_path, capsys):
+    """A seed torch cannot take (``2**70``, as a new user might type) is refused with status 2 and one
+    line naming the seed and its range, before the (missing) model is read; nothing written."""
+    out = tmp_path / "out"
+    nowhere = str(tmp_path / "nowhere")
+    huge = "1180591620717411303424"
+    runs = [
+        ["sample", "--model", nowhere, "--codec", nowhere, "--text", "a person walks", "--seed", huge],
+        ["sample", "--model", nowhere, "--codec", nowhere, "--text", "a person walks", "--seed", "-1"],
+        ["predict", "--model", nowhere, "--codec", nowhere, "--motion", nowhere, "--seed", huge],
+        ["evaluate-prediction", "--model", nowhere, "--codec", nowhere, "--corpus", nowhere, "--seed", huge],
+        ["evaluate", "--model", nowhere, "--codec", nowhere, "--evaluator", nowhere, "--packets", nowhere,
+         "--corpus", nowhere, "--text-store", nowhere, "--seed", huge],
+    ]  # fmt: skip
+    for argv in runs:
+        capsys.readouterr()
+        assert main([*argv, "--out", str(out)]) == 2, argv
+        captured = capsys.readouterr()
+        err = captured.err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"semoco-generator: error: seed {argv[-1]}: "), (argv, err)
+        assert "Traceback" not in captured.err + captured.out and nowhere not in err[0]
+        assert not out.exists()
 
 
 def test_serve_page_uses_the_same_check():

@@ -28,11 +28,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from semoco_generator import __version__
 from semoco_generator.train.lightning_cli import run_lightning
 from semoco_motion.errors import MotionInputError
 from semoco_motion.training import console_parser, run_console
+
+if TYPE_CHECKING:
+    from semoco_generator.infer.sampling import SamplingConfig
 
 
 def _print(obj: dict) -> None:
@@ -65,13 +70,42 @@ def add_export_command(sub: argparse._SubParsersAction) -> None:
     e.set_defaults(func=_export)
 
 
-def _sample(a: argparse.Namespace) -> int:
-    from semoco_generator.infer.text_to_motion import read_prompts, sample_to_dir
+def read_prompts(text: str | None, prompts_file: str | None) -> list[str]:
+    """``--text`` and/or ``--prompts FILE`` (one prompt per line; blank lines and ``#`` comments skipped)."""
+    prompts = [text] if text is not None else []
+    if prompts_file is not None:
+        path = Path(prompts_file)
+        if not path.is_file():
+            raise MotionInputError(f"{path}: no such prompt file")
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+        except UnicodeDecodeError as e:
+            raise MotionInputError(f"{path}: not UTF-8 text ({e.reason})") from None
+        from_file = [ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
+        if not from_file:
+            raise MotionInputError(f"{path}: no prompts (one per line)")
+        prompts += from_file
+    if not prompts:
+        raise MotionInputError("give a prompt with --text or a prompt file with --prompts")
+    return prompts
 
-    prompts = read_prompts(a.text, a.prompts)
-    index = sample_to_dir(a.model, a.codec, prompts, a.out, seconds=a.seconds, cfg_scale=a.cfg,
-                          temperature=a.temperature, top_p=a.top_p, num_samples=a.num_samples, seed=a.seed,
-                          text_encoder=a.text_encoder, device=a.device)  # fmt: skip
+
+def _sampling(a: argparse.Namespace) -> SamplingConfig:
+    """The :class:`SamplingConfig` of ``--cfg`` (1 = no guidance where the command has none),
+    ``--temperature`` and ``--top-p``; the command's options check it."""
+    from semoco_generator.infer.sampling import SamplingConfig
+
+    return SamplingConfig(cfg_scale=getattr(a, "cfg", 1.0), temperature=a.temperature, top_p=a.top_p)
+
+
+def _sample(a: argparse.Namespace) -> int:
+    from semoco_generator.infer.text_to_motion import sample_to_dir
+    from semoco_generator.options import SampleOptions
+
+    options = SampleOptions(a.model, a.codec, tuple(read_prompts(a.text, a.prompts)), a.out, seconds=a.seconds,
+                            sampling=_sampling(a), num_samples=a.num_samples, seed=a.seed,
+                            text_encoder=a.text_encoder, device=a.device)  # fmt: skip
+    index = sample_to_dir(options)
     for e in index["samples"]:
         print(f"{a.out}/{e['files']['gif']}: {e['seconds']:.2f} s ({e['packets']} packets)  {e['prompt']!r}")
     return 0
@@ -114,22 +148,26 @@ def _source_seconds(text: str) -> tuple[str, float]:
 
 
 def _prepare_prediction(a: argparse.Namespace) -> int:
+    from semoco_generator.options import PrepareOptions
     from semoco_generator.train.prediction_data import prepare_prediction
 
-    meta = prepare_prediction(a.codec, a.corpus, a.out, splits=tuple(a.splits), observe_seconds=a.observe,
-                              stride_seconds=a.stride, source_strides=dict(a.source_stride),
-                              max_future_seconds=a.max_future, max_clips=a.max_clips, shard_mb=a.shard_mb,
-                              overwrite=a.overwrite, device=a.device)  # fmt: skip
+    options = PrepareOptions(a.codec, a.corpus, a.out, splits=tuple(a.splits), observe_seconds=a.observe,
+                             stride_seconds=a.stride, source_strides=dict(a.source_stride),
+                             max_future_seconds=a.max_future, max_clips=a.max_clips, shard_mb=a.shard_mb,
+                             overwrite=a.overwrite, device=a.device)  # fmt: skip
+    meta = prepare_prediction(options)
     _print({"out": str(a.out), "codec_id": meta["codec"]["id"], "counts": meta["counts"]})
     return 0
 
 
 def _predict(a: argparse.Namespace) -> int:
     from semoco_generator.infer.prediction import predict_to_dir
+    from semoco_generator.options import PredictOptions
 
-    index = predict_to_dir(a.model, a.codec, a.motion, a.out, observe=a.observe, seconds=a.seconds,
-                           num_samples=a.num_samples, seed=a.seed, start=a.start, joint_map=a.map, scale=a.scale,
-                           temperature=a.temperature, top_p=a.top_p, device=a.device)  # fmt: skip
+    options = PredictOptions(a.model, a.codec, a.motion, a.out, observe=a.observe, seconds=a.seconds,
+                             num_samples=a.num_samples, seed=a.seed, start=a.start, joint_map=a.map, scale=a.scale,
+                             sampling=_sampling(a), device=a.device)  # fmt: skip
+    index = predict_to_dir(options)
     for e in index["samples"]:
         print(f"{a.out}/{e['files']['gif']}: {e['observed_frames']} + {e['predicted_frames']} frames")
     print(
@@ -140,11 +178,13 @@ def _predict(a: argparse.Namespace) -> int:
 
 def _evaluate_prediction(a: argparse.Namespace) -> int:
     from semoco_generator.eval.prediction import ROWS, evaluate_prediction
+    from semoco_generator.options import EvaluatePredictionOptions
 
-    report = evaluate_prediction(a.model, a.codec, a.corpus, a.out, split=a.split, samples=a.samples,
-                                 observe=a.observe, seconds=a.seconds, start_every=a.start_every,
-                                 max_clips=a.max_clips, seed=a.seed, temperature=a.temperature, top_p=a.top_p,
-                                 device=a.device)  # fmt: skip
+    options = EvaluatePredictionOptions(a.model, a.codec, a.corpus, a.out, split=a.split, samples=a.samples,
+                                        observe=a.observe, seconds=a.seconds, start_every=a.start_every,
+                                        max_clips=a.max_clips, seed=a.seed, sampling=_sampling(a),
+                                        device=a.device)  # fmt: skip
+    report = evaluate_prediction(options)
     overall = {p: {r: v["overall"][r].get("ADE_smpl22") for r in ROWS} for p, v in report["results"].items()}
     _print({"out": str(a.out), "split": report["split"], "clips": report["clips"],
             "temperature": report["sampling"]["temperature"], "top_p": report["sampling"]["top_p"],
@@ -153,7 +193,7 @@ def _evaluate_prediction(a: argparse.Namespace) -> int:
 
 
 def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
-    """``prepare-prediction``, ``predict`` and ``evaluate-prediction`` (the motion predictor, issue 11)."""
+    """``prepare-prediction``, ``predict`` and ``evaluate-prediction`` (the motion predictor)."""
     p = sub.add_parser(
         "prepare-prediction",
         help="corpus -> prediction windows: prefix encoded on its own + future packets (predictor training)",
@@ -231,7 +271,7 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
 def add_sampling_options(parser: argparse.ArgumentParser, guidance: bool = False) -> None:
     """``--temperature`` and ``--top-p`` (and, with ``guidance``, ``--cfg``) of the commands that sample:
     ``sample``, ``predict``, ``evaluate-prediction`` (checked by
-    :func:`semoco_generator.infer.sampling.checked_sampling`; no greedy decoding)."""
+    :func:`semoco_generator.infer.sampling.check_sampling`; no greedy decoding)."""
     from semoco_generator.infer.sampling import SamplingConfig
 
     if guidance:
@@ -246,13 +286,14 @@ def add_sampling_options(parser: argparse.ArgumentParser, guidance: bool = False
 
 def _evaluate(a: argparse.Namespace) -> int:
     from semoco_generator.eval.text_to_motion import evaluate_generator
-    from semoco_generator.export.load import load_generator
+    from semoco_generator.options import EvaluateOptions
 
-    model, meta = load_generator(a.model, a.device)
-    report = evaluate_generator(model, meta, a.model, a.codec, a.evaluator, a.packets, a.corpus, a.text_store,
-                                a.split, a.out, repeats=a.repeats, mode=a.mode, max_clips=a.max_clips,
-                                captions_per_clip=a.captions_per_clip, gallery_size=a.gallery_size, batch_size=a.batch_size, seed=a.seed,
-                                evaluator_text_store=a.evaluator_text_store, device=a.device)  # fmt: skip
+    options = EvaluateOptions(a.model, a.codec, a.evaluator, a.packets, a.corpus, a.text_store, split=a.split,
+                              out_path=a.out, repeats=a.repeats, mode=a.mode, max_clips=a.max_clips,
+                              captions_per_clip=a.captions_per_clip, gallery_size=a.gallery_size,
+                              batch_size=a.batch_size, seed=a.seed, evaluator_text_store=a.evaluator_text_store,
+                              device=a.device)  # fmt: skip
+    report = evaluate_generator(options)
     rows = report["results"]["overall"]["rows"]
     _print({"out": str(a.out), "table": report["files"]["table"], "mode": report["mode"],
             **{m: {r: v[m]["mean"] for r, v in rows.items() if v[m]} for m in ("R@3", "FID")}})  # fmt: skip

@@ -83,12 +83,12 @@ def observe_frames(seconds: float, fps: float, downsample: int = 4) -> int:
     frames = round(float(seconds) * fps)
     if abs(frames - float(seconds) * fps) > 1e-6 * fps or (frames - 1) % downsample:
         raise MotionInputError(
-            f"--observe {seconds:g} s is {float(seconds) * fps:g} frames at {fps:g} fps; it must come out as "
+            f"observe {seconds:g} s is {float(seconds) * fps:g} frames at {fps:g} fps; it must come out as "
             f"1 + {downsample} k frames (the anchor and whole packets), e.g. {(1 + 6 * downsample) / fps:g} s"
         )
     if frames < MIN_FRAMES:
         raise MotionInputError(
-            f"--observe {seconds:g} s is {frames} frames; the codec needs at least {MIN_FRAMES} (two packets)"
+            f"observe {seconds:g} s is {frames} frames; the codec needs at least {MIN_FRAMES} (two packets)"
         )
     return frames
 

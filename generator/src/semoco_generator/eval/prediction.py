@@ -39,13 +39,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from semoco_generator.infer.prediction import load_predictor, prediction_settings, sample_continuations_of
-from semoco_generator.infer.sampling import SamplingConfig
+from semoco_generator.infer.prediction import load_predictor, sample_continuations_of
+from semoco_generator.options import EvaluatePredictionOptions
 from semoco_generator.prediction_protocol import (
     JOINT_SETS,
-    OBSERVE_SECONDS,
-    PREDICT_SECONDS,
-    START_EVERY_SECONDS,
     average_pairwise_distance,
     consensus_sample,
     constant_velocity,
@@ -113,29 +110,13 @@ def _mean(values: list[dict[str, dict[str, float]]]) -> dict[str, Any]:
     return out
 
 
-def evaluate_prediction(
-    model_dir: str | Path,
-    codec_dir: str | Path,
-    corpus_dir: str | Path,
-    out_path: str | Path,
-    *,
-    split: str = "test",
-    samples: int = 50,
-    observe: float = OBSERVE_SECONDS,
-    seconds: float = PREDICT_SECONDS,
-    start_every: float = START_EVERY_SECONDS,
-    max_clips: int | None = None,
-    seed: int = 0,
-    temperature: float = SamplingConfig.temperature,
-    top_p: float = SamplingConfig.top_p,
-    device: str = "cpu",
-) -> dict[str, Any]:
-    """Evaluate, write ``out_path`` (JSON) and the markdown table beside it (``.md``); return the report."""
-    if samples < 1:
-        raise MotionInputError(f"--samples must be at least 1, got {samples}")
-    if start_every <= 0:
-        raise MotionInputError(f"--start-every {start_every:g}: must be positive")
-    settings = prediction_settings(temperature, top_p)
+def evaluate_prediction(options: EvaluatePredictionOptions) -> dict[str, Any]:
+    """Evaluate, write ``options.out_path`` (JSON) and the markdown table beside it (``.md``); return the
+    report (the options' ranges are checked by :class:`~semoco_generator.options.EvaluatePredictionOptions`)."""
+    model_dir, codec_dir, corpus_dir, out_path = options.model_dir, options.codec_dir, options.corpus_dir, options.out_path
+    split, samples, observe, seconds = options.split, options.samples, options.observe, options.seconds
+    start_every, max_clips, seed, settings = options.start_every, options.max_clips, options.seed, options.sampling
+    device = options.device
     predictor = load_predictor(model_dir, codec_dir, device, command="evaluate-prediction")
     observed, packets = predictor.window(observe, seconds)
     down, fps = predictor.downsample, predictor.fps

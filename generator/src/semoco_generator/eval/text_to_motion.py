@@ -64,11 +64,21 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from semoco_generator.eval.text_to_motion_report import (
+    DEFINITIONS,
+    DIVERSITY_PAIRS,
+    METRICS,
+    MODE_NOTES,
+    ROWS,
+    UNCAPTIONED_NOTE,
+    markdown_report,
+)
 from semoco_generator.export.format import require_task
-from semoco_generator.export.load import anchor_tensor
+from semoco_generator.export.load import anchor_tensor, load_generator
 from semoco_generator.infer.sampling import SamplingConfig, sample_packets
 from semoco_generator.infer.text_to_motion import check_codes, check_pair, packets_to_motion
 from semoco_generator.models import DualAxisLM
+from semoco_generator.options import EvaluateOptions
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics import (
@@ -95,14 +105,7 @@ from semoco_tokenizer.cache import iter_packet_samples
 from semoco_tokenizer.inference import load_codec
 
 REPORT_FORMAT = "semoco-generator-eval/1"
-ROWS = ("real", "codec", "model", "null_text")
-ROW_LABELS = {"real": "real motion", "codec": "codec reconstruction", "model": "model",
-              "null_text": "model, null text"}  # fmt: skip
-MODES = ("regenerate", "once")
 RECALL_KS = (1, 2, 3, 5)
-METRICS = ("FID", "R@1", "R@2", "R@3", "R@5", "MedR", "MM-Dist", "Align", "Diversity",
-           "FootSkate_m_s", "Jerk_m_s3")  # fmt: skip
-DIVERSITY_PAIRS = 300
 
 
 # --- per-clip records -----------------------------------------------------------------------
@@ -246,7 +249,7 @@ def read_clips(
 
 
 @dataclass
-class Job:
+class GenerationJob:
     """One sample to generate: a clip, a caption (None = the null text) and where it goes."""
 
     clip: int
@@ -254,8 +257,8 @@ class Job:
     slot: tuple  # (row, repeat or None, caption index or None)
 
 
-class Generator:
-    """Batches sampling jobs, decodes them from the canonical anchor and measures them."""
+class GenerationBatcher:
+    """Batches generation jobs, decodes them from the canonical anchor and measures them."""
 
     def __init__(
         self,
@@ -276,7 +279,7 @@ class Generator:
         self.fps = float(codec.config.fps)
         self.batches = 0
 
-    def run(self, clips: list[EvalClip], jobs: list[Job]) -> dict[tuple, MotionStats]:
+    def run(self, clips: list[EvalClip], jobs: list[GenerationJob]) -> dict[tuple, MotionStats]:
         """Generate every job (batched by similar length, ground-truth length forced)."""
         out: dict[tuple, MotionStats] = {}
         order = sorted(range(len(jobs)), key=lambda i: clips[jobs[i].clip].codes.shape[0])
@@ -370,48 +373,30 @@ def _summarise(values: list[dict[str, float | None]]) -> dict[str, dict[str, flo
 
 
 def evaluate_generator(
-    model: DualAxisLM,
-    model_meta: dict[str, Any],
-    model_dir: str | Path,
-    codec_dir: str | Path,
-    evaluator_dir: str | Path,
-    packets_dir: str | Path,
-    corpus_dir: str | Path,
-    text_store: str | Path,
-    split: str = "test",
-    out_path: str | Path = "report.json",
-    *,
-    repeats: int = 30,
-    mode: str = "regenerate",
-    max_clips: int | None = None,
-    captions_per_clip: int | None = None,
-    gallery_size: int = 32,
-    batch_size: int = 32,
-    seed: int = 0,
-    evaluator_text_store: str | Path | None = None,
-    settings: SamplingConfig | None = None,
-    device: str = "cpu",
-    show_progress: bool = True,
+    options: EvaluateOptions, model: DualAxisLM | None = None, model_meta: dict[str, Any] | None = None
 ) -> dict[str, Any]:
-    """Evaluate ``model`` (loaded from ``model_dir`` with its export ``model_meta``); write
-    ``out_path`` (JSON) and the markdown table beside it (``.md``); return the report.
+    """Evaluate the model of ``options.model_dir``; write ``options.out_path`` (JSON) and the markdown
+    table beside it (``.md``); return the report.
 
-    ``model_meta`` is the export's config.json (:func:`semoco_generator.export.load.load_generator`):
-    ``codec.id``, ``text_encoder.id``, ``canonical_anchor``, ``architecture``, ``model_id``, ``training``.
+    Args:
+        options: what to evaluate and how (ranges checked by :class:`~semoco_generator.options.EvaluateOptions`).
+        model, model_meta: the model already loaded, with its export's config.json
+            (:func:`semoco_generator.export.load.load_generator`: ``codec.id``, ``text_encoder.id``,
+            ``canonical_anchor``, ``architecture``, ``model_id``, ``training``); default: loaded from
+            ``options.model_dir``.
     """
     from semoco_generator.train.data import read_packet_meta
 
+    o = options
+    model_dir, codec_dir, evaluator_dir, packets_dir = o.model_dir, o.codec_dir, o.evaluator_dir, o.packets_dir
+    corpus_dir, text_store, split, out_path = o.corpus_dir, o.text_store, o.split, o.out_path
+    repeats, mode, max_clips, captions_per_clip = o.repeats, o.mode, o.max_clips, o.captions_per_clip
+    gallery_size, batch_size, seed, evaluator_text_store = o.gallery_size, o.batch_size, o.seed, o.evaluator_text_store
+    settings, device, show_progress = o.sampling, o.device, o.show_progress
+    if model is None:
+        model, model_meta = load_generator(model_dir, device)
     # before anything is read: a predictor would only fail later, on its missing start anchor
     require_task(model_meta, model_dir, "text-to-motion", "evaluate")
-    if mode not in MODES:
-        raise MotionInputError(f"--mode {mode!r}: expected one of {MODES}")
-    if repeats < 1:
-        raise MotionInputError(f"--repeats {repeats}: must be at least 1")
-    if captions_per_clip is not None and (captions_per_clip < 1 or mode != "once"):
-        raise MotionInputError(f"--captions-per-clip {captions_per_clip}: a positive count, with --mode once")
-    if gallery_size < 2:
-        raise MotionInputError(f"--gallery-size {gallery_size}: must be at least 2")
-    settings = settings or SamplingConfig.evaluation()
     started = time.monotonic()
     codec, norm, codec_meta = load_codec(codec_dir, device)
     packet_meta = read_packet_meta(packets_dir)
@@ -474,20 +459,20 @@ def evaluate_generator(
     draws = [{i: rng.randrange(usable[i]) for i in captioned} for _ in range(repeats)]
     if mode == "once":
         jobs = [
-            Job(i, cap, ("model", None, i, k))
+            GenerationJob(i, cap, ("model", None, i, k))
             for i in captioned
             for k, cap in enumerate(clips[i].captions[: usable[i]])
         ]
-        jobs += [Job(i, None, ("null_text", None, i, None)) for i in range(len(clips))]
+        jobs += [GenerationJob(i, None, ("null_text", None, i, None)) for i in range(len(clips))]
     else:
         jobs = [
-            Job(i, clips[i].captions[k], ("model", r, i, None))
+            GenerationJob(i, clips[i].captions[k], ("model", r, i, None))
             for r, d in enumerate(draws)
             for i, k in d.items()
         ]
-        jobs += [Job(i, None, ("null_text", r, i, None)) for r in range(repeats) for i in range(len(clips))]
+        jobs += [GenerationJob(i, None, ("null_text", r, i, None)) for r in range(repeats) for i in range(len(clips))]
     with progress(len(jobs), f"evaluate {split}: generate", "sample", enabled=show_progress) as bar:
-        gen = Generator(model, codec, norm, anchor, store, evaluator, settings, batch_size, seed, bar)
+        gen = GenerationBatcher(model, codec, norm, anchor, store, evaluator, settings, batch_size, seed, bar)
         samples = gen.run(clips, jobs)
 
     def stats_of(row: str, i: int, r: int) -> MotionStats:
@@ -575,76 +560,3 @@ def evaluate_generator(
     atomic_write_text(out_path.with_suffix(".md"), md)
     report["files"] = {"report": str(out_path), "table": str(out_path.with_suffix(".md"))}
     return report
-
-
-MODE_NOTES = {
-    "regenerate": "every repeat samples the model and null-text rows afresh (the paper's protocol)",
-    "once": "cheaper demo mode: each caption of each clip (or its first captions_per_clip) sampled once "
-    "(and each clip once with the null text) before the repeats; every repeat draws one of those captions "
-    "per clip for every row and takes its sample, so only the caption draw and the galleries change between "
-    "repeats",
-}
-UNCAPTIONED_NOTE = (
-    "the overall block holds the captioned clips only (text metrics and the model row need a caption); "
-    "uncaptioned clips appear in their source's block with FID, Diversity, FootSkate and Jerk for the real, "
-    "codec and null-text rows, and no model row"
-)
-DEFINITIONS = {
-    "FID": "Frechet distance to the real embeddings of the same clips (evaluator space); the real row is the reference",
-    "R@k, MedR": "text -> motion in galleries of gallery_size distinct clips (one caption each), a random "
-    "partition of the block's clips per repeat",
-    "MM-Dist": "mean Euclidean distance of (caption, motion) embedding pairs",
-    "Align": "mean cosine of (caption, motion) embedding pairs",
-    "Diversity": f"mean distance of {DIVERSITY_PAIRS} random pairs of the row's motion embeddings",
-    "FootSkate_m_s": "mean horizontal foot speed at contacts (speed < 0.15 m/s, height < 0.12 m), world space, 50 fps",
-    "Jerk_m_s3": "mean magnitude of the third finite difference of joint positions / dt^3, 50 fps",
-    "std": "population std over the repeats",
-}
-
-
-def _cell(v: dict[str, float] | None, digits: int) -> str:
-    if v is None:
-        return "-"
-    return f"{v['mean']:.{digits}f} ± {v['std']:.{digits}f}"
-
-
-def markdown_report(report: dict[str, Any]) -> str:
-    """The report's tables in markdown: one per block (overall first, then per source)."""
-    digits = {
-        "FID": 3,
-        "MedR": 1,
-        "MM-Dist": 3,
-        "Align": 3,
-        "Diversity": 3,
-        "FootSkate_m_s": 3,
-        "Jerk_m_s3": 0,
-    }
-    heads = ["FID", "R@1", "R@2", "R@3", "R@5", "MedR", "MM-Dist", "Align", "Diversity",
-             "FootSkate (m/s)", "Jerk (m/s^3)"]  # fmt: skip
-    lines = [
-        f"# Generator evaluation ({report['split']} split)",
-        "",
-        f"- mode: **{report['mode']}** ({report['mode_note']}); {report['repeats']} repeats, seed {report['seed']}",
-        f"- model {report['model']['model_id']} ({report['model']['dir']}), codec {report['codec']['codec_id']}, "
-        f"evaluator {report['evaluator']['evaluator_id']}",
-        f"- sampling: CFG {report['sampling']['cfg_scale']}, temperatures {report['sampling']['temperature']}, "
-        f"top-p {report['sampling']['top_p']}, top-k {report['sampling']['top_k']}, ground-truth lengths, "
-        "canonical anchor",
-        f"- uncaptioned clips: {report['uncaptioned']}",
-        "",
-    ]
-    for name, block in report["results"].items():
-        title = "Overall (captioned clips)" if name == "overall" else f"Source {name.split(':', 1)[1]}"
-        lines += [f"## {title}: {block['clips']} clips, {block['captioned_clips']} captioned, "
-                  f"galleries of {block['gallery_size']}", "",
-                  "| row | " + " | ".join(heads) + " |", "|---" * (len(heads) + 1) + "|"]  # fmt: skip
-        for row in ROWS:
-            metrics = block["rows"][row]
-            cells = (
-                ["-"] * len(METRICS)
-                if metrics is None
-                else [_cell(metrics[m], digits.get(m, 3)) for m in METRICS]
-            )
-            lines.append(f"| {ROW_LABELS[row]} | " + " | ".join(cells) + " |")
-        lines.append("")
-    return "\n".join(lines)

@@ -7,9 +7,9 @@
 
 Everything is checked before anything is sampled (a user error, nothing
 written): the model is a prediction model, the codec is the one its packets
-came from, ``--observe`` is ``1 + 4k`` frames that the model can take,
-``--seconds`` fits the model's context after the prefix, and the clip holds
-the observed window plus at least one packet from ``--start``.
+came from, the observed length is ``1 + 4k`` frames that the model can
+take, the predicted length fits the model's context after the prefix, and
+the clip holds the observed window plus at least one packet from the start.
 """
 
 from __future__ import annotations
@@ -23,12 +23,11 @@ import torch
 from torch import Tensor
 
 from semoco_generator.export.format import require_task
-from semoco_generator.infer.sampling import SamplingConfig, checked_sampling, sample_packets
+from semoco_generator.infer.sampling import SamplingConfig, sample_packets
 from semoco_generator.infer.text_to_motion import check_pair, seconds_to_packets
 from semoco_generator.models import DualAxisLM
+from semoco_generator.options import PredictOptions
 from semoco_generator.prediction_protocol import (
-    OBSERVE_SECONDS,
-    PREDICT_SECONDS,
     ObservedPrefix,
     consensus_sample,
     cut_observed,
@@ -72,12 +71,13 @@ class Predictor:
         return min(int(trained or self.model.config.max_packets), self.model.config.max_packets)
 
     def window(self, observe_s: float, seconds: float) -> tuple[int, int]:
-        """``(observed frames, continuation packets)`` for ``--observe`` and ``--seconds``, checked."""
+        """``(observed frames, continuation packets)`` for ``observe_s`` observed and ``seconds`` predicted
+        seconds, checked against the model's context."""
         frames = observe_frames(observe_s, self.fps, self.downsample)
         prefix = (frames - 1) // self.downsample
         if prefix > self.max_packets - 1:
             raise MotionInputError(
-                f"--observe {observe_s:g} s is {prefix} packets; the model takes at most "
+                f"observe {observe_s:g} s is {prefix} packets; the model takes at most "
                 f"{self.max_packets - 1} observed packets (context {self.max_packets})"
             )
         rate = float(self.codec.config.packet_rate)
@@ -102,21 +102,6 @@ def load_predictor(
     codec, stats, codec_meta = load_codec(codec_dir, device)
     check_pair(meta, codec_meta, model_dir, codec_dir)
     return Predictor(model, meta, codec, stats, codec_meta)
-
-
-def prediction_settings(
-    temperature: float = SamplingConfig.temperature, top_p: float = SamplingConfig.top_p
-) -> SamplingConfig:
-    """The sampling of ``predict`` and ``evaluate-prediction``: no guidance (no text), nucleus sampling.
-
-    No greedy decoding (temperature 0): the protocol draws K samples from one
-    prefix (minADE_K, APD), which greedy decoding would make identical.
-
-    Raises:
-        MotionInputError: ``temperature`` not > 0, or ``top_p`` outside ``(0, 1]``
-            (:func:`semoco_generator.infer.sampling.checked_sampling`).
-    """
-    return checked_sampling(1.0, temperature, top_p)
 
 
 @torch.no_grad()
@@ -214,46 +199,28 @@ def render_prediction(
     render_motions(clips, out_path, title=title, size=(240, 240))
 
 
-def predict_to_dir(
-    model_dir: str | Path,
-    codec_dir: str | Path,
-    motion_path: str | Path,
-    out_dir: str | Path,
-    *,
-    observe: float = OBSERVE_SECONDS,
-    seconds: float = PREDICT_SECONDS,
-    num_samples: int = 3,
-    seed: int = 0,
-    start: float = 0.0,
-    joint_map: str | None = None,
-    scale: float = 1.0,
-    temperature: float = SamplingConfig.temperature,
-    top_p: float = SamplingConfig.top_p,
-    device: str = "cpu",
-) -> dict[str, Any]:
-    """``semoco-generator predict``: write ``sample-KK.npz``, ``.bvh``, ``.gif``, ``samples.gif``, ``index.json``."""
+def predict_to_dir(options: PredictOptions) -> dict[str, Any]:
+    """``semoco-generator predict``: write ``sample-KK.npz``, ``.bvh``, ``.gif``, ``samples.gif``, ``index.json``
+    into ``options.out_dir`` (the options' ranges are checked by :class:`~semoco_generator.options.PredictOptions`)."""
     from semoco_motion.atomic import atomic_write_text, staged_dir
     from semoco_motion.io.bvh import write_bvh
     from semoco_motion.io.npz import save_motion
 
-    if num_samples < 1:
-        raise MotionInputError(f"--num-samples must be at least 1, got {num_samples}")
-    settings = prediction_settings(temperature, top_p)
-    predictor = load_predictor(model_dir, codec_dir, device)
-    observed, packets = predictor.window(observe, seconds)
-    motion = load_input_motion(motion_path, joint_map, scale, predictor.fps)
-    if start < 0:
-        raise MotionInputError(f"--start {start:g}: must be >= 0")
+    motion_path, out_dir, start, seed = options.motion_path, options.out_dir, options.start, options.seed
+    observe, settings, device = options.observe, options.sampling, options.device
+    predictor = load_predictor(options.model_dir, options.codec_dir, device)
+    observed, packets = predictor.window(observe, options.seconds)
+    motion = load_input_motion(motion_path, options.joint_map, options.scale, predictor.fps)
     first = round(start * predictor.fps)
     need = observed + predictor.downsample
     if motion.num_frames - first < need:
         raise MotionInputError(
-            f"{motion_path}: {motion.num_frames} frames at {predictor.fps:g} fps; from --start {start:g} s it needs "
+            f"{motion_path}: {motion.num_frames} frames at {predictor.fps:g} fps; from {start:g} s it needs "
             f"the {observed} observed frames plus one packet ({need} frames)"
         )
     prefix = encode_prefix(predictor.codec, predictor.stats, cut_observed(motion, first, observed))
     generator = torch.Generator(device=device).manual_seed(int(seed))
-    futures = sample_continuations(predictor, prefix, packets, num_samples, generator, settings)
+    futures = sample_continuations(predictor, prefix, packets, options.num_samples, generator, settings)
     motions = decode_continuation(predictor.codec, predictor.stats, prefix, futures)
     end = first + observed + predictor.downsample * packets
     truth = motion.slice(first, min(end, motion.num_frames)) if motion.num_frames > first + observed else None
@@ -289,5 +256,5 @@ def predict_to_dir(
     return index
 
 
-__all__ = ["Predictor", "load_input_motion", "load_predictor", "predict_to_dir", "prediction_settings",
+__all__ = ["Predictor", "load_input_motion", "load_predictor", "predict_to_dir",
            "render_prediction", "sample_continuations", "sample_continuations_of"]  # fmt: skip

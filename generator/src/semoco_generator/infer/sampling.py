@@ -94,35 +94,50 @@ class SamplingConfig:
         return d
 
 
+def check_sampling(settings: SamplingConfig) -> SamplingConfig:
+    """``settings`` with its guidance scale, temperature and top-p checked (as floats).
+
+    The one check of every command that samples (``sample``, ``predict``,
+    ``evaluate-prediction``, the ``serve`` page), done by the commands' options
+    (:mod:`semoco_generator.options`).
+
+    Valid: a guidance scale ``s >= 0`` (``uncond + s (cond - uncond)``: 1 is
+    no guidance, above 1 guides, 0 samples the null text alone, between them
+    blends towards it); one temperature ``> 0`` (no greedy decoding from a
+    command: the K samples of one prompt would all be the same); a top-p
+    in ``(0, 1]`` (1 keeps every code). Every value finite.
+
+    Raises:
+        MotionInputError: a value outside these ranges, named by its field.
+    """
+    cfg_scale, temperature, top_p = settings.cfg_scale, settings.temperature, settings.top_p
+    if not (math.isfinite(cfg_scale) and cfg_scale >= 0):
+        raise MotionInputError(f"CFG scale {cfg_scale:g}: must be a finite number >= 0 (1 = no guidance)")
+    if not isinstance(temperature, int | float):
+        raise MotionInputError(f"temperature {temperature}: one number for every codebook")
+    if not (math.isfinite(temperature) and temperature > 0):
+        raise MotionInputError(f"temperature {temperature:g}: must be a positive number")
+    if not (0 < top_p <= 1):
+        raise MotionInputError(f"top-p {top_p:g}: must be in (0, 1] (1 keeps every code)")
+    return dataclasses.replace(
+        settings, cfg_scale=float(cfg_scale), temperature=float(temperature), top_p=float(top_p)
+    )
+
+
 def checked_sampling(
     cfg_scale: float = SamplingConfig.cfg_scale,
     temperature: float = SamplingConfig.temperature,
     top_p: float = SamplingConfig.top_p,
     **fields: Any,
 ) -> SamplingConfig:
-    """The :class:`SamplingConfig` of a command's ``--cfg``, ``--temperature`` and ``--top-p``, checked.
-
-    The one check of every command that samples (``sample``, ``predict``,
-    ``evaluate-prediction``, the ``serve`` page). ``fields`` are the other
-    :class:`SamplingConfig` fields, not checked here.
-
-    Valid: a guidance scale ``s >= 0`` (``uncond + s (cond - uncond)``: 1 is
-    no guidance, above 1 guides, 0 samples the null text alone, between them
-    blends towards it); a temperature ``> 0`` (no greedy decoding from the
-    command line: the K samples of one prompt would all be the same); a top-p
-    in ``(0, 1]`` (1 keeps every code). Every value finite.
+    """The :class:`SamplingConfig` of a guidance scale, a temperature and a top-p, checked by
+    :func:`check_sampling`; ``fields`` are the other :class:`SamplingConfig` fields, not checked.
 
     Raises:
-        MotionInputError: a value outside these ranges, named by its option.
+        MotionInputError: a value outside the ranges of :func:`check_sampling`.
     """
-    if not (math.isfinite(cfg_scale) and cfg_scale >= 0):
-        raise MotionInputError(f"--cfg {cfg_scale:g}: must be a finite number >= 0 (1 = no guidance)")
-    if not (math.isfinite(temperature) and temperature > 0):
-        raise MotionInputError(f"--temperature {temperature:g}: must be a positive number")
-    if not (0 < top_p <= 1):
-        raise MotionInputError(f"--top-p {top_p:g}: must be in (0, 1] (1 keeps every code)")
-    return SamplingConfig(
-        cfg_scale=float(cfg_scale), temperature=float(temperature), top_p=float(top_p), **fields
+    return check_sampling(
+        SamplingConfig(cfg_scale=cfg_scale, temperature=temperature, top_p=top_p, **fields)
     )
 
 

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from semoco_generator.options import SampleOptions
 from semoco_motion.errors import MotionInputError
 from semoco_motion.motion import Motion
 from semoco_motion.skeleton import get_skeleton
@@ -54,7 +55,8 @@ def text_encoder_spec(encoder_id: str, spec: str | None = None) -> str:
     if family == "hash":
         return "hash:" + rest.split("@", 1)[0]
     raise MotionInputError(
-        f"the model was trained with text encoder {encoder_id}; pass --text-encoder {family}:/path/to/its/weights"
+        f"the model was trained with text encoder {encoder_id}; name its weights' folder as the text encoder "
+        f"spec ({family}:/path/to/its/weights)"
     )
 
 
@@ -86,26 +88,6 @@ def packets_to_motion(
     return materialize_motion(records, anchor, get_skeleton(codec.config.skeleton), codec.config.fps)
 
 
-def read_prompts(text: str | None, prompts_file: str | None) -> list[str]:
-    """``--text`` and/or ``--prompts FILE`` (one prompt per line; blank lines and ``#`` comments skipped)."""
-    prompts = [text] if text is not None else []
-    if prompts_file is not None:
-        path = Path(prompts_file)
-        if not path.is_file():
-            raise MotionInputError(f"{path}: no such prompt file")
-        try:
-            lines = path.read_text(encoding="utf-8").splitlines()
-        except UnicodeDecodeError as e:
-            raise MotionInputError(f"{path}: not UTF-8 text ({e.reason})") from None
-        from_file = [ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
-        if not from_file:
-            raise MotionInputError(f"{path}: no prompts (one per line)")
-        prompts += from_file
-    if not prompts:
-        raise MotionInputError("give a prompt with --text or a prompt file with --prompts")
-    return prompts
-
-
 def check_pair(model_meta: dict, codec_meta: dict, model_dir: str | Path, codec_dir: str | Path) -> None:
     """Refuse a model and a codec that do not belong together (names both ids)."""
     want, have = model_meta["codec"]["id"], codec_meta["codec_id"]
@@ -120,7 +102,7 @@ def seconds_to_packets(seconds: float, packet_rate: float, min_packets: int, max
     packets = round(float(seconds) * packet_rate)
     if not min_packets <= packets <= max_packets:
         raise MotionInputError(
-            f"--seconds {seconds:g} is {packets} packets; the model produces {min_packets} to {max_packets} "
+            f"seconds {seconds:g} is {packets} packets; the model produces {min_packets} to {max_packets} "
             f"({min_packets / packet_rate:g} to {max_packets / packet_rate:g} s)"
         )
     return packets
@@ -179,38 +161,25 @@ def write_samples(
     return index
 
 
-def sample_to_dir(
-    model_dir: str | Path,
-    codec_dir: str | Path,
-    prompts: Sequence[str],
-    out_dir: str | Path,
-    *,
-    seconds: float | None = None,
-    cfg_scale: float = 3.0,
-    temperature: float = 0.9,
-    top_p: float = 0.9,
-    num_samples: int = 1,
-    seed: int = 0,
-    text_encoder: str | None = None,
-    device: str = "cpu",
-) -> dict:
-    """``semoco-generator sample``: prompts -> packets -> motion files under ``out_dir`` (see :func:`write_samples`).
+def sample_to_dir(options: SampleOptions) -> dict:
+    """``semoco-generator sample``: prompts -> packets -> motion files under ``options.out_dir``
+    (see :func:`write_samples`).
 
-    Every input is checked before anything is sampled: the model is a
+    Every input is checked before anything is sampled: the options' ranges
+    (:class:`~semoco_generator.options.SampleOptions`), the model is a
     text-to-motion model, the codec is the one its packets came from, the
-    text encoder is the one it trained with, ``seconds`` is a length the
-    model can produce, the sampling settings are valid
-    (:func:`semoco_generator.infer.sampling.checked_sampling`).
+    text encoder is the one it trained with, the length is one the model can
+    produce.
     """
     from semoco_generator.export.format import require_task
     from semoco_generator.export.load import anchor_tensor, load_generator
-    from semoco_generator.infer.sampling import checked_sampling, sample_packets
+    from semoco_generator.infer.sampling import sample_packets
     from semoco_motion.text.encoders import get_text_encoder
     from semoco_tokenizer.inference import load_codec
 
-    if num_samples < 1:
-        raise MotionInputError(f"--num-samples must be at least 1, got {num_samples}")
-    settings = checked_sampling(cfg_scale, temperature, top_p)
+    model_dir, codec_dir, out_dir, device = options.model_dir, options.codec_dir, options.out_dir, options.device
+    prompts, seconds, num_samples, seed = options.prompts, options.seconds, options.num_samples, options.seed
+    text_encoder, settings = options.text_encoder, options.sampling
     model, meta = load_generator(model_dir, device)
     require_task(meta, model_dir, "text-to-motion", "sample")
     if not Path(codec_dir).is_dir():

@@ -6,12 +6,14 @@ import argparse
 
 
 def _serve(a: argparse.Namespace) -> int:
+    from semoco_generator.options import ServeOptions
     from semoco_generator.serve.text_to_motion import GeneratorApp
     from semoco_motion.viewer.app import import_viser, serve_forever
 
+    options = ServeOptions(a.model, a.codec, host=a.host, port=a.port, device=a.device, text_encoder=a.text_encoder,
+                           predictor_dir=a.predictor, corpus_dir=a.corpus, corpus_split=a.split)  # fmt: skip
     import_viser()  # the user error about the optional extra comes before the model loads
-    app = GeneratorApp(a.model, a.codec, host=a.host, port=a.port, device=a.device, text_encoder=a.text_encoder,
-                       predictor_dir=a.predictor, corpus_dir=a.corpus, corpus_split=a.split)  # fmt: skip
+    app = GeneratorApp(options)
     print(f"semoco-generator serve: {app.url}  (model {app.meta['model_id']}; Ctrl-C stops)", flush=True)
     serve_forever(app.viewer)
     return 0

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from semoco_generator.infer.sampling import SamplingConfig, sample_packets
+from semoco_generator.options import check_seed
 from semoco_generator.prediction_protocol import (
     OBSERVE_SECONDS,
     PREDICT_SECONDS,
@@ -146,8 +147,10 @@ class PredictionControls:
         if not 1 <= samples <= MAX_SAMPLES:
             raise MotionInputError(f"{samples} samples: 1 to {MAX_SAMPLES}")
         options = {"motion": motion, "first": first, "observed": observed}
-        return Request(panel, f"continuation of {motion.source}", packets, 1.0, max(0, int(panel.seed.value)),
-                       samples, job=self.predict, options=options)  # fmt: skip
+        seed = max(0, int(panel.seed.value))
+        check_seed(seed)
+        return Request(panel, f"continuation of {motion.source}", packets, 1.0, seed, samples, job=self.predict,
+                       options=options)  # fmt: skip
 
     @torch.no_grad()
     def predict(self, request: Request) -> Result:

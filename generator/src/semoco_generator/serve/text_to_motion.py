@@ -40,6 +40,7 @@ from semoco_generator.infer.text_to_motion import (
     seconds_to_packets,
     text_encoder_spec,
 )
+from semoco_generator.options import ServeOptions, check_seed
 from semoco_generator.serve.prediction import PredictionControls
 from semoco_generator.serve.session import MAX_SAMPLES, Cancelled, Panel, Request, Result, stream_samples
 from semoco_motion.errors import MotionInputError
@@ -51,28 +52,16 @@ class GeneratorApp:
     """The model, codec and text encoder behind ``serve``, the request queue and its worker.
 
     Args:
-        model_dir, codec_dir: an exported text-to-motion model and the codec its packets came from.
-        host, port: where the page is served (loopback by default).
+        options: the model, codec (and predictor) to serve, and where (:class:`~semoco_generator.options.ServeOptions`).
     """
 
-    def __init__(
-        self,
-        model_dir: str | Path,
-        codec_dir: str | Path,
-        *,
-        host: str = "127.0.0.1",
-        port: int = 8080,
-        device: str = "cpu",
-        text_encoder: str | None = None,
-        predictor_dir: str | Path | None = None,
-        corpus_dir: str | Path | None = None,
-        corpus_split: str = "test",
-    ) -> None:
+    def __init__(self, options: ServeOptions) -> None:
         from semoco_generator.export.format import require_task
         from semoco_generator.export.load import anchor_tensor, load_generator
         from semoco_motion.text.encoders import get_text_encoder
         from semoco_tokenizer.inference import load_codec
 
+        model_dir, codec_dir, device, text_encoder = options.model_dir, options.codec_dir, options.device, options.text_encoder
         self.model, self.meta = load_generator(model_dir, device)
         require_task(self.meta, model_dir, "text-to-motion", "serve --model")
         if not Path(codec_dir).is_dir():
@@ -92,14 +81,14 @@ class GeneratorApp:
                                self.model.config.max_packets)  # fmt: skip
         self.max_tokens = min(self.encoder.max_tokens, self.model.config.max_text_tokens)
         self.prediction = None
-        if predictor_dir is not None:
+        if options.predictor_dir is not None:
             self.prediction = PredictionControls(
-                self, predictor_dir, codec_dir, device, corpus_dir, corpus_split
+                self, options.predictor_dir, codec_dir, device, options.corpus_dir, options.corpus_split
             )
         self._queue: queue.Queue[Request | None] = queue.Queue()
         self._pending = 0
         self._lock = threading.Lock()
-        self.viewer = MotionViewer([], host, port, extra_gui=self._add_panel, title="SeMoCo generator")
+        self.viewer = MotionViewer([], options.host, options.port, extra_gui=self._add_panel, title="SeMoCo generator")
         self._worker = threading.Thread(target=self._work, name="generator-worker", daemon=True)
         self._worker.start()
 
@@ -126,17 +115,13 @@ class GeneratorApp:
             )
         packets = None
         if seconds > 0:
-            try:
-                packets = seconds_to_packets(seconds, self.rate, 2, self.max_packets)
-            except MotionInputError as e:
-                raise MotionInputError(str(e).replace("--seconds", "seconds")) from None
-        try:
-            checked_sampling(cfg)  # the check of `sample --cfg`
-        except MotionInputError as e:
-            raise MotionInputError(str(e).replace("--cfg", "CFG scale")) from None
+            packets = seconds_to_packets(seconds, self.rate, 2, self.max_packets)
+        checked_sampling(cfg)  # the check of `sample`'s CFG scale
         if not 1 <= samples <= MAX_SAMPLES:
             raise MotionInputError(f"{samples} samples: 1 to {MAX_SAMPLES}")
-        return Request(panel, prompt, packets, cfg, max(0, seed), samples, job=self.generate)
+        seed = max(0, seed)
+        check_seed(seed)
+        return Request(panel, prompt, packets, cfg, seed, samples, job=self.generate)
 
     def enqueue(self, request: Request) -> int:
         """Queue ``request``; return how many requests are ahead of it."""

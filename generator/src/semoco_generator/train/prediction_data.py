@@ -47,8 +47,8 @@ import lightning as L
 import numpy as np
 import torch
 
+from semoco_generator.options import PrepareOptions
 from semoco_generator.prediction_protocol import (
-    OBSERVE_SECONDS,
     cut_observed,
     encode_prefix,
     future_codes,
@@ -106,24 +106,10 @@ def read_prediction_meta(directory: str | Path) -> dict[str, Any]:
     return meta
 
 
-def prepare_prediction(
-    codec_dir: str | Path,
-    corpus_dir: str | Path,
-    out_dir: str | Path,
-    *,
-    splits: tuple[str, ...] = ("train", "val"),
-    observe_seconds: float = OBSERVE_SECONDS,
-    stride_seconds: float = STRIDE_SECONDS,
-    source_strides: dict[str, float] | None = None,
-    max_future_seconds: float | None = None,
-    max_clips: int | None = None,
-    shard_mb: float = 64.0,
-    overwrite: bool = False,
-    device: str = "cpu",
-) -> dict[str, Any]:
+def prepare_prediction(options: PrepareOptions) -> dict[str, Any]:
     """Write the prediction cache (see the module docstring); return its meta.
 
-    ``source_strides`` (``{source: seconds}``) gives the clips of a source their own stride: a
+    ``options.source_strides`` (``{source: seconds}``) gives the clips of a source their own stride: a
     few real recordings cut every packet instead of every ``stride_seconds`` give the predictor
     as many real prefixes as their length allows (each start a different phase of the motion),
     so that they weigh beside hundreds of synthetic clips. Only the train split: validation
@@ -131,26 +117,20 @@ def prepare_prediction(
     as the corpus does, as the codec's oversampling leaves validation alone.
 
     Raises:
-        MotionInputError: the test split asked for, a missing codec or corpus, an output that
-            exists without ``overwrite``, bad ``observe_seconds``/``stride_seconds``.
+        MotionInputError: a missing codec or corpus, an output that exists without ``overwrite``, an
+            observed length that is not whole packets (the ranges: :class:`~semoco_generator.options.PrepareOptions`).
     """
     from semoco_tokenizer.cache import clip_progress, shard_samples
     from semoco_tokenizer.data import manifest_sha256
     from semoco_tokenizer.inference import load_codec
 
-    if "test" in splits:
-        raise MotionInputError("prepare-prediction never reads the test split (it is for evaluation only)")
+    o = options
+    codec_dir, corpus_dir, out_dir, splits, device = o.codec_dir, o.corpus_dir, o.out_dir, o.splits, o.device
+    observe_seconds, stride_seconds, source_strides = o.observe_seconds, o.stride_seconds, o.source_strides
+    max_future_seconds, max_clips, shard_mb = o.max_future_seconds, o.max_clips, o.shard_mb
     out = Path(out_dir)
-    if out.exists() and not overwrite:
-        raise MotionInputError(f"{out}: exists; use --overwrite to replace it")
-    source_strides = dict(source_strides or {})
-    checked = [
-        ("--stride", stride_seconds),
-        *((f"--source-stride {k}", v) for k, v in source_strides.items()),
-    ]
-    for name, value in checked:
-        if not value > 0:
-            raise MotionInputError(f"{name} {value:g}: must be positive")
+    if out.exists() and not o.overwrite:
+        raise MotionInputError(f"{out}: exists, and overwrite is off")
     if not Path(codec_dir).is_dir():
         raise MotionInputError(f"{codec_dir}: no such codec directory")
     codec, stats, codec_meta = load_codec(codec_dir, device)
