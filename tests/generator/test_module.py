@@ -85,9 +85,9 @@ def test_training_loss_falls_and_the_step_calls_the_module(packets, text_store, 
     calls = []
     forward = GeneratorModule.forward
 
-    def spy(self, *args, **kwargs):
-        calls.append(args[4] if len(args) > 4 else kwargs.get("drop_text"))
-        return forward(self, *args, **kwargs)
+    def spy(self, inputs):
+        calls.append(inputs.drop_text)
+        return forward(self, inputs)
 
     monkeypatch.setattr(GeneratorModule, "forward", spy)
     opt = torch.optim.AdamW(module.parameters(), lr=3e-3)

@@ -350,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: Commands that sample: their many small matrix products run fastest on one thread for the tiny
-#: models (measured: 8x faster than two threads of a busy two-core machine); big models want more.
+#: models (several times faster than two threads of a busy machine); big models want more.
 INFERENCE_COMMANDS = ("sample", "evaluate", "predict", "evaluate-prediction", "serve")
 
 

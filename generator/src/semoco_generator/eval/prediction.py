@@ -1,4 +1,4 @@
-"""Motion-prediction evaluation of an exported predictor (paper sup:motion-prediction; issue 11).
+"""Motion-prediction evaluation of an exported predictor (paper sup:motion-prediction).
 
 For every clip of one corpus split and every start point S (two protocols,
 reported separately: ``clip_start`` = S = 0, where the synthetic clips stand
@@ -113,9 +113,19 @@ def _mean(values: list[dict[str, dict[str, float]]]) -> dict[str, Any]:
 def evaluate_prediction(options: EvaluatePredictionOptions) -> dict[str, Any]:
     """Evaluate, write ``options.out_path`` (JSON) and the markdown table beside it (``.md``); return the
     report (the options' ranges are checked by :class:`~semoco_generator.options.EvaluatePredictionOptions`)."""
-    model_dir, codec_dir, corpus_dir, out_path = options.model_dir, options.codec_dir, options.corpus_dir, options.out_path
+    model_dir, codec_dir, corpus_dir, out_path = (
+        options.model_dir,
+        options.codec_dir,
+        options.corpus_dir,
+        options.out_path,
+    )
     split, samples, observe, seconds = options.split, options.samples, options.observe, options.seconds
-    start_every, max_clips, seed, settings = options.start_every, options.max_clips, options.seed, options.sampling
+    start_every, max_clips, seed, settings = (
+        options.start_every,
+        options.max_clips,
+        options.seed,
+        options.sampling,
+    )
     device = options.device
     predictor = load_predictor(model_dir, codec_dir, device, command="evaluate-prediction")
     observed, packets = predictor.window(observe, seconds)

@@ -1,5 +1,5 @@
 """Text-to-motion evaluation of an exported generator (paper "Evaluation Metrics", reference.md
-"Evaluation protocols"; issue 8, "Evaluation").
+"Evaluation protocols").
 
 Four rows, side by side, on one corpus split::
 
@@ -388,10 +388,20 @@ def evaluate_generator(
     from semoco_generator.train.data import read_packet_meta
 
     o = options
-    model_dir, codec_dir, evaluator_dir, packets_dir = o.model_dir, o.codec_dir, o.evaluator_dir, o.packets_dir
+    model_dir, codec_dir, evaluator_dir, packets_dir = (
+        o.model_dir,
+        o.codec_dir,
+        o.evaluator_dir,
+        o.packets_dir,
+    )
     corpus_dir, text_store, split, out_path = o.corpus_dir, o.text_store, o.split, o.out_path
     repeats, mode, max_clips, captions_per_clip = o.repeats, o.mode, o.max_clips, o.captions_per_clip
-    gallery_size, batch_size, seed, evaluator_text_store = o.gallery_size, o.batch_size, o.seed, o.evaluator_text_store
+    gallery_size, batch_size, seed, evaluator_text_store = (
+        o.gallery_size,
+        o.batch_size,
+        o.seed,
+        o.evaluator_text_store,
+    )
     settings, device, show_progress = o.sampling, o.device, o.show_progress
     if model is None:
         model, model_meta = load_generator(model_dir, device)
@@ -470,7 +480,11 @@ def evaluate_generator(
             for r, d in enumerate(draws)
             for i, k in d.items()
         ]
-        jobs += [GenerationJob(i, None, ("null_text", r, i, None)) for r in range(repeats) for i in range(len(clips))]
+        jobs += [
+            GenerationJob(i, None, ("null_text", r, i, None))
+            for r in range(repeats)
+            for i in range(len(clips))
+        ]
     with progress(len(jobs), f"evaluate {split}: generate", "sample", enabled=show_progress) as bar:
         gen = GenerationBatcher(model, codec, norm, anchor, store, evaluator, settings, batch_size, seed, bar)
         samples = gen.run(clips, jobs)

@@ -136,9 +136,7 @@ def checked_sampling(
     Raises:
         MotionInputError: a value outside the ranges of :func:`check_sampling`.
     """
-    return check_sampling(
-        SamplingConfig(cfg_scale=cfg_scale, temperature=temperature, top_p=top_p, **fields)
-    )
+    return check_sampling(SamplingConfig(cfg_scale=cfg_scale, temperature=temperature, top_p=top_p, **fields))
 
 
 def filter_logits(logits: Tensor, top_k: int | None, top_p: float) -> Tensor:

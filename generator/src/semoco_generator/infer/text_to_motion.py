@@ -177,7 +177,12 @@ def sample_to_dir(options: SampleOptions) -> dict:
     from semoco_motion.text.encoders import get_text_encoder
     from semoco_tokenizer.inference import load_codec
 
-    model_dir, codec_dir, out_dir, device = options.model_dir, options.codec_dir, options.out_dir, options.device
+    model_dir, codec_dir, out_dir, device = (
+        options.model_dir,
+        options.codec_dir,
+        options.out_dir,
+        options.device,
+    )
     prompts, seconds, num_samples, seed = options.prompts, options.seconds, options.num_samples, options.seed
     text_encoder, settings = options.text_encoder, options.sampling
     model, meta = load_generator(model_dir, device)

@@ -3,12 +3,13 @@
 from semoco_generator.models.blocks import Attention, KVCache, RotaryEmbedding, SwiGLU, TransformerBlock
 from semoco_generator.models.code_predictor import CodePredictor
 from semoco_generator.models.config import GeneratorConfig
-from semoco_generator.models.model import DualAxisLM, DualAxisOutput
+from semoco_generator.models.model import DualAxisInputs, DualAxisLM, DualAxisOutput
 from semoco_generator.models.temporal import TemporalCache, TemporalTransformer
 
 __all__ = [
     "Attention",
     "CodePredictor",
+    "DualAxisInputs",
     "DualAxisLM",
     "DualAxisOutput",
     "GeneratorConfig",

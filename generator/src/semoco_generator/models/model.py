@@ -37,6 +37,18 @@ class DualAxisOutput(NamedTuple):
     hidden: Tensor  # [B, T + 1, width]
 
 
+class DualAxisInputs(NamedTuple):
+    """Teacher-forced inputs of :meth:`DualAxisLM.forward`, in its argument order (``model(*inputs)``;
+    shapes there): what the training module passes through its own forward."""
+
+    codes: Tensor  # long [B, T, 16]
+    code_mask: Tensor  # bool [B, T]
+    text: Tensor | None = None  # [B, L, C]
+    text_mask: Tensor | None = None  # bool [B, L]
+    drop_text: Tensor | None = None  # bool [B]
+    depth_mask: Tensor | None = None  # bool [B, T]
+
+
 class DualAxisLM(nn.Module):
     """Text-to-motion (or, with ``text_conditioned=False``, motion prediction) over packets."""
 

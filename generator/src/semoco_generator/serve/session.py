@@ -54,6 +54,8 @@ class Request:
 
 @dataclass
 class Result:
+    """What one request produced: its motions (offline decodes, the downloads) under its prompt and seed."""
+
     prompt: str
     seed: int
     motions: list[Motion]

@@ -61,7 +61,12 @@ class GeneratorApp:
         from semoco_motion.text.encoders import get_text_encoder
         from semoco_tokenizer.inference import load_codec
 
-        model_dir, codec_dir, device, text_encoder = options.model_dir, options.codec_dir, options.device, options.text_encoder
+        model_dir, codec_dir, device, text_encoder = (
+            options.model_dir,
+            options.codec_dir,
+            options.device,
+            options.text_encoder,
+        )
         self.model, self.meta = load_generator(model_dir, device)
         require_task(self.meta, model_dir, "text-to-motion", "serve --model")
         if not Path(codec_dir).is_dir():
@@ -88,7 +93,9 @@ class GeneratorApp:
         self._queue: queue.Queue[Request | None] = queue.Queue()
         self._pending = 0
         self._lock = threading.Lock()
-        self.viewer = MotionViewer([], options.host, options.port, extra_gui=self._add_panel, title="SeMoCo generator")
+        self.viewer = MotionViewer(
+            [], options.host, options.port, extra_gui=self._add_panel, title="SeMoCo generator"
+        )
         self._worker = threading.Thread(target=self._work, name="generator-worker", daemon=True)
         self._worker.start()
 

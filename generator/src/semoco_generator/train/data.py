@@ -8,7 +8,7 @@ a ``json`` with the key, captions and codec id, see
 (:class:`semoco_motion.text.store.TextFeatureStore`). No codec and no text
 encoder runs during training.
 
-Rules (issue 8, "Data and training"):
+Rules:
 
 - Text: the token features of one of the clip's captions, drawn afresh every
   epoch by a hash of ``(seed, epoch, key)``; at most ``max_text_tokens`` (64).
@@ -497,8 +497,8 @@ class PacketDataModule(L.LightningDataModule):
         if not self.has_split(self.val_split) and (stage == "validate" or not self.allow_empty_val):
             raise MotionInputError(
                 f"{self.packet_dir}: no {self.val_split!r} packet shards, so no validation loss and no best "
-                "checkpoint; cache the packets of a corpus with a validation split, or pass "
-                "--data.allow_empty_val true to train without validation"
+                "checkpoint; cache the packets of a corpus with a validation split, or set the data module's "
+                "allow_empty_val (data.allow_empty_val: true) to train without validation"
             )
         if stage != "fit":
             return

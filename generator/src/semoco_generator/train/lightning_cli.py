@@ -3,8 +3,7 @@
 The data module is built first; its ``codebook_sizes`` (the packets'
 ``meta.json``), ``text_dim`` (the text store's width) and ``max_text_tokens``
 are linked into the model's arguments at instantiation, so the embedding
-tables and the text projection always match the data (issue 8: "the
-embedding tables take their sizes from the packet shards' meta.json").
+tables and the text projection always match the data.
 
 The same CLI trains the motion predictor (``--config predictor_tiny`` ...):
 a config whose ``data`` section names a ``prediction_dir`` (or a command line

@@ -43,7 +43,7 @@ import lightning as L
 import torch
 from torch import Tensor
 
-from semoco_generator.models import DualAxisLM, DualAxisOutput, GeneratorConfig
+from semoco_generator.models import DualAxisInputs, DualAxisLM, DualAxisOutput, GeneratorConfig
 from semoco_generator.train.losses import GeneratorLossWeights, generator_loss
 from semoco_motion.errors import MotionInputError
 from semoco_motion.training import (
@@ -159,17 +159,9 @@ class GeneratorModule(L.LightningModule):
 
     # --- steps -----------------------------------------------------------------------------
 
-    def forward(
-        self,
-        codes: Tensor,
-        code_mask: Tensor,
-        text: Tensor | None = None,
-        text_mask: Tensor | None = None,
-        drop_text: Tensor | None = None,
-        depth_mask: Tensor | None = None,
-    ) -> DualAxisOutput:
+    def forward(self, inputs: DualAxisInputs) -> DualAxisOutput:
         """The model's teacher-forced forward (shapes as :meth:`DualAxisLM.forward`)."""
-        return self.model(codes, code_mask, text, text_mask, drop_text, depth_mask)
+        return self.model(*inputs)
 
     def drop_text(self, batch: dict[str, Any], train: bool) -> Tensor | None:
         """Rows whose text is the null-text token: Bernoulli(null_text_prob) in training, OR no caption."""
@@ -188,7 +180,9 @@ class GeneratorModule(L.LightningModule):
         # objective reads it (the predictor's loss_mask leaves out the observed prefix)
         depth_mask = self._loss_view(batch)["code_mask"]
         return self(
-            batch["codes"], batch["code_mask"], text, text_mask, self.drop_text(batch, train), depth_mask
+            DualAxisInputs(
+                batch["codes"], batch["code_mask"], text, text_mask, self.drop_text(batch, train), depth_mask
+            )
         )
 
     @staticmethod

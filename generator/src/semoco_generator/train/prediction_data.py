@@ -4,7 +4,7 @@ Why a cache of its own. The packet cache of whole clips (``semoco-tokenizer
 cache``) cannot serve prediction: an encoder packet reads about 2.4 s of
 records around it, so the first packets of a whole clip carry its future, and
 they sit in the whole clip's canonical frame (floor from the whole clip). A
-predictor trained on them would meet other prefixes at test time (issue 11).
+predictor trained on them would meet other prefixes at test time.
 ``semoco-generator prepare-prediction`` therefore cuts every training window
 exactly as the test protocol does (:mod:`semoco_generator.prediction_protocol`)::
 
@@ -28,8 +28,8 @@ buckets, split by rank and worker, resumable position, equal validation
 steps across ranks) with examples of ``[prefix | future]`` packets and no
 text. A batch holds the generator's keys (``codes``, ``code_mask``,
 ``eos_target``, ``eos_mask``, ``lengths``, ``keys``) plus ``loss_mask``
-(``code_mask`` without the prefix: no loss on the observed packets, issue
-11) and ``prefix_packets``; the EOS positions of the prefix (states that
+(``code_mask`` without the prefix: no loss on the observed packets, paper
+sup:motion-prediction) and ``prefix_packets``; the EOS positions of the prefix (states that
 predict prefix packets) are masked out as well. A window longer than
 ``max_packets`` is cut at its end and gets no EOS target.
 """
