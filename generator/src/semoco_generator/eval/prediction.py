@@ -111,22 +111,12 @@ def _mean(values: list[dict[str, dict[str, float]]]) -> dict[str, Any]:
 
 
 def evaluate_prediction(options: EvaluatePredictionOptions) -> dict[str, Any]:
-    """Evaluate, write ``options.out_path`` (JSON) and the markdown table beside it (``.md``); return the
-    report (the options' ranges are checked by :class:`~semoco_generator.options.EvaluatePredictionOptions`)."""
-    model_dir, codec_dir, corpus_dir, out_path = (
-        options.model_dir,
-        options.codec_dir,
-        options.corpus_dir,
-        options.out_path,
-    )
-    split, samples, observe, seconds = options.split, options.samples, options.observe, options.seconds
-    start_every, max_clips, seed, settings = (
-        options.start_every,
-        options.max_clips,
-        options.seed,
-        options.sampling,
-    )
-    device = options.device
+    """Evaluate, write ``options.out_path`` (JSON) and the markdown table beside it (``.md``); return
+    the report (ranges checked by :class:`~semoco_generator.options.EvaluatePredictionOptions`)."""
+    o = options
+    model_dir, codec_dir, corpus_dir, out_path = o.model_dir, o.codec_dir, o.corpus_dir, o.out_path
+    split, samples, observe, seconds = o.split, o.samples, o.observe, o.seconds
+    start_every, max_clips, seed, settings, device = o.start_every, o.max_clips, o.seed, o.sampling, o.device
     predictor = load_predictor(model_dir, codec_dir, device, command="evaluate-prediction")
     observed, packets = predictor.window(observe, seconds)
     down, fps = predictor.downsample, predictor.fps

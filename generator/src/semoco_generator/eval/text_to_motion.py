@@ -388,20 +388,11 @@ def evaluate_generator(
     from semoco_generator.train.data import read_packet_meta
 
     o = options
-    model_dir, codec_dir, evaluator_dir, packets_dir = (
-        o.model_dir,
-        o.codec_dir,
-        o.evaluator_dir,
-        o.packets_dir,
-    )
-    corpus_dir, text_store, split, out_path = o.corpus_dir, o.text_store, o.split, o.out_path
-    repeats, mode, max_clips, captions_per_clip = o.repeats, o.mode, o.max_clips, o.captions_per_clip
-    gallery_size, batch_size, seed, evaluator_text_store = (
-        o.gallery_size,
-        o.batch_size,
-        o.seed,
-        o.evaluator_text_store,
-    )
+    model_dir, codec_dir, evaluator_dir = o.model_dir, o.codec_dir, o.evaluator_dir
+    packets_dir, corpus_dir, text_store = o.packets_dir, o.corpus_dir, o.text_store
+    split, out_path, repeats, mode = o.split, o.out_path, o.repeats, o.mode
+    max_clips, captions_per_clip, gallery_size = o.max_clips, o.captions_per_clip, o.gallery_size
+    batch_size, seed, evaluator_text_store = o.batch_size, o.seed, o.evaluator_text_store
     settings, device, show_progress = o.sampling, o.device, o.show_progress
     if model is None:
         model, model_meta = load_generator(model_dir, device)

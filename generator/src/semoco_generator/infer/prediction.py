@@ -200,8 +200,8 @@ def render_prediction(
 
 
 def predict_to_dir(options: PredictOptions) -> dict[str, Any]:
-    """``semoco-generator predict``: write ``sample-KK.npz``, ``.bvh``, ``.gif``, ``samples.gif``, ``index.json``
-    into ``options.out_dir`` (the options' ranges are checked by :class:`~semoco_generator.options.PredictOptions`)."""
+    """``semoco-generator predict``: write ``sample-KK.npz``, ``.bvh``, ``.gif``, ``samples.gif`` and
+    ``index.json`` into ``options.out_dir`` (ranges checked by :class:`~semoco_generator.options.PredictOptions`)."""
     from semoco_motion.atomic import atomic_write_text, staged_dir
     from semoco_motion.io.bvh import write_bvh
     from semoco_motion.io.npz import save_motion

@@ -177,14 +177,10 @@ def sample_to_dir(options: SampleOptions) -> dict:
     from semoco_motion.text.encoders import get_text_encoder
     from semoco_tokenizer.inference import load_codec
 
-    model_dir, codec_dir, out_dir, device = (
-        options.model_dir,
-        options.codec_dir,
-        options.out_dir,
-        options.device,
-    )
-    prompts, seconds, num_samples, seed = options.prompts, options.seconds, options.num_samples, options.seed
-    text_encoder, settings = options.text_encoder, options.sampling
+    o = options
+    model_dir, codec_dir, out_dir, device = o.model_dir, o.codec_dir, o.out_dir, o.device
+    prompts, seconds, num_samples, seed = o.prompts, o.seconds, o.num_samples, o.seed
+    text_encoder, settings = o.text_encoder, o.sampling
     model, meta = load_generator(model_dir, device)
     require_task(meta, model_dir, "text-to-motion", "sample")
     if not Path(codec_dir).is_dir():
