@@ -55,7 +55,7 @@ import math
 import random
 import time
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -369,6 +369,48 @@ def _summarise(values: list[dict[str, float | None]]) -> dict[str, dict[str, flo
     return out
 
 
+def block_results(
+    clips: list[EvalClip],
+    captioned: list[int],
+    stats_of: Callable[[str, int, int], MotionStats],
+    text_emb: dict[str, Tensor],
+    draws: list[dict[int, int]],
+    gallery_size: int,
+    seed: int,
+) -> dict[str, Any]:
+    """Every row's metrics (mean and std over the repeats) in every block: ``overall`` (the captioned
+    clips) and one per source. ``stats_of(row, clip, repeat)`` gives a motion's stats, ``draws[r]``
+    the caption drawn for each captioned clip in repeat ``r``."""
+    repeats = len(draws)
+    groups: dict[str, list[int]] = {"overall": captioned}
+    by_source: dict[str, list[int]] = defaultdict(list)
+    for i, c in enumerate(clips):
+        by_source[c.source].append(i)
+    groups.update({f"source:{s}": idx for s, idx in sorted(by_source.items())})
+    results: dict[str, Any] = {}
+    for name, idx in groups.items():
+        with_text = [i for i in idx if clips[i].captions]
+        block: dict[str, Any] = {"clips": len(idx), "captioned_clips": len(with_text),
+                                 "gallery_size": min(gallery_size, len(with_text)) if len(with_text) >= 2 else None,
+                                 "rows": {}}  # fmt: skip
+        for row in ROWS:
+            members = with_text if row == "model" else idx
+            if not members:
+                block["rows"][row] = None
+                continue
+            text_rows = [p for p, i in enumerate(members) if clips[i].captions]
+            values = []
+            for r in range(repeats):
+                text = (torch.stack([text_emb[clips[members[p]].captions[draws[r][members[p]]]] for p in text_rows])
+                        if text_rows else None)  # fmt: skip
+                values.append(draw_metrics([stats_of("real", i, r) for i in members],
+                                           [stats_of(row, i, r) for i in members],
+                                           text, text_rows, gallery_size, seed + r, row == "real"))  # fmt: skip
+            block["rows"][row] = _summarise(values)
+        results[name] = block
+    return results
+
+
 # --- the evaluation ---------------------------------------------------------------------------
 
 
@@ -487,32 +529,7 @@ def evaluate_generator(
             return samples[(row, None, i, draws[r][i] if row == "model" else None)]
         return samples[(row, r, i, None)]
 
-    groups: dict[str, list[int]] = {"overall": captioned}
-    by_source: dict[str, list[int]] = defaultdict(list)
-    for i, c in enumerate(clips):
-        by_source[c.source].append(i)
-    groups.update({f"source:{s}": idx for s, idx in sorted(by_source.items())})
-    results: dict[str, Any] = {}
-    for name, idx in groups.items():
-        with_text = [i for i in idx if clips[i].captions]
-        block: dict[str, Any] = {"clips": len(idx), "captioned_clips": len(with_text),
-                                 "gallery_size": min(gallery_size, len(with_text)) if len(with_text) >= 2 else None,
-                                 "rows": {}}  # fmt: skip
-        for row in ROWS:
-            members = with_text if row == "model" else idx
-            if not members:
-                block["rows"][row] = None
-                continue
-            text_rows = [p for p, i in enumerate(members) if clips[i].captions]
-            values = []
-            for r in range(repeats):
-                text = (torch.stack([text_emb[clips[members[p]].captions[draws[r][members[p]]]] for p in text_rows])
-                        if text_rows else None)  # fmt: skip
-                values.append(draw_metrics([stats_of("real", i, r) for i in members],
-                                           [stats_of(row, i, r) for i in members],
-                                           text, text_rows, gallery_size, seed + r, row == "real"))  # fmt: skip
-            block["rows"][row] = _summarise(values)
-        results[name] = block
+    results = block_results(clips, captioned, stats_of, text_emb, draws, gallery_size, seed)
 
     out_path = Path(out_path)
     report: dict[str, Any] = {
