@@ -147,6 +147,6 @@ def test_long_files_say_why() -> None:
         docstring = ast.get_docstring(ast.parse(text)) or ""
         if LENGTH_REASON not in docstring:
             unexplained.append(f"{name} ({lines} lines)")
-    assert not unexplained, (
-        f"over {MAX_LINES} lines without a '{LENGTH_REASON}' paragraph: " + ", ".join(unexplained)
+    assert not unexplained, f"over {MAX_LINES} lines without a '{LENGTH_REASON}' paragraph: " + ", ".join(
+        unexplained
     )

@@ -9,7 +9,7 @@ Two axes over a sequence of 16-code packets at 12.5 Hz:
   t's codes so far and predicts its kinematic levels q_kin1 .. q_kin15.
 
 Training is teacher-forced on both axes (:meth:`DualAxisLM.forward`);
-sampling (``semoco_generator.sampling``) drives the same modules through
+sampling (``semoco_generator.infer.sampling``) drives the same modules through
 their KV caches. The model draws no randomness itself: which rows lose their
 text (classifier-free guidance) is the caller's ``drop_text``.
 """
@@ -35,6 +35,18 @@ class DualAxisOutput(NamedTuple):
     kinematic_logits: Tensor  # [B, T, 15, K]   q_kin1 .. q_kin15 of packet t
     eos_logits: Tensor  # [B, T + 1]            h_0 .. h_T (logits, not probabilities)
     hidden: Tensor  # [B, T + 1, width]
+
+
+class DualAxisInputs(NamedTuple):
+    """Teacher-forced inputs of :meth:`DualAxisLM.forward`, in its argument order (``model(*inputs)``;
+    shapes there): what the training module passes through its own forward."""
+
+    codes: Tensor  # long [B, T, 16]
+    code_mask: Tensor  # bool [B, T]
+    text: Tensor | None = None  # [B, L, C]
+    text_mask: Tensor | None = None  # bool [B, L]
+    drop_text: Tensor | None = None  # bool [B]
+    depth_mask: Tensor | None = None  # bool [B, T]
 
 
 class DualAxisLM(nn.Module):
@@ -89,10 +101,10 @@ class DualAxisLM(nn.Module):
         """An exported model (``semoco-generator export``) in eval mode; neither Lightning nor pickle.
 
         Raises:
-            MotionInputError: see :func:`semoco_generator.exported.read_export`, or tensors that do
+            MotionInputError: see :func:`semoco_generator.export.format.read_export`, or tensors that do
                 not fit the recorded architecture.
         """
-        from semoco_generator.exported import CONFIG_NAME, WEIGHTS_NAME, read_export
+        from semoco_generator.export.format import CONFIG_NAME, WEIGHTS_NAME, read_export
         from semoco_motion.errors import MotionInputError
 
         meta, weights = read_export(directory)

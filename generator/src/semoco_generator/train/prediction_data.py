@@ -4,9 +4,9 @@ Why a cache of its own. The packet cache of whole clips (``semoco-tokenizer
 cache``) cannot serve prediction: an encoder packet reads about 2.4 s of
 records around it, so the first packets of a whole clip carry its future, and
 they sit in the whole clip's canonical frame (floor from the whole clip). A
-predictor trained on them would meet other prefixes at test time (issue 11).
+predictor trained on them would meet other prefixes at test time.
 ``semoco-generator prepare-prediction`` therefore cuts every training window
-exactly as the test protocol does (:mod:`semoco_generator.prediction`)::
+exactly as the test protocol does (:mod:`semoco_generator.prediction_protocol`)::
 
     clip frames  S .. S+24 | S+25 ...                 (observe 0.5 s = 1 + 4 x 6 frames)
     prefix       cut, canonicalised alone, encoded alone          -> prefix.npy [6, 16]
@@ -23,13 +23,13 @@ id, codebook sizes, observe window, counts, shard list), written into a
 staging folder and renamed into place when complete.
 
 :class:`PredictionStream` reuses the generator's stream
-(:class:`semoco_generator.data.PacketTextStream`: seeded shuffle, length
+(:class:`semoco_generator.train.data.PacketTextStream`: seeded shuffle, length
 buckets, split by rank and worker, resumable position, equal validation
 steps across ranks) with examples of ``[prefix | future]`` packets and no
 text. A batch holds the generator's keys (``codes``, ``code_mask``,
 ``eos_target``, ``eos_mask``, ``lengths``, ``keys``) plus ``loss_mask``
-(``code_mask`` without the prefix: no loss on the observed packets, issue
-11) and ``prefix_packets``; the EOS positions of the prefix (states that
+(``code_mask`` without the prefix: no loss on the observed packets, paper
+sup:motion-prediction) and ``prefix_packets``; the EOS positions of the prefix (states that
 predict prefix packets) are masked out as well. A window longer than
 ``max_packets`` is cut at its end and gets no EOS target.
 """
@@ -47,18 +47,18 @@ import lightning as L
 import numpy as np
 import torch
 
-from semoco_generator.data import (
-    PacketDataModule,
-    PacketTextStream,
-    eos_targets,
-    split_packet_shards,
-)
-from semoco_generator.prediction import (
-    OBSERVE_SECONDS,
+from semoco_generator.options import PrepareOptions
+from semoco_generator.prediction_protocol import (
     cut_observed,
     encode_prefix,
     future_codes,
     observe_frames,
+)
+from semoco_generator.train.data import (
+    PacketDataModule,
+    PacketTextStream,
+    eos_targets,
+    split_packet_shards,
 )
 from semoco_motion.atomic import atomic_write_text, read_json
 from semoco_motion.corpus.reader import corpus_shards, decode_member, iter_samples, load_manifest
@@ -106,24 +106,10 @@ def read_prediction_meta(directory: str | Path) -> dict[str, Any]:
     return meta
 
 
-def prepare_prediction(
-    codec_dir: str | Path,
-    corpus_dir: str | Path,
-    out_dir: str | Path,
-    *,
-    splits: tuple[str, ...] = ("train", "val"),
-    observe_seconds: float = OBSERVE_SECONDS,
-    stride_seconds: float = STRIDE_SECONDS,
-    source_strides: dict[str, float] | None = None,
-    max_future_seconds: float | None = None,
-    max_clips: int | None = None,
-    shard_mb: float = 64.0,
-    overwrite: bool = False,
-    device: str = "cpu",
-) -> dict[str, Any]:
+def prepare_prediction(options: PrepareOptions) -> dict[str, Any]:
     """Write the prediction cache (see the module docstring); return its meta.
 
-    ``source_strides`` (``{source: seconds}``) gives the clips of a source their own stride: a
+    ``options.source_strides`` (``{source: seconds}``) gives the clips of a source their own stride: a
     few real recordings cut every packet instead of every ``stride_seconds`` give the predictor
     as many real prefixes as their length allows (each start a different phase of the motion),
     so that they weigh beside hundreds of synthetic clips. Only the train split: validation
@@ -131,25 +117,19 @@ def prepare_prediction(
     as the corpus does, as the codec's oversampling leaves validation alone.
 
     Raises:
-        MotionInputError: the test split asked for, a missing codec or corpus, an output that
-            exists without ``overwrite``, bad ``observe_seconds``/``stride_seconds``.
+        MotionInputError: a missing codec or corpus, an output that exists without ``overwrite``, an
+            observed length that is not whole packets (the ranges: :class:`~semoco_generator.options.PrepareOptions`).
     """
     from semoco_tokenizer.corpus_pass import clip_progress, manifest_sha256, shard_samples
     from semoco_tokenizer.inference import load_codec
 
-    if "test" in splits:
-        raise MotionInputError("prepare-prediction never reads the test split (it is for evaluation only)")
+    o = options
+    codec_dir, corpus_dir, out_dir, splits, device = o.codec_dir, o.corpus_dir, o.out_dir, o.splits, o.device
+    observe_seconds, stride_seconds, source_strides = o.observe_seconds, o.stride_seconds, o.source_strides
+    max_future_seconds, max_clips, shard_mb = o.max_future_seconds, o.max_clips, o.shard_mb
     out = Path(out_dir)
-    if out.exists() and not overwrite:
-        raise MotionInputError(f"{out}: exists; use --overwrite to replace it")
-    source_strides = dict(source_strides or {})
-    checked = [
-        ("--stride", stride_seconds),
-        *((f"--source-stride {k}", v) for k, v in source_strides.items()),
-    ]
-    for name, value in checked:
-        if not value > 0:
-            raise MotionInputError(f"{name} {value:g}: must be positive")
+    if out.exists() and not o.overwrite:
+        raise MotionInputError(f"{out}: exists, and overwrite is off")
     if not Path(codec_dir).is_dir():
         raise MotionInputError(f"{codec_dir}: no such codec directory")
     codec, stats, codec_meta = load_codec(codec_dir, device)
@@ -263,7 +243,7 @@ def iter_prediction_shard(shard: str) -> Iterator[tuple[str, np.ndarray, np.ndar
 class PredictionStream(PacketTextStream):
     """Batches of ``[prefix | future]`` windows without text (see the module docstring).
 
-    Args as :class:`~semoco_generator.data.PacketTextStream`, without the text store.
+    Args as :class:`~semoco_generator.train.data.PacketTextStream`, without the text store.
     """
 
     def __init__(
@@ -324,7 +304,7 @@ class PredictionDataModule(PacketDataModule):
     Args:
         prediction_dir: a cache written by ``semoco-generator prepare-prediction``.
         batch_size, val_batch_size, num_workers, shuffle_buffer, bucket_batches, seed: as
-            :class:`~semoco_generator.data.PacketDataModule`.
+            :class:`~semoco_generator.train.data.PacketDataModule`.
         max_packets: longest window in packets, prefix included (reference.md: context 2,048).
         codec_id: the packets' codec; None takes (and records) the one ``meta.json`` names.
         train_split, val_split: split names (never the test split).

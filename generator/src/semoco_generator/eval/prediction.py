@@ -1,11 +1,11 @@
-"""Motion-prediction evaluation of an exported predictor (paper sup:motion-prediction; issue 11).
+"""Motion-prediction evaluation of an exported predictor (paper sup:motion-prediction).
 
 For every clip of one corpus split and every start point S (two protocols,
 reported separately: ``clip_start`` = S = 0, where the synthetic clips stand
 in a relaxed stance; ``inside`` = S = 2.5 s, 5 s, ... inside the clip),
 frames ``S .. S + 24`` are observed and frames ``S + 25 .. S + 124`` are
 predicted (defaults: observe 0.5 s, predict 2 s), following
-:mod:`semoco_generator.prediction` (cut first, canonicalise and encode the
+:mod:`semoco_generator.prediction_protocol` (cut first, canonicalise and encode the
 prefix alone, decode prefix + prediction together from the observed anchor,
 score in the clip's world frame against the corpus joints). Rows, all on the
 same windows:
@@ -39,12 +39,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from semoco_generator.predict import load_predictor, prediction_settings, sample_continuations_of
-from semoco_generator.prediction import (
+from semoco_generator.infer.prediction import load_predictor, sample_continuations_of
+from semoco_generator.options import EvaluatePredictionOptions
+from semoco_generator.prediction_protocol import (
     JOINT_SETS,
-    OBSERVE_SECONDS,
-    PREDICT_SECONDS,
-    START_EVERY_SECONDS,
     average_pairwise_distance,
     consensus_sample,
     constant_velocity,
@@ -55,8 +53,7 @@ from semoco_generator.prediction import (
     select_joints,
     zero_velocity,
 )
-from semoco_generator.prediction_data import clip_motion
-from semoco_generator.sampling import SamplingConfig
+from semoco_generator.train.prediction_data import clip_motion
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.corpus.reader import iter_corpus_samples
 from semoco_motion.errors import MotionInputError
@@ -113,29 +110,13 @@ def _mean(values: list[dict[str, dict[str, float]]]) -> dict[str, Any]:
     return out
 
 
-def evaluate_prediction(
-    model_dir: str | Path,
-    codec_dir: str | Path,
-    corpus_dir: str | Path,
-    out_path: str | Path,
-    *,
-    split: str = "test",
-    samples: int = 50,
-    observe: float = OBSERVE_SECONDS,
-    seconds: float = PREDICT_SECONDS,
-    start_every: float = START_EVERY_SECONDS,
-    max_clips: int | None = None,
-    seed: int = 0,
-    temperature: float = SamplingConfig.temperature,
-    top_p: float = SamplingConfig.top_p,
-    device: str = "cpu",
-) -> dict[str, Any]:
-    """Evaluate, write ``out_path`` (JSON) and the markdown table beside it (``.md``); return the report."""
-    if samples < 1:
-        raise MotionInputError(f"--samples must be at least 1, got {samples}")
-    if start_every <= 0:
-        raise MotionInputError(f"--start-every {start_every:g}: must be positive")
-    settings = prediction_settings(temperature, top_p)
+def evaluate_prediction(options: EvaluatePredictionOptions) -> dict[str, Any]:
+    """Evaluate, write ``options.out_path`` (JSON) and the markdown table beside it (``.md``); return
+    the report (ranges checked by :class:`~semoco_generator.options.EvaluatePredictionOptions`)."""
+    o = options
+    model_dir, codec_dir, corpus_dir, out_path = o.model_dir, o.codec_dir, o.corpus_dir, o.out_path
+    split, samples, observe, seconds = o.split, o.samples, o.observe, o.seconds
+    start_every, max_clips, seed, settings, device = o.start_every, o.max_clips, o.seed, o.sampling, o.device
     predictor = load_predictor(model_dir, codec_dir, device, command="evaluate-prediction")
     observed, packets = predictor.window(observe, seconds)
     down, fps = predictor.downsample, predictor.fps
