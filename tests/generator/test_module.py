@@ -68,7 +68,7 @@ def test_build_config_takes_the_data_sizes():
     assert c.codebook_sizes == (CODEBOOK,) * 16 and c.text_dim == TEXT_WIDTH and c.max_text_tokens == 32
     with pytest.raises(ValueError, match="preset"):
         build_generator_config("huge")
-    with pytest.raises(ValueError, match="unknown generator config fields"):
+    with pytest.raises(ValueError, match="generator config: unknown config keys"):
         build_generator_config("tiny", {"widht": 3})
 
 

@@ -42,7 +42,7 @@ def test_config_json_round_trip_and_errors():
     c = CodecConfig.tiny(quantizer="single_chain", semantic_levels=(0, 1), loss=LossWeights(semantic=0.3))
     back = CodecConfig.from_dict(json.loads(json.dumps(c.to_dict())))
     assert back == c
-    with pytest.raises(ValueError, match="unknown codec config keys"):
+    with pytest.raises(ValueError, match="codec config: unknown config keys"):
         CodecConfig.from_dict({**c.to_dict(), "widht": 3})
     with pytest.raises(ValueError, match="quantizer"):
         CodecConfig(quantizer="chain")

@@ -35,7 +35,7 @@ def test_build_codec_config_presets_and_overrides():
     )
     assert c.quantizer == "single_chain" and c.semantic_levels == (0, 1) and c.width == 64
     assert c.loss.semantic == 0.3 and c.loss.velocity == 0.5  # partial loss overrides keep the others
-    with pytest.raises(ValueError, match="unknown codec config keys"):
+    with pytest.raises(ValueError, match="codec config: unknown config keys"):
         build_codec_config("tiny", {"widht": 3})
     with pytest.raises(ValueError, match="preset"):
         build_codec_config("huge")

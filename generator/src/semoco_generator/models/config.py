@@ -22,9 +22,10 @@ motion predictor: the same two axes with no text path at all.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
+
+from semoco_motion.typed_config import config_from_dict, config_to_dict
 
 #: Version tag of ``to_dict`` so that a future layout change is an error, not a silent misread.
 CONFIG_FORMAT = "semoco-generator-config/1"
@@ -145,18 +146,11 @@ class GeneratorConfig:
     # --- plain-JSON form ---------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["codebook_sizes"] = list(self.codebook_sizes)
-        return {"format": CONFIG_FORMAT, **d}
+        """Plain-JSON dictionary (tuples become lists); inverse of :meth:`from_dict`."""
+        return config_to_dict(self, CONFIG_FORMAT)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> GeneratorConfig:
-        d = dict(d)
-        fmt = d.pop("format", CONFIG_FORMAT)
-        if fmt != CONFIG_FORMAT:
-            raise ValueError(f"generator config format {fmt!r}, expected {CONFIG_FORMAT!r}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown generator config fields: {unknown}")
-        return cls(**d)
+    def from_dict(cls, data: dict[str, Any], source: str = "generator config") -> GeneratorConfig:
+        """Rebuild from :meth:`to_dict` output; unknown keys are an error naming ``source``,
+        missing ones take defaults."""
+        return config_from_dict(cls, data, source, CONFIG_FORMAT)

@@ -14,9 +14,10 @@ strings, booleans, lists): it is what an exported ``config.json`` holds, and
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
+
+from semoco_motion.typed_config import config_from_dict, config_to_dict
 
 QuantizerKind = Literal["split", "single_chain"]
 QUANTIZER_KINDS: tuple[str, ...] = ("split", "single_chain")
@@ -198,36 +199,10 @@ class CodecConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON dictionary (tuples become lists); inverse of :meth:`from_dict`."""
-        out: dict[str, Any] = {"format": CONFIG_FORMAT}
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, LossWeights):
-                value = dataclasses.asdict(value)
-            elif isinstance(value, tuple):
-                value = list(value)
-            out[f.name] = value
-        return out
+        return config_to_dict(self, CONFIG_FORMAT)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> CodecConfig:
-        """Rebuild from :meth:`to_dict` output; unknown keys are an error, missing ones take defaults."""
-        data = dict(data)
-        fmt = data.pop("format", CONFIG_FORMAT)
-        if fmt != CONFIG_FORMAT:
-            raise ValueError(f"codec config format {fmt!r}; this code reads {CONFIG_FORMAT!r}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown codec config keys {unknown}; known: {sorted(names)}")
-        if "loss" in data:
-            loss = data["loss"]
-            if not isinstance(loss, LossWeights):
-                loss_names = {f.name for f in dataclasses.fields(LossWeights)}
-                bad = sorted(set(loss) - loss_names)
-                if bad:
-                    raise ValueError(f"unknown loss weights {bad}; known: {sorted(loss_names)}")
-                data["loss"] = LossWeights(**{k: float(v) for k, v in loss.items()})
-        for key in ("dilations", "semantic_levels"):
-            if key in data:
-                data[key] = tuple(int(v) for v in data[key])
-        return cls(**data)
+    def from_dict(cls, data: dict[str, Any], source: str = "codec config") -> CodecConfig:
+        """Rebuild from :meth:`to_dict` output; unknown keys are an error naming ``source``,
+        missing ones take defaults."""
+        return config_from_dict(cls, data, source, CONFIG_FORMAT)
