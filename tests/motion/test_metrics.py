@@ -442,7 +442,7 @@ def test_repeat_metric_mean_std():
     result = repeat_metric(metric, n_items=10, repeats=5, sample_size=4, seed=7)
     per = torch.stack([values[i].mean() for i in seen])
     assert result.mean == pytest.approx(float(per.mean()))
-    assert result.std == pytest.approx(float(per.std(correction=0)))
+    assert result.std == pytest.approx(float(per.std(correction=1)))  # the sample std
     assert result.n == 5
     assert all(len(set(i.tolist())) == 4 and 0 <= int(i.min()) and int(i.max()) < 10 for i in seen)
     # same seed, same subsets
@@ -460,9 +460,12 @@ def test_repeat_metrics_and_mean_std():
     out = repeat_metrics(lambda idx: {"a": 1.0, "b": float(len(idx))}, 20, repeats=3, sample_size=5)
     assert out == {"a": MeanStd(1.0, 0.0, 3), "b": MeanStd(5.0, 0.0, 3)}
     ms = mean_std([1.0, 3.0])
-    assert ms == MeanStd(2.0, 1.0, 2)
-    assert ms.ci95 == pytest.approx(1.96 / math.sqrt(2))
-    assert ms.format(2) == "2.00 ± 1.00"
+    # the sample std (ddof = 1): sqrt(((1 - 2)^2 + (3 - 2)^2) / (2 - 1)) = sqrt(2)
+    assert ms == MeanStd(2.0, math.sqrt(2.0), 2)
+    assert ms.ci95 == pytest.approx(1.96 * math.sqrt(2.0) / math.sqrt(2))
+    assert ms.format(2) == "2.00 ± 1.41"
+    assert mean_std([2.0, 4.0, 9.0]).std == pytest.approx(float(np.std([2.0, 4.0, 9.0], ddof=1)))
+    assert mean_std([5.0]) == MeanStd(5.0, 0.0, 1)  # one value: no measured spread
 
 
 def test_ranks_count_distinct_items_when_captions_share_a_motion():
@@ -509,3 +512,94 @@ def test_root_error_is_the_path_that_pelvis_alignment_removes():
     report = reconstruction_report(pred, target)
     assert report["mpjpe22_mm"] == pytest.approx(0.0, abs=1e-6)
     assert report["root_error_mm"] == pytest.approx((4 * 30.0 + 12 * 10.0) / 16)
+
+
+# --- label-aware galleries ------------------------------------------------------------------
+
+
+def _labelled_block(n_labels: int, per_label: int) -> list[str]:
+    return [f"content{i % 10}/style{i}" for i in range(n_labels) for _ in range(per_label)]
+
+
+def test_a_256_clip_repeat_is_8_galleries_of_32_distinct_labels():
+    from semoco_motion.metrics.retrieval import draw_galleries, plan_gallery_draw
+
+    labels = _labelled_block(70, 4)  # 280 clips, 70 labels: like the bandai test takes
+    draw = plan_gallery_draw(labels)
+    assert (draw.clips_per_repeat, draw.gallery_size, draw.galleries, draw.whole_block) == (256, 32, 8, False)
+    assert draw.to_dict()["chance"] == 1 / 32 and draw.to_dict()["repeats"] == 30
+    g = torch.Generator().manual_seed(0)
+    seen = set()
+    for _ in range(20):
+        galleries = draw_galleries(labels, draw, g)
+        assert galleries.shape == (8, 32)
+        assert len(set(galleries.flatten().tolist())) == 256  # no clip twice in a repeat
+        for gallery in galleries.tolist():
+            assert len({labels[i] for i in gallery}) == 32  # no label twice in a gallery
+        seen.add(tuple(galleries.flatten().tolist()))
+    assert len(seen) == 20  # repeats draw afresh
+
+
+def test_unlabelled_clips_are_their_own_labels():
+    from semoco_motion.metrics.retrieval import draw_galleries, plan_gallery_draw
+
+    keys = [f"clip{i}" for i in range(300)]
+    draw = plan_gallery_draw(keys)
+    galleries = draw_galleries(keys, draw, torch.Generator().manual_seed(1))
+    assert galleries.shape == (8, 32) and len(set(galleries.flatten().tolist())) == 256
+    # as many whole galleries as fit when no clip count is asked for
+    assert plan_gallery_draw(keys, clips_per_repeat=None).galleries == 9
+
+
+def test_blocks_that_cannot_fill_the_draw_fall_back_to_whole_block_galleries():
+    from semoco_motion.metrics.retrieval import draw_galleries, plan_gallery_draw
+
+    # fewer than 256 clips
+    small = [f"clip{i}" for i in range(100)]
+    draw = plan_gallery_draw(small)
+    assert (draw.clips_per_repeat, draw.gallery_size, draw.galleries, draw.whole_block) == (100, 100, 1, True)
+    # enough clips but fewer distinct labels than the gallery size
+    few = _labelled_block(20, 20)
+    draw = plan_gallery_draw(few)
+    assert (draw.gallery_size, draw.galleries, draw.whole_block) == (20, 1, True)
+    g = torch.Generator().manual_seed(2)
+    picks = set()
+    for _ in range(10):
+        (gallery,) = draw_galleries(few, draw, g).tolist()
+        assert sorted(few[i] for i in gallery) == sorted(set(few))  # one clip of every label
+        picks.add(tuple(gallery))
+    assert len(picks) > 1  # the clip of each label is drawn per repeat
+    # enough clips and labels, but one label holds most clips: 8 galleries cannot be filled
+    skewed = ["walk/normal"] * 300 + [f"x{i}" for i in range(40)]
+    assert plan_gallery_draw(skewed).whole_block
+    # a content block: its gallery is all of its distinct labels (its styles)
+    walk = [f"walk/{s}" for s in ("active", "elderly", "exhausted", "feminine", "masculine", "normal", "youthful")
+            for _ in range(5)]  # fmt: skip
+    content = plan_gallery_draw(walk)
+    assert (content.gallery_size, content.chance, content.whole_block) == (7, 1 / 7, True)
+    assert plan_gallery_draw(["a", "a", "a"]) is None  # one label: nothing to retrieve among
+    with pytest.raises(MotionInputError, match="items"):
+        plan_gallery_draw(small, fallback=False)
+
+
+def test_gallery_retrieval_never_puts_a_same_label_clip_against_the_query():
+    from semoco_motion.metrics.retrieval import gallery_retrieval
+
+    # 40 labels, 8 clips each; every clip of a label has the label's caption (its text sits on
+    # the label's centre), the clips scatter a little around it. A query's own clip then beats
+    # every other label's but ties at random with its own label's clips: in random galleries a
+    # same-label clip often outranks the pair, in label-aware ones never.
+    g = torch.Generator().manual_seed(5)
+    centres = torch.nn.functional.normalize(torch.randn(40, 16, generator=g), dim=-1)
+    label = torch.arange(40).repeat_interleave(8)
+    motion = centres[label] + 0.05 * torch.randn(320, 16, generator=g)
+    text = centres[label]
+    labels = [f"l{int(i)}" for i in label]
+    res = gallery_retrieval(text, motion, repeats=5, sample_size=256, labels=labels, full=False)
+    random_res = gallery_retrieval(text, motion, repeats=5, sample_size=256, full=False)
+    assert res["t2m_g32_R@1"].mean == 1.0 and res["t2m_g32_R@1"].n == 5
+    assert random_res["t2m_g32_R@1"].mean < 0.8
+    # full-set ranks are among distinct labels: with captions on their label centre every
+    # query's label ranks first
+    exact = gallery_retrieval(text, motion, repeats=2, labels=labels)
+    assert exact["t2m_full_R@1"].mean == 1.0

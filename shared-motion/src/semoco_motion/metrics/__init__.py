@@ -27,16 +27,19 @@ from semoco_motion.metrics.reconstruction import (
 from semoco_motion.metrics.repeat import MeanStd, mean_std, repeat_metric, repeat_metrics
 from semoco_motion.metrics.retrieval import (
     DEFAULT_KS,
+    GalleryDraw,
     align,
     chance_median_rank,
     chance_recall_at_k,
     diversity,
+    draw_galleries,
     fid,
     frechet_distance,
     gallery_ranks,
     gallery_retrieval,
     median_rank,
     mm_dist,
+    plan_gallery_draw,
     recall_at_k,
     retrieval_ranks,
 )
@@ -44,6 +47,7 @@ from semoco_motion.metrics.retrieval import (
 __all__ = [
     "DEFAULT_KS",
     "FootSkateStats",
+    "GalleryDraw",
     "MeanStd",
     "ProcrustesResult",
     "ade_m",
@@ -60,6 +64,7 @@ __all__ = [
     "foot_skate_m_s",
     "foot_skate_stats",
     "frechet_distance",
+    "draw_galleries",
     "gallery_ranks",
     "gallery_retrieval",
     "jerk_m_s3",
@@ -72,6 +77,7 @@ __all__ = [
     "pa_mpjpe_mm",
     "per_sequence_mpjpe_mm",
     "per_sequence_pa_mpjpe_mm",
+    "plan_gallery_draw",
     "recall_at_k",
     "reconstruction_report",
     "repeat_metric",

@@ -5,10 +5,14 @@ The TMR-SOMA tables report every metric as mean +- std over 30 repeats with
 "Evaluation protocols"). :func:`repeat_metric` draws, for each repeat, a
 subset of clip indices without replacement and evaluates a metric on it.
 
-The std is the population standard deviation of the per-repeat values
-(``ddof = 0``, numpy's ``np.std`` default as used by the common
-text-to-motion evaluation scripts); ``MeanStd.ci95`` gives the usual
-``1.96 * std / sqrt(n)`` interval half-width.
+The std is the SAMPLE standard deviation of the per-repeat values
+(``ddof = 1``), the one the paper states for its source-wise table
+(tab:ab_t2m_tokenizer_per_dataset: "mean +- sample standard deviation over
+30 repeats"); the common HumanML3D scripts' ``np.std`` is the population one
+(``ddof = 0``), smaller by a factor ``sqrt((n - 1) / n)`` (0.983 at 30
+repeats). A single value has no measured spread: its std is reported as 0
+with ``n = 1``. ``MeanStd.ci95`` gives the usual ``1.96 * std / sqrt(n)``
+interval half-width.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ __all__ = ["MeanStd", "mean_std", "repeat_metric", "repeat_metrics"]
 
 
 class MeanStd(NamedTuple):
-    """Mean and population std of ``n`` repeated values."""
+    """Mean and sample std (``ddof = 1``; 0 when ``n = 1``) of ``n`` repeated values."""
 
     mean: float
     std: float
@@ -43,7 +47,7 @@ class MeanStd(NamedTuple):
 
 
 def mean_std(values: list[float] | Tensor) -> MeanStd:
-    """``MeanStd`` of a list of values (population std).
+    """``MeanStd`` of a list of values (sample std, ``ddof = 1``; 0 for a single value).
 
     Exact arithmetic (:mod:`statistics`): values that do not depend on the
     draw give exactly their value and a std of exactly 0, not a rounding
@@ -53,9 +57,10 @@ def mean_std(values: list[float] | Tensor) -> MeanStd:
     if t.numel() == 0:
         raise MotionInputError("mean_std of no values")
     if not bool(t.isfinite().all()):  # statistics refuses inf / nan; they make both non-finite
-        return MeanStd(float(t.mean()), float(t.std(correction=0)), t.numel())
+        spread = float(t.std(correction=1)) if t.numel() > 1 else 0.0
+        return MeanStd(float(t.mean()), spread, t.numel())
     v = t.tolist()
-    return MeanStd(statistics.mean(v), statistics.pstdev(v), len(v))
+    return MeanStd(statistics.mean(v), statistics.stdev(v) if len(v) > 1 else 0.0, len(v))
 
 
 def _subsets(n_items: int, repeats: int, sample_size: int, seed: int) -> list[Tensor]:

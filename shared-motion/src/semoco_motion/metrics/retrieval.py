@@ -20,12 +20,26 @@ the official HumanML3D evaluator by Euclidean distance, so pass
 Ties: a candidate outranks the true item only when it scores strictly
 higher. Two captions of one motion give bit-identical motion rows, and
 neither caption should lose rank to its own motion's duplicate.
+
+Label-aware galleries. Many clips of a labelled source share a label (the
+takes of one content and style), so in a random gallery a "wrong" retrieval
+may be a clip of the query's own label. A gallery therefore never holds two
+clips of one label (:func:`plan_gallery_draw`, :func:`draw_galleries`); a clip
+without a label is its own label. The paper's repeat of 256 clips is 8
+galleries of 32 distinct labels; a block that cannot fill them (fewer than
+256 clips, fewer distinct labels than the gallery size, or too few clips of
+distinct labels to fill 8 galleries) falls back to one whole-block gallery
+of all its distinct labels, one clip of each drawn per repeat (a content
+block's gallery is then its styles). Ranks over a whole set (``full``) are
+among distinct labels: clips of the query's label never outrank its pair.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Literal
+from collections import Counter
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
@@ -33,14 +47,26 @@ from torch import Tensor
 
 from semoco_motion.errors import MotionInputError
 from semoco_motion.metrics._inputs import ArrayLike, as_embeddings, as_float64, paired_embeddings
-from semoco_motion.metrics.repeat import MeanStd, repeat_metrics
+from semoco_motion.metrics.repeat import MeanStd, mean_std
 
 Similarity = Literal["cosine", "euclidean"]
 Direction = Literal["t2m", "m2t"]
 DEFAULT_KS: tuple[int, ...] = (1, 2, 3, 5, 10)
 
+#: The paper's TMR-SOMA protocol (sup:evaluation "TMR-SOMA repeats"): 256 clips per repeat,
+#: galleries of 32, 30 repeats.
+PAPER_CLIPS_PER_REPEAT = 256
+PAPER_GALLERY_SIZE = 32
+PAPER_REPEATS = 30
+
 __all__ = [
     "DEFAULT_KS",
+    "PAPER_CLIPS_PER_REPEAT",
+    "PAPER_GALLERY_SIZE",
+    "PAPER_REPEATS",
+    "GalleryDraw",
+    "draw_galleries",
+    "plan_gallery_draw",
     "align",
     "chance_median_rank",
     "chance_recall_at_k",
@@ -285,6 +311,130 @@ def _rank_metrics(ranks: Tensor, ks: Sequence[int], prefix: str) -> dict[str, fl
     return out
 
 
+# --- label-aware galleries -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GalleryDraw:
+    """How a block's repeats draw their galleries (the report's ``gallery_draw``).
+
+    Attributes:
+        clips_per_repeat: clips drawn per repeat (``galleries * gallery_size``).
+        gallery_size: candidates per gallery (1 true + G - 1 of other labels).
+        galleries: galleries per repeat.
+        repeats: repeats (mean and sample std over them).
+        whole_block: the block could not fill the requested draw and uses one gallery of
+            all its distinct labels per repeat.
+        clips, labels: the block's clips and distinct labels.
+    """
+
+    clips_per_repeat: int
+    gallery_size: int
+    galleries: int
+    repeats: int
+    whole_block: bool
+    clips: int
+    labels: int
+
+    @property
+    def chance(self) -> float:
+        """R@1 of a random ranking: ``1 / gallery_size``."""
+        return 1.0 / self.gallery_size
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "clips_per_repeat": self.clips_per_repeat,
+            "gallery_size": self.gallery_size,
+            "galleries": self.galleries,
+            "chance": self.chance,
+            "repeats": self.repeats,
+            "whole_block": self.whole_block,
+            "clips": self.clips,
+            "labels": self.labels,
+        }
+
+
+def _capacity(counts: Sequence[int], galleries: int) -> int:
+    # a label gives at most one clip to each gallery
+    return sum(min(c, galleries) for c in counts)
+
+
+def plan_gallery_draw(
+    labels: Sequence[Hashable],
+    gallery_size: int = PAPER_GALLERY_SIZE,
+    clips_per_repeat: int | None = PAPER_CLIPS_PER_REPEAT,
+    repeats: int = PAPER_REPEATS,
+    fallback: bool = True,
+) -> GalleryDraw | None:
+    """The gallery draw of a block whose clips carry ``labels`` (one per clip).
+
+    ``clips_per_repeat`` clips per repeat in galleries of ``gallery_size`` distinct
+    labels (None: as many whole galleries as the block can fill). When the block
+    cannot fill them (module docstring) ``fallback`` gives one whole-block gallery of
+    its distinct labels (None when it has fewer than 2); without ``fallback`` that
+    raises :class:`MotionInputError`.
+    """
+    if gallery_size < 2:
+        raise MotionInputError(f"gallery_size must be >= 2, got {gallery_size}")
+    if repeats < 1:
+        raise MotionInputError(f"repeats must be >= 1, got {repeats}")
+    counts = list(Counter(labels).values())
+    n, n_labels = len(labels), len(counts)
+    if clips_per_repeat is not None and (clips_per_repeat < 1 or clips_per_repeat % gallery_size):
+        raise MotionInputError(
+            f"sample_size {clips_per_repeat} is not a positive multiple of gallery_size {gallery_size}"
+        )
+    galleries = 0
+    if n_labels >= gallery_size:
+        if clips_per_repeat is None:
+            galleries = 1
+            while _capacity(counts, galleries + 1) >= (galleries + 1) * gallery_size:
+                galleries += 1
+        elif _capacity(counts, clips_per_repeat // gallery_size) >= clips_per_repeat:
+            galleries = clips_per_repeat // gallery_size
+    if galleries:
+        return GalleryDraw(galleries * gallery_size, gallery_size, galleries, repeats, False, n, n_labels)
+    if not fallback:
+        raise MotionInputError(
+            f"gallery_size {gallery_size} x {(clips_per_repeat or gallery_size) // gallery_size} galleries "
+            f"needs at least that many items of distinct labels per gallery, got {n} items of "
+            f"{n_labels} labels"
+        )
+    if n_labels < 2:
+        return None
+    return GalleryDraw(n_labels, n_labels, 1, repeats, True, n, n_labels)
+
+
+def draw_galleries(labels: Sequence[Hashable], draw: GalleryDraw, generator: torch.Generator) -> Tensor:
+    """One repeat's galleries: clip indices ``[galleries, gallery_size]``, no label twice in a row.
+
+    A random order of the clips is walked, each clip taken while its label has fewer
+    than ``galleries`` taken clips, until ``clips_per_repeat`` are taken (so labels
+    enter in proportion to their clips, at most one per gallery); the taken clips,
+    grouped by label in the order the labels first came, are dealt to the galleries in
+    turn, so a label's at most ``galleries`` clips land in distinct galleries. Without
+    shared labels this is a random partition of a random subset.
+    """
+    if len(labels) != draw.clips:
+        raise MotionInputError(f"labels has {len(labels)} entries, the draw was planned for {draw.clips}")
+    taken: dict[Hashable, int] = {}
+    first: dict[Hashable, int] = {}
+    chosen: list[int] = []
+    for i in torch.randperm(len(labels), generator=generator).tolist():
+        label = labels[i]
+        if taken.get(label, 0) >= draw.galleries:
+            continue
+        taken[label] = taken.get(label, 0) + 1
+        first.setdefault(label, len(first))
+        chosen.append(i)
+        if len(chosen) == draw.clips_per_repeat:
+            break
+    if len(chosen) < draw.clips_per_repeat:  # plan_gallery_draw rules this out
+        raise MotionInputError(f"only {len(chosen)} clips of distinct labels for {draw.clips_per_repeat}")
+    chosen.sort(key=lambda i: first[labels[i]])  # stable: a label's clips stay in their random order
+    return torch.tensor(chosen, dtype=torch.long).reshape(draw.gallery_size, draw.galleries).T.contiguous()
+
+
 def gallery_retrieval(
     text_emb: ArrayLike,
     motion_emb: ArrayLike,
@@ -296,24 +446,30 @@ def gallery_retrieval(
     sample_size: int | None = None,
     full: bool = True,
     groups: ArrayLike | None = None,
+    labels: Sequence[Hashable] | None = None,
+    draw: GalleryDraw | None = None,
 ) -> dict[str, MeanStd]:
     """R@k and MedR in random galleries and over the full set, text->motion and motion->text.
 
-    Each repeat draws ``sample_size`` pairs (default: as many as fill whole
-    galleries, ``(N // G) * G``) in random order, splits them into galleries
-    of ``gallery_size`` (1 true + G - 1 others per query) and pools the
-    ranks of all its galleries; the result is mean and std over repeats.
-    With ``sample_size=256`` this is the paper's provenance protocol (30
-    repeats of 256 clips, 8 galleries each). ``full=True`` adds the ranks
-    over all N pairs as one gallery (deterministic, std 0, n 1).
+    Each repeat draws galleries of ``gallery_size`` distinct labels
+    (:func:`draw_galleries`; 1 true + G - 1 others per query), ``sample_size``
+    items in all (default: as many as fill whole galleries), and pools the ranks
+    of all its galleries; the result is mean and sample std over repeats. With
+    ``sample_size=256`` this is the paper's provenance protocol (30 repeats of
+    256 clips, 8 galleries each). ``full=True`` adds the ranks over all N pairs
+    as one gallery, among distinct labels (deterministic, std 0, n 1).
 
     Args:
-        text_emb, motion_emb: row-paired embeddings ``[N, D]``, N >= gallery_size.
+        text_emb, motion_emb: row-paired embeddings ``[N, D]``.
         ks: the k of R@k.
         similarity: ``"cosine"`` (TMR-SOMA) or ``"euclidean"`` (HumanML3D evaluator).
         groups: ``[N]`` item id per row, as in :func:`retrieval_ranks`. Galleries
-            then hold distinct items (one random row of each), and the full-set
-            ranks are among distinct items.
+            then hold distinct items (one random row of each per repeat).
+        labels: ``[N]`` label per row (equal within an item; default: every item its
+            own label): a gallery never holds two items of one label.
+        draw: the planned draw (:func:`plan_gallery_draw` over the items' labels, e.g.
+            with its whole-block fallback); default: planned from ``gallery_size``,
+            ``sample_size`` and ``repeats``, refusing a set that cannot fill it.
 
     Returns:
         Keys ``"{d}_g{G}_R@{k}"``, ``"{d}_g{G}_MedR"`` and, with ``full``,
@@ -322,36 +478,49 @@ def gallery_retrieval(
     text, motion = paired_embeddings(text_emb, motion_emb, ("text_emb", "motion_emb"))
     n = text.shape[0]
     ids = _item_ids(groups, n)
-    # With groups a gallery holds distinct items: each repeat draws items, then one
-    # random row (caption) of each, so a gallery is 1 true + G - 1 other items.
     n_items = n if ids is None else int(ids.max()) + 1
-    if gallery_size < 1 or n_items < gallery_size:
-        raise MotionInputError(f"gallery_size {gallery_size} needs at least that many items, got {n_items}")
-    size = (n_items // gallery_size) * gallery_size if sample_size is None else sample_size
-    if size % gallery_size:
-        raise MotionInputError(f"sample_size {size} is not a multiple of gallery_size {gallery_size}")
-    pick = torch.Generator().manual_seed(seed + 1)
     rows_of = [torch.nonzero(ids == i).flatten() for i in range(n_items)] if ids is not None else None
-
-    def one_repeat(idx: Tensor) -> dict[str, float]:
+    if labels is not None and len(labels) != n:
+        raise MotionInputError(f"labels has {len(labels)} entries for {n} pairs")
+    first_row = [int(r[0]) for r in rows_of] if rows_of is not None else list(range(n))
+    item_labels: list[Hashable] = (
+        [labels[r] for r in first_row] if labels is not None else list(range(n_items))
+    )
+    if labels is not None and rows_of is not None:
+        for i, rows in enumerate(rows_of):
+            if any(labels[int(r)] != item_labels[i] for r in rows):
+                raise MotionInputError(f"item {i} has rows of different labels")
+    if draw is None:
+        draw = plan_gallery_draw(item_labels, gallery_size, sample_size, repeats, fallback=False)
+    size = draw.gallery_size
+    order = torch.Generator().manual_seed(seed)
+    pick = torch.Generator().manual_seed(seed + 1)
+    per_key: dict[str, list[float]] = {}
+    for _ in range(draw.repeats):
+        idx = draw_galleries(item_labels, draw, order).reshape(-1)
         if rows_of is not None:
             idx = torch.stack(
                 [rows_of[i][torch.randint(len(rows_of[i]), (1,), generator=pick)][0] for i in idx.tolist()]
             )
         idx = idx.to(text.device)
-        out: dict[str, float] = {}
         for direction in ("t2m", "m2t"):
-            ranks = gallery_ranks(text[idx], motion[idx], gallery_size, direction, similarity)
-            out.update(_rank_metrics(ranks, ks, f"{direction}_g{gallery_size}"))
-        return out
-
-    result = repeat_metrics(one_repeat, n_items, repeats=repeats, sample_size=size, seed=seed)
+            ranks = gallery_ranks(text[idx], motion[idx], size, direction, similarity)
+            for key, value in _rank_metrics(ranks, ks, f"{direction}_g{size}").items():
+                per_key.setdefault(key, []).append(value)
+    result = {key: mean_std(values) for key, values in per_key.items()}
     if full:
+        full_groups = ids if labels is None else _item_ids(torch.tensor(_dense(labels)), n)
         for direction in ("t2m", "m2t"):
-            ranks = retrieval_ranks(text, motion, direction, similarity, groups=ids)
+            ranks = retrieval_ranks(text, motion, direction, similarity, groups=full_groups)
             for key, value in _rank_metrics(ranks, ks, f"{direction}_full").items():
                 result[key] = MeanStd(value, 0.0, 1)
     return result
+
+
+def _dense(labels: Sequence[Hashable]) -> list[int]:
+    """Dense ids of hashable labels, in order of first appearance."""
+    seen: dict[Hashable, int] = {}
+    return [seen.setdefault(label, len(seen)) for label in labels]
 
 
 # --- pair and set statistics ---------------------------------------------------------
