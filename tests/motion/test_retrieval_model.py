@@ -257,6 +257,29 @@ def test_pair_retrieval_planted_case() -> None:
         torch.eye(4)[[0, 0, 1, 2, 3]], torch.eye(4), torch.tensor([0, 0, 1, 2, 3]), gallery_size=32
     )
     assert res["gallery"] is None and res["full"]["t2m"]["R@1"] == 1.0 and res["full"]["m2t"]["R@1"] == 1.0
+    assert res["gallery_draw"] is None
+
+
+def test_pair_retrieval_galleries_of_distinct_labels() -> None:
+    # 40 labels of 4 takes each; a take's caption is its label's (the same text for all 4 takes)
+    labels = [f"content{i % 10}/style{i // 10}" for i in range(40) for _ in range(4)]
+    centres = F.normalize(torch.randn(40, 8, generator=torch.Generator().manual_seed(3)), dim=-1)
+    label_of = torch.arange(40).repeat_interleave(4)
+    motion = centres[label_of] + 0.05 * torch.randn(160, 8, generator=torch.Generator().manual_seed(4))
+    res = pair_retrieval(centres[label_of], motion, torch.arange(160), gallery_size=32, repeats=5,
+                         clip_labels=labels)  # fmt: skip
+    draw = res["gallery_draw"]
+    # as many galleries of 32 distinct labels as 40 labels x 4 takes fill (a label at most once in
+    # each): 5 galleries, 160 clips, every label in 4 of them
+    shape = (draw["gallery_size"], draw["galleries"], draw["clips_per_repeat"], draw["repeats"])
+    assert shape == (32, 5, 160, 5)
+    assert draw["chance"] == 1 / 32 and res["num_labels"] == 40
+    # a take of the query's own label is never a wrong candidate: every caption finds its label
+    assert res["gallery"]["t2m"]["R@1"]["mean"] == 1.0
+    assert res["full"]["t2m"]["R@1"] == 1.0 and res["full"]["size"] == 40
+    # without labels the same captions lose to their label's other takes
+    plain = pair_retrieval(centres[label_of], motion, torch.arange(160), gallery_size=32, repeats=5)
+    assert plain["gallery"]["t2m"]["R@1"]["mean"] < 0.9
 
 
 def test_attention_dropout_reaches_every_attention_and_defaults_to_dropout() -> None:

@@ -32,13 +32,18 @@ def _normalise(sample: dict) -> dict:
         "captions": [str(c) for c in captions],
         "group": str(sample.get("group") or meta.get("group") or key),
         "source": str(sample.get("source") or meta.get("source") or ""),
+        # a labelled source's "content/style"; any other clip is its own label (its key)
+        "label": str(meta.get("label") or key),
+        "labels": dict(meta.get("labels") or {}),
         "fps": float(sample.get("fps") or meta.get("fps") or CORPUS_FPS),
     }
 
 
 def iter_clips(corpus_dir: str | Path, split: str) -> Iterator[dict]:
     """Clips of one split as dicts: ``key``, ``joints`` float32 ``[N, J, 3]`` (metres,
-    canonical, y up), ``captions`` list[str], ``group``, ``source``, ``fps``."""
+    canonical, y up), ``captions`` list[str], ``group``, ``source``, ``label`` (a labelled
+    source's ``"content/style"``, else the key), ``labels`` (``{"content", "style"}`` or empty),
+    ``fps``."""
     for sample in iter_corpus_samples(corpus_dir, split):
         yield _normalise(sample)
 

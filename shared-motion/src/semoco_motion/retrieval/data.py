@@ -82,6 +82,8 @@ class Clip:
     key: str
     joints30: Tensor
     captions: list[str]
+    label: str = ""  # a labelled source's "content/style"; "" = the clip is its own label
+    source: str = ""
 
 
 def load_clips(corpus_dir: str | Path, split: str, min_frames: int = MIN_FRAMES) -> list[Clip]:
@@ -92,7 +94,8 @@ def load_clips(corpus_dir: str | Path, split: str, min_frames: int = MIN_FRAMES)
         if joints.shape[0] < min_frames or not sample["captions"]:
             continue
         j30 = resample_positions(evaluator_joints(joints).float(), sample["fps"], FEATURE_FPS)
-        clips.append(Clip(sample["key"], j30.contiguous(), sample["captions"]))
+        label = sample["label"] if sample["label"] != sample["key"] else ""
+        clips.append(Clip(sample["key"], j30.contiguous(), sample["captions"], label, sample["source"]))
     return clips
 
 

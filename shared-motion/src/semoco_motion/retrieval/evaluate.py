@@ -2,8 +2,14 @@
 
 Protocol (reference.md "Evaluation protocols"; ``metrics.retrieval``): every
 (clip, caption) pair is one row, several captions of one motion staying
-separate pairs. Galleries of 32 pairs (1 true + 31 others), 30 repeats, mean
-and std; the full split as one gallery; chance levels of both. A candidate
+separate pairs. Galleries of 32 clips of distinct labels (1 true + 31 others;
+the takes of a labelled source that share a content and style are one label,
+so no "wrong" candidate is a take of the query's own label; any other clip is
+its own label), as many galleries per repeat as the split fills, 30 repeats,
+mean and sample std; the full split as one gallery, ranked among distinct
+labels; chance levels of both. This is the retrieval model's own report: the
+generator's evaluation draws the paper's 256 clips per repeat instead
+(docs/metrics.md). A candidate
 outranks the true item only when it scores strictly higher, so two captions
 of one clip do not cost each other rank. Clips are embedded from their first
 ``max_frames`` (the model's training crop length).
@@ -25,6 +31,10 @@ from semoco_motion.metrics.retrieval import (
     chance_median_rank,
     chance_recall_at_k,
     gallery_retrieval,
+    median_rank,
+    plan_gallery_draw,
+    recall_at_k,
+    retrieval_ranks,
 )
 from semoco_motion.retrieval.data import load_clips
 from semoco_motion.retrieval.features import motion_features
@@ -47,37 +57,66 @@ def pair_retrieval(
     gallery_size: int = 32,
     repeats: int = 30,
     seed: int = 0,
+    clip_labels: list[str] | None = None,
 ) -> dict:
     """Retrieval metrics of captions ``text_emb [Nt, D]`` paired with clips ``motion_emb [Nc, D]``.
 
-    ``text_clip [Nt]`` is the clip index of each caption. Returns
-    ``{"gallery": {"t2m" | "m2t": {"R@k" | "MedR": {"mean", "std", "n"}}, "chance": ...} | None,
-    "full": {"t2m" | "m2t": {...: float}, "chance": ...}}``; the gallery part is
-    None when there are fewer clips than ``gallery_size``. A gallery holds
-    distinct clips, each with one of its captions drawn at random per repeat.
+    ``text_clip [Nt]`` is the clip index of each caption, ``clip_labels [Nc]`` the
+    label of each clip (default: every clip its own). Returns ``{"gallery": {"t2m" |
+    "m2t": {"R@k" | "MedR": {"mean", "std", "n"}}, "chance": ...} | None, "full": {"t2m" |
+    "m2t": {...: float}, "chance": ...}, "gallery_draw": {...} | None}``; the gallery part
+    is None when there are fewer distinct labels than ``gallery_size``. A gallery holds
+    clips of distinct labels, each with one of its captions drawn at random per repeat.
     """
     motion_rows = motion_emb[text_clip]
     n = len(text_emb)
-    # galleries and full-split ranks are over distinct captioned clips (groups=text_clip)
-    n_clips = len(torch.unique(text_clip))
-    size = gallery_size if n_clips >= gallery_size else None
-    res = gallery_retrieval(
-        text_emb,
-        motion_rows,
-        gallery_size=size or n_clips,
-        repeats=repeats if size else 1,
-        seed=seed,
-        full=True,
-        groups=text_clip,
+    clip_labels = clip_labels or [f"clip{i}" for i in range(len(motion_emb))]
+    row_labels = [clip_labels[int(i)] for i in text_clip]
+    captioned = sorted({int(i) for i in text_clip})
+    n_labels = len({clip_labels[i] for i in captioned})
+    draw = plan_gallery_draw([clip_labels[i] for i in captioned], gallery_size, None, repeats)
+    if draw is not None and draw.whole_block:
+        draw = None  # this report keeps its galleries of gallery_size; the full split covers the rest
+    res = (
+        gallery_retrieval(
+            text_emb,
+            motion_rows,
+            gallery_size,
+            seed=seed,
+            full=False,
+            groups=text_clip,
+            labels=row_labels,
+            draw=draw,
+        )
+        if draw is not None
+        else {}
     )
-    out: dict = {"num_pairs": n, "gallery": None, "full": {"size": n_clips, "chance": _chance(n_clips)}}
+    # the full split: ranks among distinct labels (clips of the query's label never outrank its pair)
+    seen: dict[str, int] = {}
+    label_ids = torch.tensor([seen.setdefault(x, len(seen)) for x in row_labels])
+    for d in ("t2m", "m2t"):
+        ranks = retrieval_ranks(text_emb, motion_rows, d, groups=label_ids)
+        res.update({f"{d}_full_R@{k}": v for k, v in recall_at_k(ranks, DEFAULT_KS).items()})
+        res[f"{d}_full_MedR"] = median_rank(ranks)
+    out: dict = {
+        "num_pairs": n,
+        "num_labels": n_labels,
+        "gallery": None,
+        "gallery_draw": draw.to_dict() if draw is not None else None,
+        "full": {"size": n_labels, "chance": _chance(n_labels)},
+    }
     names = [f"R@{k}" for k in DEFAULT_KS] + ["MedR"]
     for d in ("t2m", "m2t"):
-        out["full"][d] = {m: res[f"{d}_full_{m}"].mean for m in names}
-    if size:
-        out["gallery"] = {"size": size, "repeats": repeats, "seed": seed, "chance": _chance(size)}
+        out["full"][d] = {m: res[f"{d}_full_{m}"] for m in names}
+    if draw is not None:
+        out["gallery"] = {
+            "size": gallery_size,
+            "repeats": repeats,
+            "seed": seed,
+            "chance": _chance(gallery_size),
+        }
         for d in ("t2m", "m2t"):
-            out["gallery"][d] = {m: res[f"{d}_g{size}_{m}"]._asdict() for m in names}
+            out["gallery"][d] = {m: res[f"{d}_g{gallery_size}_{m}"]._asdict() for m in names}
     return out
 
 
@@ -129,7 +168,8 @@ def evaluate_retrieval(
         "similarity": "cosine",
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     }
-    report.update(pair_retrieval(text, motion, text_clip, gallery_size, repeats, seed))
+    labels = [c.label or c.key for c in clips]
+    report.update(pair_retrieval(text, motion, text_clip, gallery_size, repeats, seed, labels))
     return report
 
 
