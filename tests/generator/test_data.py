@@ -18,6 +18,8 @@ from .conftest import ACTIONS, CODEBOOK, CODEC_ID, TEXT_WIDTH, clip_codes, defau
 
 def _stream(packets: Path, store: Path, **kw) -> PacketTextStream:
     kw.setdefault("batch_size", 4)
+    # these tests pin the per_clip draws; the pairs tests below ask for the paper's default
+    kw.setdefault("caption_sampling", "per_clip")
     return PacketTextStream(
         packets, kw.pop("split", "train"), TextFeatureStore(store), codec_id=CODEC_ID, **kw
     )
@@ -189,6 +191,36 @@ def test_resume_skips_the_consumed_batches(packets, text_store):
         got = next(resumed)
         assert got["keys"] == want["keys"] and torch.equal(got["codes"], want["codes"])
         assert torch.equal(got["text"], want["text"]) and torch.equal(got["stream"], want["stream"])
+    assert straight[-1]["stream"][1] == 1
+
+
+def test_pairs_give_every_caption_of_a_clip_one_example_per_epoch(packets, text_store):
+    stream = _stream(packets, text_store, caption_sampling="pairs")
+    assert PacketTextStream.__init__.__kwdefaults__["caption_sampling"] == "pairs"  # the paper's default
+    want = sorted((k, c) for k, a, _ in default_clips()["train"] for c in (ACTIONS[a] if a else [""]))
+    assert len(want) > len(default_clips()["train"])  # some clips have several captions
+    for epoch in range(2):
+        got = sorted(
+            (k, c) for b in _all_batches(stream, epoch) for k, c in zip(b["keys"], b["captions"], strict=True)
+        )
+        assert got == want  # each (clip, caption) pair exactly once, uncaptioned clips once
+    with pytest.raises(ValueError, match="caption_sampling"):
+        _stream(packets, text_store, caption_sampling="sometimes")
+
+
+def test_resume_with_pairs_is_exact(packets, text_store):
+    full = _stream(packets, text_store, batch_size=3, caption_sampling="pairs")
+    per_epoch = len(list(full.plan_epoch(0)))
+    it = iter(full)
+    straight = [next(it) for _ in range(per_epoch + 3)]  # crosses into epoch 1
+    worker, epoch, batches, _ = straight[2]["stream"].tolist()
+    resumed = iter(_stream(packets, text_store, batch_size=3, caption_sampling="pairs",
+                           start={worker: (epoch, batches)}))  # fmt: skip
+    for want in straight[3:]:
+        got = next(resumed)
+        assert got["keys"] == want["keys"] and got["captions"] == want["captions"]
+        assert torch.equal(got["codes"], want["codes"]) and torch.equal(got["text"], want["text"])
+        assert torch.equal(got["stream"], want["stream"])
     assert straight[-1]["stream"][1] == 1
 
 

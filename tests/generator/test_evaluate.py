@@ -146,7 +146,8 @@ def test_four_rows_and_sanity(pipeline: dict, tmp_path: Path, monkeypatch: pytes
     monkeypatch.setattr(ev, "sample_packets", spy)
     # the train split: the 150-step evaluator generalises little, but retrieves its training clips well,
     # so that agreement with its own report is a check of the pairing rather than of two chance levels
-    report = run_eval(pipeline, tmp_path / "report.json", repeats=30, split="train")
+    # clips_per_repeat None: as many galleries of 8 as the split fills, the retrieval report's own draw
+    report = run_eval(pipeline, tmp_path / "report.json", repeats=30, split="train", clips_per_repeat=None)
     on_disk = json.loads((tmp_path / "report.json").read_text())
     assert on_disk["results"] == json.loads(json.dumps(report["results"]))
     md = (tmp_path / "report.md").read_text()
@@ -183,8 +184,17 @@ def test_four_rows_and_sanity(pipeline: dict, tmp_path: Path, monkeypatch: pytes
             30
         )
     assert rows["real"]["R@1"]["mean"] > 2 / 8  # twice chance: the agreement is not between two chance levels
-    # real and codec physics do not depend on the draw
-    assert rows["real"]["FootSkate_m_s"]["std"] == 0.0 and rows["codec"]["Jerk_m_s3"]["std"] == 0.0
+    draw = report["gallery_draw"]["overall"]
+    assert draw == overall["gallery_draw"] and draw["gallery_size"] == 8 and draw["chance"] == 1 / 8
+    assert draw["clips_per_repeat"] == 8 * draw["galleries"] and draw["repeats"] == 30
+    if draw["clips_per_repeat"] == overall["clips"]:  # every clip in every repeat: physics cannot vary
+        assert rows["real"]["FootSkate_m_s"]["std"] < 1e-9 and rows["codec"]["Jerk_m_s3"]["std"] < 1e-9
+    # the default: the paper's 256 clips per repeat, which this small split cannot fill, so one
+    # whole-block gallery of its clips (each synthetic clip its own label)
+    default = run_eval(pipeline, tmp_path / "default.json", repeats=2, split="train")
+    whole = default["gallery_draw"]["overall"]
+    assert whole["whole_block"] and whole["gallery_size"] == whole["clips_per_repeat"] == overall["clips"]
+    assert default["protocol"]["clips_per_repeat"] == 256 and "ddof = 1" in default["protocol"]["std"]
 
 
 @pytest.mark.slow

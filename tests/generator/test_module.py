@@ -52,6 +52,40 @@ def test_paper_configs_match_the_paper(name, count):
     assert model.count_parameters() == pytest.approx(count, rel=0.005)
 
 
+def _checkpoints(trainer: dict) -> list[dict]:
+    return [c["init_args"] for c in trainer["callbacks"] if c["class_path"].endswith("ModelCheckpoint")]
+
+
+@pytest.mark.parametrize(("name", "processes", "global_batch"), [("lite", 1, 32), ("base", 2, 64)])
+def test_paper_configs_pin_the_training_layout(name, processes, global_batch):
+    # tab:sup-generator-training: 1 (Lite) / 2 (Base) processes, global batch 32 / 64, no accumulation,
+    # validation every 1,000 steps, a checkpoint every 5,000
+    cfg = _yaml(name)
+    t, d = cfg["trainer"], cfg["data"]
+    assert t["devices"] == processes and t["num_nodes"] == 1 and t["accumulate_grad_batches"] == 1
+    assert t["devices"] * t["num_nodes"] * d["batch_size"] * t["accumulate_grad_batches"] == global_batch
+    assert t["val_check_interval"] == 1000 and t["check_val_every_n_epoch"] is None
+    best, periodic = _checkpoints(t)
+    assert best["monitor"] == "val_loss" and best["save_top_k"] == 1
+    assert periodic["every_n_train_steps"] == 5000 and periodic["save_top_k"] == -1
+    assert periodic.get("monitor") is None and periodic["filename"] != best["filename"]
+    assert d["caption_sampling"] == "pairs"  # the paper's
+    # the documented fallback on fewer GPUs is named in the config
+    assert "accumulate_grad_batches" in config_path(name).read_text().split("devices:")[0]
+
+
+@pytest.mark.parametrize("name", ["predictor_lite", "predictor_base"])
+def test_predictor_configs_validate_and_checkpoint_as_the_generator(name):
+    t = _yaml(name)["trainer"]
+    assert t["val_check_interval"] == 1000
+    best, periodic = _checkpoints(t)
+    assert best["monitor"] == "val_loss" and (periodic["every_n_train_steps"], periodic["save_top_k"]) == (
+        5000,
+        -1,
+    )
+    assert "silent" in config_path(name).read_text()
+
+
 def test_tiny_config_scales_the_schedule_to_its_length():
     cfg = _yaml("tiny")
     steps = cfg["trainer"]["max_steps"]
@@ -59,6 +93,7 @@ def test_tiny_config_scales_the_schedule_to_its_length():
     assert cfg["model"]["warmup_steps"] == pytest.approx(0.04 * steps, abs=1)
     assert cfg["model"]["loss"]["lambda_code_ramp_steps"] == pytest.approx(0.05 * steps, abs=1)
     assert cfg["trainer"]["accelerator"] == "cpu" and cfg["data"]["num_workers"] == 0
+    assert cfg["data"]["caption_sampling"] == "per_clip"  # the demo keeps its draw until chosen on val
     assert {"lite", "base", "tiny"} <= set(BUILTIN_CONFIGS)
     build_generator_config("tiny", cfg["model"]["generator"], [64] * 16, 384, 64)
 
@@ -146,14 +181,22 @@ def test_fit_writes_checkpoints_with_the_resume_state(tiny_run):
 
 
 def _fit(
-    packets: Path, store: Path, root: Path, max_steps: int, ckpt_path: Path | None = None, every: int = 0
+    packets: Path,
+    store: Path,
+    root: Path,
+    max_steps: int,
+    ckpt_path: Path | None = None,
+    every: int = 0,
+    caption_sampling: str = "per_clip",
 ):
     L.seed_everything(3407, verbose=False)
     # null text at 0.5: the resumed run must continue the random stream too
     module = _module(
         generator={"null_text_prob": 0.5}, lr=3e-3, warmup_steps=2, loss={"lambda_code_ramp_steps": 4}
     )
-    dm = PacketDataModule(str(packets), str(store), batch_size=3, shuffle_buffer=8)
+    dm = PacketDataModule(
+        str(packets), str(store), batch_size=3, shuffle_buffer=8, caption_sampling=caption_sampling
+    )
     callbacks = []
     if every:
         callbacks.append(L.pytorch.callbacks.ModelCheckpoint(dirpath=root / "ckpt", every_n_train_steps=every,
@@ -166,14 +209,21 @@ def _fit(
     return module, dm
 
 
-def test_resume_continues_exactly(packets, text_store, tmp_path):
-    # 14 clips in batches of 3 over two shards: 6 batches an epoch; steps 1-4 stop mid-epoch,
-    # steps 5-9 cross into epoch 1
-    n, m = 4, 5
-    straight, dm_a = _fit(packets, text_store, tmp_path / "a", n + m, every=n)
+@pytest.mark.parametrize("caption_sampling", ["per_clip", "pairs"])
+def test_resume_continues_exactly(packets, text_store, tmp_path, caption_sampling):
+    # per_clip: 14 clips in batches of 3 over two shards: 6 batches an epoch; pairs: one example per
+    # caption, more batches an epoch. Steps 1-4 stop mid-epoch, the rest cross into epoch 1.
+    dm = PacketDataModule(str(packets), str(text_store), batch_size=3, caption_sampling=caption_sampling)
+    per_epoch = len(list(dm._stream("train", True).plan_epoch(0)))
+    n, m = 4, per_epoch - 4 + 3
+    straight, dm_a = _fit(
+        packets, text_store, tmp_path / "a", n + m, every=n, caption_sampling=caption_sampling
+    )
     ckpt = tmp_path / "a" / "ckpt" / f"step{n}.ckpt"
     assert ckpt.is_file()
-    resumed, dm_b = _fit(packets, text_store, tmp_path / "b", n + m, ckpt_path=ckpt)
+    resumed, dm_b = _fit(
+        packets, text_store, tmp_path / "b", n + m, ckpt_path=ckpt, caption_sampling=caption_sampling
+    )
     a, b = straight.model.state_dict(), resumed.model.state_dict()
     assert a.keys() == b.keys()
     for k in a:

@@ -291,11 +291,12 @@ def _evaluate(a: argparse.Namespace) -> int:
     options = EvaluateOptions(a.model, a.codec, a.evaluator, a.packets, a.corpus, a.text_store, split=a.split,
                               out_path=a.out, repeats=a.repeats, mode=a.mode, max_clips=a.max_clips,
                               captions_per_clip=a.captions_per_clip, gallery_size=a.gallery_size,
-                              batch_size=a.batch_size, seed=a.seed, evaluator_text_store=a.evaluator_text_store,
+                              clips_per_repeat=a.clips_per_repeat or None, batch_size=a.batch_size, seed=a.seed, evaluator_text_store=a.evaluator_text_store,
                               device=a.device)  # fmt: skip
     report = evaluate_generator(options)
     rows = report["results"]["overall"]["rows"]
     _print({"out": str(a.out), "table": report["files"]["table"], "mode": report["mode"],
+            "gallery_draw": report["gallery_draw"]["overall"],
             **{m: {r: v[m]["mean"] for r, v in rows.items() if v[m]} for m in ("R@3", "FID")}})  # fmt: skip
     return 0
 
@@ -321,13 +322,20 @@ def add_evaluate_command(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--evaluator-text-store", default=None,
                    help="caption features of the evaluator's encoder, when it is not the model's")  # fmt: skip
     e.add_argument("--split", default="test")
-    e.add_argument("--repeats", type=int, default=30, help="repeats (mean and std over them)")
+    e.add_argument(
+        "--repeats", type=int, default=30, help="repeats (mean and sample std over them; default 30)"
+    )
     e.add_argument("--mode", choices=("regenerate", "once"), default="regenerate",
                    help="regenerate per repeat (the paper's protocol) or sample each caption once (cheaper)")  # fmt: skip
     e.add_argument("--captions-per-clip", type=int, default=None,
                    help="--mode once: sample only the first K captions of a clip (galleries draw among them)")  # fmt: skip
     e.add_argument("--max-clips", type=int, default=None, help="evaluate the first N clips only")
-    e.add_argument("--gallery-size", type=int, default=32, help="R-precision gallery (1 true + N-1 others)")
+    e.add_argument("--gallery-size", type=int, default=32,
+                   help="R-precision gallery: 1 true + N-1 others of distinct labels (default 32, the paper's)")  # fmt: skip
+    e.add_argument("--clips-per-repeat", type=int, default=256,
+                   help="clips each repeat draws per block, as galleries of distinct labels (default 256, the "
+                   "paper's: 8 galleries of 32); 0: as many whole galleries as a block fills; a block that cannot "
+                   "fill the draw uses one gallery of all its distinct labels")  # fmt: skip
     e.add_argument("--batch-size", type=int, default=32, help="prompts per sampling call")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--device", default="cpu")

@@ -178,7 +178,10 @@ class EvaluateOptions:
         repeats: repeats of the caption draw (mean and std over them).
         mode: ``regenerate`` (sample afresh per repeat, the paper's protocol) or ``once``.
         captions_per_clip: ``once`` mode only: sample the first K captions of a clip.
-        gallery_size: R-precision galleries (1 true + N-1 others).
+        gallery_size: R-precision galleries (1 true + N-1 others, of distinct labels).
+        clips_per_repeat: clips each repeat draws per block (the paper's 256: 8 galleries of 32);
+            None: as many whole galleries as a block fills. A block that cannot fill the draw
+            uses one whole-block gallery of its distinct labels.
         batch_size: prompts per sampling call.
         sampling: the evaluation protocol's settings (:meth:`SamplingConfig.evaluation`).
     """
@@ -196,6 +199,7 @@ class EvaluateOptions:
     max_clips: int | None = None
     captions_per_clip: int | None = None
     gallery_size: int = 32
+    clips_per_repeat: int | None = 256
     batch_size: int = 32
     seed: int = 0
     evaluator_text_store: str | Path | None = None
@@ -212,6 +216,13 @@ class EvaluateOptions:
                 f"captions per clip {self.captions_per_clip}: a positive count, in mode 'once' only"
             )
         check_count("gallery size", self.gallery_size, low=2)
+        if self.clips_per_repeat is not None and (
+            self.clips_per_repeat < self.gallery_size or self.clips_per_repeat % self.gallery_size
+        ):
+            raise MotionInputError(
+                f"clips per repeat {self.clips_per_repeat}: a positive multiple of the gallery size "
+                f"{self.gallery_size} (or none: as many galleries as a block fills)"
+            )
         check_count("batch size", self.batch_size)
         check_seed(self.seed, MAX_EVALUATION_SEED)
         if self.max_clips is not None:

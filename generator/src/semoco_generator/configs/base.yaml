@@ -27,6 +27,9 @@ data:
   max_packets: 300
   max_text_tokens: 64
   uncaptioned: null_text
+  # pairs: every caption of a clip is its own text-motion example each epoch (the paper's);
+  # per_clip: one example per clip, its caption drawn per epoch (1/k of the exposure per caption)
+  caption_sampling: pairs
   codec_id: null
   text_encoder_id: null
   shuffle_buffer: 1000
@@ -34,13 +37,19 @@ data:
   seed: 3407
 trainer:
   accelerator: auto
-  devices: auto
+  # The paper's layout (tab:sup-generator-training): 2 data-parallel processes x batch 32 = global
+  # batch 64, no gradient accumulation. On fewer GPUs keep the global batch with gradient
+  # accumulation: devices x data.batch_size x accumulate_grad_batches = 64 (e.g. on one GPU:
+  # --trainer.devices 1 --trainer.accumulate_grad_batches 2).
+  devices: 2
   num_nodes: 1
   strategy: ddp
+  accumulate_grad_batches: 1
   precision: bf16-mixed
   max_steps: 100000
   gradient_clip_val: 1.0
-  val_check_interval: 2000
+  # validation every 1,000 steps (paper tab:sup-generator-training)
+  val_check_interval: 1000
   check_val_every_n_epoch: null
   num_sanity_val_steps: 0
   log_every_n_steps: 50
@@ -59,6 +68,13 @@ trainer:
         save_top_k: 1
         save_last: true
         filename: best-{step:06d}
+        auto_insert_metric_name: false
+    # a checkpoint every 5,000 steps, all kept, beside the best one (paper tab:sup-generator-training)
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        every_n_train_steps: 5000
+        save_top_k: -1
+        filename: step-{step:06d}
         auto_insert_metric_name: false
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:

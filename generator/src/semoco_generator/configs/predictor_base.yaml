@@ -34,6 +34,9 @@ data:
   bucket_batches: 16
   seed: 3407
 trainer:
+  # The paper is silent on the predictor's training layout (process count, global batch); this
+  # config keeps batch 32 per process on every device and validates and checkpoints as the
+  # generator's (every 1,000 steps; a checkpoint every 5,000 beside the best).
   accelerator: auto
   devices: auto
   num_nodes: 1
@@ -41,7 +44,7 @@ trainer:
   precision: bf16-mixed
   max_steps: 100000
   gradient_clip_val: 1.0
-  val_check_interval: 2000
+  val_check_interval: 1000
   check_val_every_n_epoch: null
   num_sanity_val_steps: 0
   log_every_n_steps: 50
@@ -60,6 +63,13 @@ trainer:
         save_top_k: 1
         save_last: true
         filename: best-{step:06d}
+        auto_insert_metric_name: false
+    # a checkpoint every 5,000 steps, all kept, beside the best one (paper tab:sup-generator-training)
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        every_n_train_steps: 5000
+        save_top_k: -1
+        filename: step-{step:06d}
         auto_insert_metric_name: false
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:

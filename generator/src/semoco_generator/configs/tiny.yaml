@@ -43,6 +43,9 @@ data:
   max_packets: 300
   max_text_tokens: 64
   uncaptioned: null_text
+  # per_clip: one example per clip, its caption drawn per epoch (the demo's behaviour so far);
+  # pairs (the paper's, lite.yaml / base.yaml): one example per (clip, caption) each epoch
+  caption_sampling: per_clip
   codec_id: null
   text_encoder_id: null
   shuffle_buffer: 256

@@ -17,28 +17,40 @@ first ``max_frames`` at 30 fps, as ``semoco-motion retrieval evaluate`` does):
 
 * FID against the real embeddings of the same clips (the real row is the
   reference and has none);
-* text -> motion R@1/2/3/5 and MedR in galleries of 32 distinct clips (one
-  caption per clip, the galleries a random partition of the clips);
+* text -> motion R@1/2/3/5 and MedR in galleries of 32 distinct labels (a
+  labelled source's takes of one content and style are one label, any other
+  clip its own; :mod:`semoco_motion.metrics.retrieval`);
 * MM-Dist and Align of (caption, motion) pairs; Diversity over 300 random pairs;
 * FootSkate (m/s) and Jerk (m/s^3) of world-space joints at 50 fps, pooled over
   clips (each contact and each jerk term counts once).
 
-Repeats. Every repeat draws one caption per captioned clip (seeded) and
-computes every metric on that draw; the report gives mean and std
-(population) over the repeats. ``mode="regenerate"`` (the paper's protocol)
-samples the model and null-text rows afresh in every repeat;
-``mode="once"`` (cheaper, for the demo) samples each caption of each clip
-once and each clip once with the null text before the repeats, and a repeat
-picks the samples of its drawn captions (so its galleries are redrawn from
-those samples); the report says which.
+Protocol (the paper's, sup:evaluation "TMR-SOMA repeats"). Every block
+(``overall``, ``source:NAME``, and ``content:SOURCE/CONTENT`` where clips carry
+labels) is scored in 30 repeats; each repeat draws 256 of the block's clips as
+8 galleries of 32 distinct labels, one caption per clip, and computes every
+metric (FID and Diversity included) on those 256. A block that cannot fill
+that draw (fewer than 256 captioned clips, fewer distinct labels than the
+gallery size) uses one whole-block gallery of all its distinct labels, one
+clip of each drawn per repeat: a content block's gallery is its styles. The
+report's ``gallery_draw`` gives, per block, the clips per repeat, the gallery
+size, the galleries, chance (1 / gallery size) and the repeats; the spread is
+the sample standard deviation (``ddof = 1``) over the repeats.
+:func:`score_block` is that scoring for any set of motions with their
+captions against real clips in the evaluator's space.
+
+Generation. ``mode="regenerate"`` (the paper's protocol) samples the model
+and null-text rows afresh in every repeat; ``mode="once"`` (cheaper, for the
+demo) samples each caption of each clip once and each clip once with the null
+text before the repeats, and a repeat picks the samples of its drawn captions
+(so its galleries are redrawn from those samples); the report says which.
 
 Captions. Text metrics (R@k, MedR, MM-Dist, Align) and the model row need a
-caption, so the ``overall`` block holds the captioned clips only (every row
-then covers the same clips). Uncaptioned clips (the real mocap recordings)
-are not dropped: they appear in their source's block, where the real, codec
-and null-text rows get FID, Diversity, FootSkate and Jerk (the null text is
-how the generator trains on them) and the model row and text metrics are
-None.
+caption, so a block with captioned clips is scored on those (every row then
+covers the same clips; ``overall`` holds the captioned clips). Uncaptioned
+clips (the real mocap recordings) are not dropped: a source without captions
+is a block of its own, where the real, codec and null-text rows get FID,
+Diversity, FootSkate and Jerk (the null text is how the generator trains on
+them) and the model row and text metrics are None.
 
 Refusals (:class:`MotionInputError`, naming files and ids): a model trained on
 another codec than ``--codec``, packets written by another codec, a text store
@@ -51,7 +63,6 @@ from __future__ import annotations
 
 import datetime
 import json
-import math
 import random
 import time
 from collections import defaultdict
@@ -64,10 +75,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from semoco_generator.eval.scoring import MotionStats, motion_stats, score_block
 from semoco_generator.eval.text_to_motion_report import (
     DEFINITIONS,
-    DIVERSITY_PAIRS,
-    METRICS,
     MODE_NOTES,
     ROWS,
     UNCAPTIONED_NOTE,
@@ -81,45 +91,18 @@ from semoco_generator.models import DualAxisLM
 from semoco_generator.options import EvaluateOptions
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.errors import MotionInputError
-from semoco_motion.metrics import (
-    align,
-    diversity,
-    fid,
-    foot_skate_stats,
-    gallery_retrieval,
-    jerk_m_s3,
-    mean_std,
-    mm_dist,
-)
+from semoco_motion.metrics import plan_gallery_draw
 from semoco_motion.retrieval import RetrievalModel, load_evaluator
 from semoco_motion.retrieval.corpus import iter_clips
-from semoco_motion.retrieval.features import (
-    FEATURE_FPS,
-    evaluator_joints,
-    motion_features,
-    resample_positions,
-)
 from semoco_motion.text.store import TextFeatureStore
 from semoco_motion.train.progress import progress
 from semoco_tokenizer.inference import load_codec
 from semoco_tokenizer.packets import iter_packet_samples
 
-REPORT_FORMAT = "semoco-generator-eval/1"
-RECALL_KS = (1, 2, 3, 5)
+REPORT_FORMAT = "semoco-generator-eval/2"
 
 
 # --- per-clip records -----------------------------------------------------------------------
-
-
-@dataclass
-class MotionStats:
-    """What the metrics need of one motion: its evaluator embedding and its physics sums."""
-
-    embedding: Tensor  # [D], unit norm
-    skate_sum: float  # sum of horizontal foot speeds at contacts (m/s)
-    contacts: int
-    jerk_sum: float  # sum of jerk magnitudes (m/s^3)
-    jerk_terms: int
 
 
 @dataclass
@@ -133,25 +116,13 @@ class EvalClip:
     anchor: np.ndarray  # [465]
     records: int
     stats: dict[str, MotionStats] = field(default_factory=dict)  # "real", "codec"
+    label: str = ""  # a labelled source's "content/style"; "" = the clip is its own label
+    content: str = ""  # a labelled source's content ("walk"), else ""
 
-
-def _evaluator_features(joints: Tensor, fps: float, max_frames: int) -> Tensor:
-    """186-D features of the clip's first ``max_frames`` at 30 fps (exactly what retrieval evaluate embeds)."""
-    j30 = resample_positions(evaluator_joints(joints).float(), fps, FEATURE_FPS)
-    return motion_features(j30[:max_frames])
-
-
-def motion_stats(evaluator: RetrievalModel, clips: Sequence[Tensor], fps: float) -> list[MotionStats]:
-    """Embeddings and physics sums of world-space joint clips ``[N_i, 77, 3]`` (metres, ``fps``)."""
-    feats = [_evaluator_features(j, fps, evaluator.config.max_frames) for j in clips]
-    emb = evaluator.embed_features(feats).cpu()
-    out = []
-    for j, e in zip(clips, emb, strict=True):
-        skate = foot_skate_stats(j, fps)
-        terms = (j.shape[0] - 3) * j.shape[1]
-        out.append(MotionStats(e, skate.foot_skate_m_s * skate.num_contacts, skate.num_contacts,
-                               jerk_m_s3(j, fps) * terms, terms))  # fmt: skip
-    return out
+    @property
+    def gallery_label(self) -> str:
+        """What a gallery holds once: the clip's label, or the clip itself."""
+        return self.label or f"clip:{self.key}"
 
 
 # --- inputs and their consistency -------------------------------------------------------------
@@ -230,9 +201,11 @@ def read_clips(
                 f"{sample['shard']} member {key}: {records} records, but the corpus clip has "
                 f"{c['joints'].shape[0]} frames"
             )
+        label = c["label"] if c["label"] != key else ""
         clips.append(
-            EvalClip(key, c["source"] or "unknown", list(c["captions"]), codes, sample["anchor"], records)
-        )
+            EvalClip(key, c["source"] or "unknown", list(c["captions"]), codes, sample["anchor"], records,
+                     label=label, content=str(c["labels"].get("content") or "") if label else "")
+        )  # fmt: skip
         joints[key] = torch.from_numpy(c["joints"])
         if max_clips is not None and len(clips) >= max_clips:
             break
@@ -314,59 +287,28 @@ class GenerationBatcher:
         return out
 
 
-# --- metrics of one draw ----------------------------------------------------------------------
+# --- blocks ----------------------------------------------------------------------------------
 
 
-def _physics(stats: Sequence[MotionStats]) -> dict[str, float]:
-    contacts = sum(s.contacts for s in stats)
-    terms = sum(s.jerk_terms for s in stats)
-    return {
-        "FootSkate_m_s": sum(s.skate_sum for s in stats) / contacts if contacts else 0.0,
-        "Jerk_m_s3": sum(s.jerk_sum for s in stats) / terms if terms else float("nan"),
-    }
+def eval_blocks(clips: Sequence[EvalClip], captioned: Sequence[int]) -> dict[str, list[int]]:
+    """The report's blocks: ``overall`` (the captioned clips), ``source:NAME``, and
+    ``content:SOURCE/CONTENT`` for the clips of a labelled source."""
+    blocks: dict[str, list[int]] = {"overall": list(captioned)}
+    by_source: dict[str, list[int]] = defaultdict(list)
+    by_content: dict[str, list[int]] = defaultdict(list)
+    for i, c in enumerate(clips):
+        by_source[c.source].append(i)
+        if c.content:
+            by_content[f"{c.source}/{c.content}"].append(i)
+    blocks.update({f"source:{s}": idx for s, idx in sorted(by_source.items())})
+    blocks.update({f"content:{s}": idx for s, idx in sorted(by_content.items())})
+    return blocks
 
 
-def draw_metrics(
-    real: Sequence[MotionStats],
-    row: Sequence[MotionStats],
-    text: Tensor | None,
-    text_rows: Sequence[int],
-    gallery_size: int,
-    seed: int,
-    is_real: bool,
-) -> dict[str, float | None]:
-    """Every metric of one row on one draw.
-
-    ``row`` are the row's motions of some clips, ``real`` the real motions of the
-    same clips; ``text [M, D]`` the drawn captions' embeddings of the captioned
-    ones, ``text_rows`` their positions in ``row`` (None / empty: no text metrics).
-    """
-    emb = torch.stack([s.embedding for s in row])
-    out: dict[str, float | None] = dict.fromkeys(METRICS)
-    if emb.shape[0] >= 2:
-        out["FID"] = None if is_real else fid(torch.stack([s.embedding for s in real]), emb)
-        out["Diversity"] = diversity(emb, DIVERSITY_PAIRS, seed=seed)
-    if text is not None and len(text_rows) >= 2:
-        paired = emb[list(text_rows)]
-        size = min(gallery_size, len(text_rows))
-        res = gallery_retrieval(
-            text, paired, gallery_size=size, repeats=1, seed=seed, ks=RECALL_KS, full=False
-        )
-        for k in RECALL_KS:
-            out[f"R@{k}"] = res[f"t2m_g{size}_R@{k}"].mean
-        out["MedR"] = res[f"t2m_g{size}_MedR"].mean
-        out["MM-Dist"] = mm_dist(text, paired)
-        out["Align"] = align(text, paired)
-    out.update(_physics(row))
-    return out
-
-
-def _summarise(values: list[dict[str, float | None]]) -> dict[str, dict[str, float] | None]:
-    out: dict[str, dict[str, float] | None] = {}
-    for m in METRICS:
-        vals = [v[m] for v in values if v[m] is not None and not math.isnan(v[m])]
-        out[m] = mean_std(vals)._asdict() if vals else None
-    return out
+def _no_galleries(clips: int, labels: int, repeats: int) -> dict[str, Any]:
+    # a block without captions (or of one label): every clip in every repeat, no retrieval
+    return {"clips_per_repeat": clips, "gallery_size": None, "galleries": 0, "chance": None,
+            "repeats": repeats, "whole_block": True, "clips": clips, "labels": labels}  # fmt: skip
 
 
 def block_results(
@@ -377,37 +319,36 @@ def block_results(
     draws: list[dict[int, int]],
     gallery_size: int,
     seed: int,
+    clips_per_repeat: int | None = 256,
 ) -> dict[str, Any]:
-    """Every row's metrics (mean and std over the repeats) in every block: ``overall`` (the captioned
-    clips) and one per source. ``stats_of(row, clip, repeat)`` gives a motion's stats, ``draws[r]``
-    the caption drawn for each captioned clip in repeat ``r``."""
+    """Every row's metrics (mean and sample std over the repeats) in every block
+    (:func:`eval_blocks`), each with its ``gallery_draw``. ``stats_of(row, clip, repeat)`` gives a
+    motion's stats, ``draws[r]`` the caption drawn for each captioned clip in repeat ``r``;
+    ``clips_per_repeat`` None draws as many whole galleries as a block fills."""
     repeats = len(draws)
-    groups: dict[str, list[int]] = {"overall": captioned}
-    by_source: dict[str, list[int]] = defaultdict(list)
-    for i, c in enumerate(clips):
-        by_source[c.source].append(i)
-    groups.update({f"source:{s}": idx for s, idx in sorted(by_source.items())})
     results: dict[str, Any] = {}
-    for name, idx in groups.items():
+    for name, idx in eval_blocks(clips, captioned).items():
         with_text = [i for i in idx if clips[i].captions]
-        block: dict[str, Any] = {"clips": len(idx), "captioned_clips": len(with_text),
-                                 "gallery_size": min(gallery_size, len(with_text)) if len(with_text) >= 2 else None,
-                                 "rows": {}}  # fmt: skip
-        for row in ROWS:
-            members = with_text if row == "model" else idx
-            if not members:
-                block["rows"][row] = None
-                continue
-            text_rows = [p for p, i in enumerate(members) if clips[i].captions]
-            values = []
-            for r in range(repeats):
-                text = (torch.stack([text_emb[clips[members[p]].captions[draws[r][members[p]]]] for p in text_rows])
-                        if text_rows else None)  # fmt: skip
-                values.append(draw_metrics([stats_of("real", i, r) for i in members],
-                                           [stats_of(row, i, r) for i in members],
-                                           text, text_rows, gallery_size, seed + r, row == "real"))  # fmt: skip
-            block["rows"][row] = _summarise(values)
-        results[name] = block
+        members = with_text or idx
+        labels = [clips[i].gallery_label for i in members]
+        draw = plan_gallery_draw(labels, gallery_size, clips_per_repeat, repeats) if with_text else None
+        rows = {row: (lambda p, r, row=row, m=members: stats_of(row, m[p], r)) for row in ROWS
+                if with_text or row != "model"}  # fmt: skip
+
+        def text_of(p: int, r: int, m: list[int] = members) -> Tensor:
+            return text_emb[clips[m[p]].captions[draws[r][m[p]]]]
+
+        scored = score_block(labels, rows, text_of if with_text else None, draw, repeats, seed, name)
+        results[name] = {
+            "clips": len(idx),
+            "captioned_clips": len(with_text),
+            "labels": len(set(labels)),
+            "gallery_size": draw.gallery_size if draw else None,
+            "gallery_draw": draw.to_dict()
+            if draw
+            else _no_galleries(len(members), len(set(labels)), repeats),
+            "rows": {row: scored.get(row) for row in ROWS},
+        }
     return results
 
 
@@ -434,6 +375,7 @@ def evaluate_generator(
     packets_dir, corpus_dir, text_store = o.packets_dir, o.corpus_dir, o.text_store
     split, out_path, repeats, mode = o.split, o.out_path, o.repeats, o.mode
     max_clips, captions_per_clip, gallery_size = o.max_clips, o.captions_per_clip, o.gallery_size
+    clips_per_repeat = o.clips_per_repeat
     batch_size, seed, evaluator_text_store = o.batch_size, o.seed, o.evaluator_text_store
     settings, device, show_progress = o.sampling, o.device, o.show_progress
     if model is None:
@@ -529,7 +471,7 @@ def evaluate_generator(
             return samples[(row, None, i, draws[r][i] if row == "model" else None)]
         return samples[(row, r, i, None)]
 
-    results = block_results(clips, captioned, stats_of, text_emb, draws, gallery_size, seed)
+    results = block_results(clips, captioned, stats_of, text_emb, draws, gallery_size, seed, clips_per_repeat)
 
     out_path = Path(out_path)
     report: dict[str, Any] = {
@@ -538,6 +480,14 @@ def evaluate_generator(
         "captions_per_clip": captions_per_clip,
         "mode_note": MODE_NOTES[mode],
         "repeats": repeats,
+        "protocol": {
+            "clips_per_repeat": clips_per_repeat,
+            "gallery_size": gallery_size,
+            "repeats": repeats,
+            "galleries": "distinct labels; a block that cannot fill the draw uses one whole-block gallery",
+            "std": "sample standard deviation over the repeats (ddof = 1)",
+        },
+        "gallery_draw": {name: block["gallery_draw"] for name, block in results.items()},
         "seed": seed,
         "split": split,
         "model": {

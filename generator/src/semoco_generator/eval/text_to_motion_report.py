@@ -24,20 +24,23 @@ MODE_NOTES = {
     "repeats",
 }
 UNCAPTIONED_NOTE = (
-    "the overall block holds the captioned clips only (text metrics and the model row need a caption); "
-    "uncaptioned clips appear in their source's block with FID, Diversity, FootSkate and Jerk for the real, "
-    "codec and null-text rows, and no model row"
+    "a block with captioned clips is scored on those (text metrics and the model row need a caption), so the "
+    "overall block holds the captioned clips only; a source without captions is scored on all its clips in "
+    "every repeat, with FID, Diversity, FootSkate and Jerk for the real, codec and null-text rows, and no "
+    "model row"
 )
 DEFINITIONS = {
     "FID": "Frechet distance to the real embeddings of the same clips (evaluator space); the real row is the reference",
-    "R@k, MedR": "text -> motion in galleries of gallery_size distinct clips (one caption each), a random "
-    "partition of the block's clips per repeat",
+    "R@k, MedR": "text -> motion in galleries of distinct labels (a labelled source's takes of one content "
+    "and style are one label, any other clip its own), one caption per clip; each repeat draws the block's "
+    "gallery_draw (the paper's 256 clips, 8 galleries of 32; a block that cannot fill it: one gallery of all "
+    "its distinct labels, one clip of each), and every metric is computed on the drawn clips",
     "MM-Dist": "mean Euclidean distance of (caption, motion) embedding pairs",
     "Align": "mean cosine of (caption, motion) embedding pairs",
     "Diversity": f"mean distance of {DIVERSITY_PAIRS} random pairs of the row's motion embeddings",
     "FootSkate_m_s": "mean horizontal foot speed at contacts (speed < 0.15 m/s, height < 0.12 m), world space, 50 fps",
     "Jerk_m_s3": "mean magnitude of the third finite difference of joint positions / dt^3, 50 fps",
-    "std": "population std over the repeats",
+    "std": "sample standard deviation (ddof = 1) over the repeats",
 }
 
 
@@ -45,6 +48,14 @@ def _cell(v: dict[str, float] | None, digits: int) -> str:
     if v is None:
         return "-"
     return f"{v['mean']:.{digits}f} ± {v['std']:.{digits}f}"
+
+
+def _draw_words(draw: dict[str, Any] | None) -> str:
+    if not draw or not draw.get("gallery_size"):
+        return "no galleries (every clip in every repeat)"
+    whole = ", one whole-block gallery" if draw["whole_block"] else ""
+    return (f"{draw['clips_per_repeat']} clips per repeat: {draw['galleries']} galleries of "
+            f"{draw['gallery_size']} distinct labels{whole} (chance R@1 {draw['chance']:.3f})")  # fmt: skip
 
 
 def markdown_report(report: dict[str, Any]) -> str:
@@ -63,7 +74,8 @@ def markdown_report(report: dict[str, Any]) -> str:
     lines = [
         f"# Generator evaluation ({report['split']} split)",
         "",
-        f"- mode: **{report['mode']}** ({report['mode_note']}); {report['repeats']} repeats, seed {report['seed']}",
+        f"- mode: **{report['mode']}** ({report['mode_note']}); {report['repeats']} repeats (mean ± sample std), "
+        f"seed {report['seed']}",
         f"- model {report['model']['model_id']} ({report['model']['dir']}), codec {report['codec']['codec_id']}, "
         f"evaluator {report['evaluator']['evaluator_id']}",
         f"- sampling: CFG {report['sampling']['cfg_scale']}, temperatures {report['sampling']['temperature']}, "
@@ -73,9 +85,10 @@ def markdown_report(report: dict[str, Any]) -> str:
         "",
     ]
     for name, block in report["results"].items():
-        title = "Overall (captioned clips)" if name == "overall" else f"Source {name.split(':', 1)[1]}"
+        kind, _, what = name.partition(":")
+        title = "Overall (captioned clips)" if name == "overall" else f"{kind.capitalize()} {what}"
         lines += [f"## {title}: {block['clips']} clips, {block['captioned_clips']} captioned, "
-                  f"galleries of {block['gallery_size']}", "",
+                  f"{block.get('labels', '?')} labels; {_draw_words(block.get('gallery_draw'))}", "",
                   "| row | " + " | ".join(heads) + " |", "|---" * (len(heads) + 1) + "|"]  # fmt: skip
         for row in ROWS:
             metrics = block["rows"][row]

@@ -10,8 +10,13 @@ encoder runs during training.
 
 Rules:
 
-- Text: the token features of one of the clip's captions, drawn afresh every
-  epoch by a hash of ``(seed, epoch, key)``; at most ``max_text_tokens`` (64).
+- Text (``caption_sampling``): ``"pairs"`` (the default, the paper's: every
+  caption of a clip is its own text-motion pair, so an epoch holds one example
+  per (clip, caption) and a clip with k captions is seen k times, each with
+  its own crop draw) or ``"per_clip"`` (one example per clip per epoch, its
+  caption drawn afresh every epoch by a hash of ``(seed, epoch, key)``, so a
+  clip with k captions gets 1/k of the exposure per caption); at most
+  ``max_text_tokens`` (64) token features.
 - Motion: at most ``max_packets`` (300, 24 s at 12.5 Hz). A longer clip is
   cropped at a random packet (a hash of ``(seed, epoch, key)``). The EOS
   target is 1 at temporal position ``len`` (the state at the last packet: the
@@ -84,6 +89,8 @@ from semoco_tokenizer.packets import iter_shard_samples, meta_codec_id, packet_s
 POSITION_FORMAT = "semoco-generator-data-position/1"
 #: What to do with clips that have no caption.
 UNCAPTIONED_CHOICES = ("null_text", "skip")
+#: How an epoch uses a clip's captions: one example per (clip, caption), or one per clip.
+CAPTION_SAMPLING_CHOICES = ("pairs", "per_clip")
 #: The paper's limits: 64 text tokens, 300 packets (reference.md: context 372 = 64 + 300 + margin).
 MAX_TEXT_TOKENS = 64
 MAX_PACKETS = 300
@@ -146,6 +153,7 @@ class PacketTextStream(IterableDataset):
             position; otherwise one pass in shard order with the draws of epoch 0.
         max_packets, max_text_tokens: the paper's 300 and 64.
         uncaptioned: ``"null_text"`` or ``"skip"``.
+        caption_sampling: ``"pairs"`` (one example per caption) or ``"per_clip"`` (module docstring).
         seed: seed of every choice.
         shuffle_buffer: samples held by the shuffle buffer (training).
         bucket_batches: batches' worth of samples sorted together by length.
@@ -175,6 +183,7 @@ class PacketTextStream(IterableDataset):
         max_packets: int = MAX_PACKETS,
         max_text_tokens: int = MAX_TEXT_TOKENS,
         uncaptioned: str = "null_text",
+        caption_sampling: str = "pairs",
         seed: int = 3407,
         shuffle_buffer: int = 1000,
         bucket_batches: int = 16,
@@ -185,6 +194,10 @@ class PacketTextStream(IterableDataset):
         super().__init__()
         if uncaptioned not in UNCAPTIONED_CHOICES:
             raise ValueError(f"uncaptioned={uncaptioned!r}: expected one of {UNCAPTIONED_CHOICES}")
+        if caption_sampling not in CAPTION_SAMPLING_CHOICES:
+            raise ValueError(
+                f"caption_sampling={caption_sampling!r}: expected one of {CAPTION_SAMPLING_CHOICES}"
+            )
         if batch_size < 1 or max_packets < 2 or max_text_tokens < 1:
             raise ValueError("batch_size, max_packets (>= 2) and max_text_tokens must be positive")
         self.packet_dir, self.split = Path(packet_dir), split
@@ -193,6 +206,7 @@ class PacketTextStream(IterableDataset):
         self.train = train
         self.max_packets, self.max_text_tokens = max_packets, max_text_tokens
         self.uncaptioned, self.seed = uncaptioned, seed
+        self.caption_sampling = caption_sampling
         self.shuffle_buffer, self.bucket_batches = max(1, shuffle_buffer), max(1, bucket_batches)
         self.start = dict(start or {})
         # kept from the creating process: DataLoader workers may not see the process group
@@ -210,26 +224,38 @@ class PacketTextStream(IterableDataset):
         _rng(self.seed, "shards", epoch).shuffle(shards)  # the same order on every rank
         return split_shards(shards, self.rank, self.world_size, worker, num_workers)
 
-    def example(
+    def examples(
         self, key: str, codes: np.ndarray, info: dict[str, Any], shard: str, epoch: int
-    ) -> dict | None:
-        """One clip's training example before text lookup (None: an uncaptioned clip that is skipped)."""
+    ) -> list[dict]:
+        """One clip's training examples before text lookup: one per caption (``pairs``), else one
+        (``per_clip``, and an uncaptioned clip: none when it is skipped)."""
         if info.get("codec_id", self.codec_id) != self.codec_id:
             raise MotionInputError(
                 f"{shard}: sample {key!r} holds packets of codec {info.get('codec_id')!r}, but the "
                 f"generator trains on codec {self.codec_id!r}"
             )
         captions = [str(c) for c in info.get("captions", [])]
-        if not captions and self.uncaptioned == "skip":
-            return None
+        if not captions:
+            return [] if self.uncaptioned == "skip" else [self._example(key, codes, "", epoch, "")]
+        if self.caption_sampling == "pairs":
+            # each pair its own crop draw; the first pair keeps the per_clip stream's draw names
+            return [self._example(key, codes, c, epoch, f":{k}" if k else "") for k, c in enumerate(captions)]
+        caption = captions[_rng(self.seed, epoch, key, "caption").randrange(len(captions))]
+        return [self._example(key, codes, caption, epoch, "")]
+
+    def example(
+        self, key: str, codes: np.ndarray, info: dict[str, Any], shard: str, epoch: int
+    ) -> dict | None:
+        """The clip's first training example (None: an uncaptioned clip that is skipped)."""
+        found = self.examples(key, codes, info, shard, epoch)
+        return found[0] if found else None
+
+    def _example(self, key: str, codes: np.ndarray, caption: str, epoch: int, pair: str) -> dict:
         n = int(codes.shape[0])
         start = 0
         if n > self.max_packets:
-            start = _rng(self.seed, epoch, key, "crop").randrange(n - self.max_packets + 1)
+            start = _rng(self.seed, epoch, key + pair, "crop").randrange(n - self.max_packets + 1)
         stop = min(n, start + self.max_packets)
-        caption = (
-            captions[_rng(self.seed, epoch, key, "caption").randrange(len(captions))] if captions else ""
-        )
         return {
             "key": key,
             "codes": codes[start:stop],
@@ -242,9 +268,7 @@ class PacketTextStream(IterableDataset):
     def _examples(self, epoch: int, worker: int, num_workers: int) -> Iterator[dict]:
         for shard in self.reader_shards(epoch, worker, num_workers):
             for sample in iter_shard_samples(shard):
-                ex = self.example(sample["key"], sample["codes"], sample["meta"], shard, epoch)
-                if ex is not None:
-                    yield ex
+                yield from self.examples(sample["key"], sample["codes"], sample["meta"], shard, epoch)
 
     def plan_epoch(self, epoch: int, worker: int = 0, num_workers: int = 1) -> Iterator[list[dict]]:
         """The epoch's batches of examples for one reader, in order (before collation)."""
@@ -256,7 +280,7 @@ class PacketTextStream(IterableDataset):
         pool: list[dict] = []
 
         def flush(pool: list[dict]) -> list[list[dict]]:
-            pool.sort(key=lambda s: (s["length"], s["key"]))
+            pool.sort(key=lambda s: (s["length"], s["key"], s["caption"]))
             batches = [pool[i : i + self.batch_size] for i in range(0, len(pool), self.batch_size)]
             if self.train:
                 rng.shuffle(batches)
@@ -363,6 +387,8 @@ class PacketDataModule(L.LightningDataModule):
         max_packets: longest motion in packets (paper: 300); longer clips are cropped.
         max_text_tokens: longest text in tokens (paper: 64).
         uncaptioned: ``null_text`` (train uncaptioned clips as null-text examples) or ``skip``.
+        caption_sampling: ``pairs`` (the paper's: one example per (clip, caption) each epoch) or
+            ``per_clip`` (one example per clip, its caption drawn per epoch).
         codec_id: the packets' codec; None takes (and records) the one ``meta.json`` names.
         text_encoder_id: the store's encoder; None takes (and records) the store's.
         shuffle_buffer, bucket_batches: see :class:`PacketTextStream`.
@@ -387,6 +413,7 @@ class PacketDataModule(L.LightningDataModule):
         max_packets: int = MAX_PACKETS,
         max_text_tokens: int = MAX_TEXT_TOKENS,
         uncaptioned: str = "null_text",
+        caption_sampling: str = "pairs",
         codec_id: str | None = None,
         text_encoder_id: str | None = None,
         shuffle_buffer: int = 1000,
@@ -401,6 +428,11 @@ class PacketDataModule(L.LightningDataModule):
             raise MotionInputError("the generator never trains or selects on the test split")
         if uncaptioned not in UNCAPTIONED_CHOICES:
             raise MotionInputError(f"data.uncaptioned={uncaptioned!r}: expected one of {UNCAPTIONED_CHOICES}")
+        if caption_sampling not in CAPTION_SAMPLING_CHOICES:
+            raise MotionInputError(
+                f"data.caption_sampling={caption_sampling!r}: expected one of {CAPTION_SAMPLING_CHOICES}"
+            )
+        self.caption_sampling = caption_sampling
         self.packet_dir, self.text_store = str(packet_dir), str(text_store)
         self.meta = read_packet_meta(packet_dir)
         found = meta_codec_id(self.meta)
@@ -445,7 +477,8 @@ class PacketDataModule(L.LightningDataModule):
         return PacketTextStream(
             self.packet_dir, split, self.store, self.batch_size if train else self.val_batch_size,
             self.codec_id, train=train, max_packets=self.max_packets, max_text_tokens=self.max_text_tokens,
-            uncaptioned=self.uncaptioned, seed=self.seed, shuffle_buffer=self.shuffle_buffer,
+            uncaptioned=self.uncaptioned, caption_sampling=self.caption_sampling, seed=self.seed,
+            shuffle_buffer=self.shuffle_buffer,
             bucket_batches=self.bucket_batches, start=start,
         )  # fmt: skip
 
@@ -496,7 +529,7 @@ class PacketDataModule(L.LightningDataModule):
         """The reader positions of every rank and worker (collective under DDP: all ranks call it)."""
         return data_position_state(
             POSITION_FORMAT, self._positions, self._batches, self.batch_size, self.num_workers,
-            codec_id=self.codec_id, text_encoder_id=self.text_encoder_id,
+            codec_id=self.codec_id, text_encoder_id=self.text_encoder_id, caption_sampling=self.caption_sampling,
         )  # fmt: skip
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -510,6 +543,11 @@ class PacketDataModule(L.LightningDataModule):
                     f"the checkpoint was trained with {what} {theirs!r}, but {self.packet_dir if what == 'codec' else self.text_store} "
                     f"holds {what} {mine!r}: resume on the data it was trained on"
                 )
+        theirs = state_dict.get("caption_sampling", self.caption_sampling)
+        if theirs != self.caption_sampling:  # the epochs hold other examples: the positions mean nothing here
+            warnings.warn(f"the checkpoint's data stream used caption_sampling {theirs!r}, this run "
+                          f"{self.caption_sampling!r}; the data stream restarts", stacklevel=2)  # fmt: skip
+            return
         # another layout of readers restarts every reader at a fresh epoch (with a warning)
         self._batches, mine = restore_data_position(state_dict, self.batch_size, self.num_workers, width=3)
         self._positions = {w: (p[0], p[1], p[2]) for w, p in mine.items()}

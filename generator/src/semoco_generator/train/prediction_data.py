@@ -345,6 +345,7 @@ class PredictionDataModule(PacketDataModule):
         self.val_batch_size = val_batch_size or batch_size
         self.num_workers = num_workers
         self.max_packets, self.uncaptioned = int(max_packets), "none (no text)"
+        self.caption_sampling = "none (no text)"
         self.shuffle_buffer, self.bucket_batches, self.seed = shuffle_buffer, bucket_batches, seed
         self.train_split, self.val_split = train_split, val_split
         split_packet_shards(prediction_dir, train_split)
