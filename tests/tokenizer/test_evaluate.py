@@ -34,6 +34,12 @@ def test_report_has_every_field(report, tiny_codec):
     assert report["per_source"]["synthetic"]["mpjpe22_mm"] == pytest.approx(o["mpjpe22_mm"])
     for side in ("reconstruction", "ground_truth"):
         assert report["physics"][side]["foot_skate_m_s"] >= 0 and report["physics"][side]["jerk_m_s3"] > 0
+    # FootSkate and Jerk per source, real and reconstructed: one source here, so it is the pool's
+    per_source = report["physics"]["per_source"]
+    assert set(per_source) == set(report["per_source"]) == {"synthetic"}
+    for side in ("reconstruction", "ground_truth"):
+        for k in ("foot_skate_m_s", "jerk_m_s3"):
+            assert per_source["synthetic"][side][k] == pytest.approx(report["physics"][side][k]), (side, k)
     books = report["codebooks"]
     assert sorted(books) == [f"c{i:02d}" for i in range(16)] and books["c00"]["name"] == "semantic"
     for b in books.values():

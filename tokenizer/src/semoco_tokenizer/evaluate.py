@@ -20,7 +20,8 @@ What the report measures (all errors in mm, pelvis aligned):
   synthesizer's groups are performers; keys are the group ids, ``source/name``).
 * ``physics``: FootSkate (m/s) and Jerk (m/s^3) of the reconstructions and
   of the ground truth, on world-space positions at 50 fps, pooled over
-  clips as the metric functions pool a list of clips.
+  clips as the metric functions pool a list of clips; ``physics.per_source``
+  the same per source (``{source: {"reconstruction", "ground_truth"}}``).
 * ``codebooks``: per packet column, on this split: ``usage`` (fraction of
   entries used at least once), ``perplexity`` (exp of the entropy of the
   code histogram; at most the codebook size), ``dead_ratio`` (fraction of
@@ -332,6 +333,11 @@ def evaluate_codec(options: EvaluateOptions) -> dict[str, Any]:
 
     overall, per_source, per_recording = ReconPool(), defaultdict(ReconPool), defaultdict(ReconPool)
     phys_rec, phys_gt = PhysicsPool(fps), PhysicsPool(fps)
+    # FootSkate and Jerk per source, real and reconstructed (a codec may move like its training
+    # motion on one source and not on another)
+    phys_source: dict[str, tuple[PhysicsPool, PhysicsPool]] = defaultdict(
+        lambda: (PhysicsPool(fps), PhysicsPool(fps))
+    )
     level_pools = {k: ReconPool() for k in range(config.num_codes)} if per_level else {}
     counts = np.zeros((config.num_codes, config.codebook_size), dtype=np.int64)
     clips: list[dict[str, Any]] = []
@@ -363,6 +369,8 @@ def evaluate_codec(options: EvaluateOptions) -> dict[str, Any]:
             per_recording[str(sample["meta"].get("group") or sample["source"])].add(pred, gt)
         phys_rec.add(pred)
         phys_gt.add(gt)
+        phys_source[sample["source"]][0].add(pred)
+        phys_source[sample["source"]][1].add(gt)
         clips.append({"key": sample["key"], "shard": sample["shard"], "source": sample["source"],
                       **{k: row[k] for k in ("mpjpe22_mm", "mpjpe77_mm", "pa_mpjpe22_mm")}})  # fmt: skip
         for k, pool in level_pools.items():
@@ -406,6 +414,10 @@ def evaluate_codec(options: EvaluateOptions) -> dict[str, Any]:
             "fps": fps,
             "reconstruction": phys_rec.report(),
             "ground_truth": phys_gt.report(),
+            "per_source": {
+                src: {"reconstruction": rec.report(), "ground_truth": gt_.report()}
+                for src, (rec, gt_) in sorted(phys_source.items())
+            },
         },
         "codebooks": codebook_report(codec, counts),
         "skipped": {"count": len(skipped), "clips": skipped},

@@ -105,6 +105,12 @@ def sample_json(sample: dict, split: str, records: int, packets: int, codec_id: 
         "packet_rate": config.packet_rate,
         "codec_id": codec_id,
     }
+    # a labelled source's {"content", "style"} and "content/style" (readers treat a sample without
+    # them as its own label, so older caches read as before)
+    if meta.get("labels"):
+        out["labels"] = dict(meta["labels"])
+    if meta.get("label"):
+        out["label"] = str(meta["label"])
     return out
 
 
