@@ -81,6 +81,13 @@ def extract_tokenizer(r: dict[str, Any]) -> dict[str, Any]:
         "foot_skate_m_s": {
             k: _num((physics.get(k) or {}).get("foot_skate_m_s")) for k in ("reconstruction", "ground_truth")
         },
+        "physics_per_source": {
+            src: {
+                k: {m: _num((sides.get(k) or {}).get(m)) for m in ("foot_skate_m_s", "jerk_m_s3")}
+                for k in ("reconstruction", "ground_truth")
+            }
+            for src, sides in sorted((physics.get("per_source") or {}).items())
+        },
         "teacher_cos": _num(semantic.get("cos")),
         "min_codebook_usage": min(
             (_num(b.get("usage")) or 0.0 for b in books if isinstance(b, dict)), default=None
@@ -126,6 +133,8 @@ def extract_generator(r: dict[str, Any]) -> dict[str, Any]:
         "repeats": r.get("repeats"),
         "clips": overall.get("captioned_clips"),
         "gallery_size": overall.get("gallery_size"),
+        # per block: clips per repeat, gallery size, galleries, chance, repeats (absent in older reports)
+        "gallery_draw": r.get("gallery_draw"),
         "rows": {row: {m: _metric(rows, row, m) for m in GEN_METRICS} for row in rows if rows.get(row)},
     }
 
