@@ -171,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--map",
         default=None,
-        help="joint map: cmu, lafan1, mixamo, boxing, a JSON file, or none (keep the file's skeleton); "
+        help="joint map: cmu, lafan1, mixamo, boxing, bandai, a JSON file, or none (keep the file's skeleton); "
         "default: a file with SOMA77's joints (our own BVH) as it is, any other with cmu",
     )
     s.add_argument("--scale", type=float, default=1.0, help="file units -> metres before retargeting")

@@ -42,7 +42,7 @@ if TYPE_CHECKING:
 
 #: Corpus clips offered in the list (read once at start-up).
 MAX_CORPUS_CLIPS = 50
-JOINT_MAPS = ("cmu", "lafan1", "mixamo", "boxing", "none")
+JOINT_MAPS = ("cmu", "lafan1", "mixamo", "boxing", "bandai", "none")
 
 
 def corpus_motions(corpus_dir: str | Path, split: str, limit: int = MAX_CORPUS_CLIPS) -> dict[str, Motion]:

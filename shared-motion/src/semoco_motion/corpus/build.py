@@ -136,12 +136,26 @@ def resolve_sources(
     texts: str | Path | None,
     window_s: float | None,
     overlap_s: float,
+    run_dir: str | Path | None = None,
+    show_progress: bool = False,
 ) -> list[Source]:
-    """Parse spec strings (Source objects pass through); labels made unique with ``-2``, ``-3``, ..."""
+    """Parse spec strings (Source objects pass through); labels made unique with ``-2``, ``-3``, ...
+
+    ``run_dir`` and ``show_progress`` go to :func:`~semoco_motion.corpus.sources.parse_source`
+    (where a ``bandai`` archive is unpacked).
+    """
     parsed = [
         s
         if isinstance(s, Source)
-        else parse_source(s, seed=seed, texts=texts, window_s=window_s, overlap_s=overlap_s)
+        else parse_source(
+            s,
+            seed=seed,
+            texts=texts,
+            window_s=window_s,
+            overlap_s=overlap_s,
+            run_dir=run_dir,
+            show_progress=show_progress,
+        )
         for s in sources
     ]
     seen: dict[str, int] = {}
@@ -198,7 +212,15 @@ def build_corpus(
         raise MotionInputError(f"workers must be >= 1, got {workers}")
     if not shard_mb > 0:
         raise MotionInputError(f"shard size must be positive, got {shard_mb} MiB")
-    srcs = resolve_sources(sources, seed=seed, texts=texts, window_s=window_s, overlap_s=overlap_s)
+    srcs = resolve_sources(
+        sources,
+        seed=seed,
+        texts=texts,
+        window_s=window_s,
+        overlap_s=overlap_s,
+        run_dir=out.resolve().parent,
+        show_progress=progress,
+    )
     items = [w for s in srcs for w in s.work]
     out.parent.mkdir(parents=True, exist_ok=True)
     building = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".building", dir=out.parent))
@@ -346,6 +368,7 @@ def _finish(
                 "inputs": len(inputs_by_source[src.label]),
                 "input_sha256": _digest(inputs_by_source[src.label]),
                 "content_sha256": _digest({s.key: s.content_hash for s in kept if s.source == src.label}),
+                **({"details": src.details} if src.details else {}),
             }
             for src in srcs
         ],
@@ -390,6 +413,11 @@ def _sample_meta(s: StagedSample, split: str) -> dict:
         "skeleton": "soma77",
         "content_hash": s.content_hash,
     }
+    if s.labels:
+        # class labels of a labelled source, and their join: clips of one label show the same
+        # thing done the same way (evaluation galleries keep labels distinct)
+        meta["labels"] = s.labels
+        meta["label"] = "/".join(s.labels.values())
     if s.duplicates:
         meta["duplicates"] = s.duplicates
     return meta

@@ -16,8 +16,12 @@ from semoco_motion.corpus.info import corpus_info, format_manifest
 from semoco_motion.errors import run_cli
 
 SOURCE_HELP = (
-    "input source, repeatable: synthetic:N[:seed=S][:variety=V] | bvh:DIR[:MAP][:scale=F] | amass:DIR[:texts=DIR]; "
-    "options name=LABEL, split=PATH|none, timeline=DIR, window=S, overlap=S"
+    "input source, repeatable: synthetic:N[:seed=S][:variety=V] | bvh:DIR[:MAP][:scale=F] | amass:DIR[:texts=DIR] "
+    "(options name=LABEL, split=PATH|none, timeline=DIR, window=S, overlap=S) | "
+    "bandai:PATH[:share=F][:seed=S][:unpack=DIR][:name=LABEL] (Bandai-Namco-Research-Motiondataset-2: "
+    "its dataset-2.tar.xz, a folder holding it, the unpacked folder or a git clone; an archive is unpacked "
+    "once into DIR, default bandai-namco-2/ beside --out; its own take split, of which a share F of the "
+    "training takes is built)"
 )
 
 

@@ -72,15 +72,22 @@ def format_manifest(manifest: dict, where: str = "") -> str:
         rows,
         {1, 2, 3, 4, 5, 6},
     )
-    # pairs, then motions: uncaptioned sources (raw mocap) only show up in the second
-    for key, title in (("pairs", "Text-motion pairs"), ("motions", "Motions")):
+    # pairs, then motions: uncaptioned sources (raw mocap) only show up in the second; hours,
+    # because sources differ in clip length (whole takes against windows)
+    for key, title in (("pairs", "Text-motion pairs"), ("motions", "Motions"), ("hours", "Hours")):
+        fmt = (lambda x: f"{x:.3f}") if key == "hours" else _n
         lines += ["", f"{title} per source and partition"]
         rows = []
         for label in sources:
             per = manifest["per_source_split"][label]
-            rows.append([label, *[_n(per[sp][key]) for sp in SPLITS], _n(manifest["per_source"][label][key])])
-        rows.append(["Total", *[_n(manifest["per_split"][sp][key]) for sp in SPLITS], _n(totals[key])])
+            rows.append(
+                [label, *[fmt(per[sp][key]) for sp in SPLITS], fmt(manifest["per_source"][label][key])]
+            )
+        rows.append(["Total", *[fmt(manifest["per_split"][sp][key]) for sp in SPLITS], fmt(totals[key])])
         lines += text_table(["Source", "Train", "Val", "Test", "Total"], rows, {1, 2, 3, 4})
+    for src in manifest["sources"]:
+        if "details" in src:
+            lines += ["", *source_details(src["label"], src["details"])]
     lines += ["", "Partitions"]
     rows = []
     for sp in SPLITS:
@@ -125,6 +132,19 @@ def format_manifest(manifest: dict, where: str = "") -> str:
     return "\n".join(lines)
 
 
+def source_details(label: str, details: dict) -> list[str]:
+    """Lines about a source that keeps its own split (a ``bandai`` source's takes per split)."""
+    lines = [f"{label}: {details.get('dataset', '')} ({details['credit']})" if "credit" in details else label]
+    per = details.get("takes_per_split")
+    if per:
+        lines.append(
+            f"  {details['takes']:,} takes in {details.get('cells', 0)} (content, style) cells, split seed "
+            f"{details.get('split_seed')}: train {per['train']:,}, val {per['val']:,}, test {per['test']:,}; "
+            f"training share {details.get('share', 1.0):g} leaves {per.get('unused', 0):,} training takes out"
+        )
+    return lines
+
+
 def corpus_info(corpus_dir: str | Path, as_json: bool = False) -> str:
     """The corpus tables as text (or the manifest as JSON with ``as_json``).
 
@@ -137,4 +157,4 @@ def corpus_info(corpus_dir: str | Path, as_json: bool = False) -> str:
     return format_manifest(manifest, str(corpus_dir))
 
 
-__all__ = ["corpus_info", "format_manifest"]
+__all__ = ["corpus_info", "format_manifest", "source_details"]

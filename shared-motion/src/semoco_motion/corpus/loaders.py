@@ -25,9 +25,16 @@ from semoco_motion.io.timeline import (
 from semoco_motion.motion import Motion
 
 #: Built-in BVH joint maps tried, in this order, when a bvh source names none.
-BVH_MAP_CANDIDATES = ("cmu", "lafan1", "mixamo", "boxing")
+BVH_MAP_CANDIDATES = ("cmu", "lafan1", "mixamo", "boxing", "bandai")
 
-__all__ = ["BVH_MAP_CANDIDATES", "load_amass", "load_bvh", "load_synthetic", "retarget_summary"]
+__all__ = [
+    "BVH_MAP_CANDIDATES",
+    "load_amass",
+    "load_bandai",
+    "load_bvh",
+    "load_synthetic",
+    "retarget_summary",
+]
 
 
 def load_synthetic(seed: int, index: int, variety: float = 1.0) -> LoadResult:
@@ -244,4 +251,47 @@ def load_amass(
         motion, path, root_p, timeline_dir, window, overlap, result
     )
     _cut(motion, segments, rel, method, "timeline", annotation_file, provenance, result)
+    return result
+
+
+def load_bandai(root: str, name: str, content: str, style: str, captions: tuple[str, ...]) -> LoadResult:
+    """One Bandai-Namco-2 take (``root/data/<name>.bvh``) -> one whole SOMA77 clip with its labels.
+
+    The labels were checked against the take's JSON and file name, and the captions drawn, when
+    the spec was parsed (:mod:`semoco_motion.corpus.bandai`), in the main process, so that a
+    mislabelled take stops the build instead of becoming a skipped entry.
+    """
+    from semoco_motion.io.bvh import read_bvh_full
+    from semoco_motion.retarget import retarget_to_soma77
+
+    rel = f"data/{name}.bvh"
+    path = Path(root) / rel
+    result = LoadResult(inputs={f"bandai:{rel}": file_sha256(path)})
+    # centimetres; retargeting rescales to the SOMA77 template's leg length anyway
+    data = read_bvh_full(path, 0.01)
+    source_motion = data.to_motion()
+    motion, report = retarget_to_soma77(source_motion, "bandai")
+    motion.source = rel
+    labels = {"content": content, "style": style}
+    result.clips.append(
+        RawClip(
+            motion=motion,
+            clip_id=name,
+            group=name,
+            captions=list(captions),
+            actions=[content],
+            annotations=[{"kind": "bandai", "file": f"data/{name}.json", "labels": labels} for _ in captions],
+            provenance={
+                "importer": "bandai",
+                "file": rel,
+                "source_fps": float(source_motion.fps),
+                "source_frames": source_motion.num_frames,
+                "source_skeleton": source_motion.skeleton.name,
+                "file_scale": 0.01,
+                "retarget": retarget_summary(report),
+                "cut": "whole",
+            },
+            labels=labels,
+        )
+    )
     return result

@@ -18,9 +18,19 @@ Spec grammar (``kind:ARG[:option...]``; options are ``key=value``):
                                      SMPL-22 to SOMA77; captions from HumanML3D-style files in
                                      T (or the build's ``--texts``); ``shape.npz`` files are
                                      not motions and are passed over; group = the file
+``bandai:PATH[:share=F][:seed=S]``   Bandai-Namco-Research-Motiondataset-2
+``[:unpack=DIR]``                    (:mod:`semoco_motion.corpus.bandai`): PATH is its
+                                     ``dataset-2.tar.xz``, a folder holding it, the unpacked
+                                     folder or a ``git clone`` of its repository; an archive is
+                                     unpacked once into DIR (default: ``bandai-namco-2/``
+                                     beside the corpus output); each take is one clip with its
+                                     ``labels`` (content, style) and three captions; its own
+                                     stratified take split (seed S, default fixed), of whose
+                                     training takes a share F (default 1) is built;
+                                     group = the take; label ``bandai``
 ==================================== ==========================================================
 
-Options for file sources: ``name=LABEL`` (the source label in tables,
+Options for ``bvh`` and ``amass`` sources: ``name=LABEL`` (the source label in tables,
 default ``kind:DIRNAME``), ``split=PATH`` (official split lists: a folder with
 ``train/val/test.txt`` or one ``name,split`` file; ``split=none`` turns off
 the automatic ``splits/`` lookup beside caption folders), ``timeline=DIR``
@@ -66,7 +76,9 @@ from semoco_motion.io.humanml3d import find_split_dir, read_split_lists
 from semoco_motion.io.timeline import fixed_windows
 from semoco_motion.motion import Motion
 
-SOURCE_KINDS = ("synthetic", "bvh", "amass")
+SOURCE_KINDS = ("synthetic", "bvh", "amass", "bandai")
+#: The options a ``bandai`` spec takes (its split is its own, its takes are whole).
+BANDAI_OPTIONS = ("share", "seed", "unpack", "name")
 
 
 @dataclass
@@ -83,6 +95,8 @@ class RawClip:
         provenance: importer, file, frame range, source frame rate, joint map, ...
         window: label of the recording's range the clip was cut from (the part of
             ``clip_id`` after ``#``; a split file names a window by it), ``""`` if none.
+        labels: the clip's class labels by name (``{"content": "walk", "style": "elderly"}``),
+            for a labelled dataset; empty for the others.
     """
 
     motion: Motion
@@ -93,6 +107,7 @@ class RawClip:
     annotations: list[dict] = field(default_factory=list)
     provenance: dict = field(default_factory=dict)
     window: str = ""
+    labels: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -146,13 +161,15 @@ class Source:
     """A parsed source.
 
     Attributes:
-        kind: ``synthetic``, ``bvh``, ``amass`` or ``custom``.
+        kind: ``synthetic``, ``bvh``, ``amass``, ``bandai`` or ``custom``.
         label: name in tables and sample metadata (unique within a build).
         spec: the spec string it was parsed from.
         work: the work items, in a deterministic order.
         split_overrides: ``{group: split}`` for groups with an official split.
         inputs: ``{path: sha256}`` of side files read while parsing (maps, split lists).
         window_splits: windows that a split list moves into their own group and split.
+        details: a summary of the source for the manifest (a ``bandai`` source: takes per split,
+            share, split seed, credit); empty for the others.
     """
 
     kind: str
@@ -162,6 +179,7 @@ class Source:
     split_overrides: dict[str, str] = field(default_factory=dict)
     inputs: dict[str, str] = field(default_factory=dict)
     window_splits: list[WindowSplit] = field(default_factory=list)
+    details: dict = field(default_factory=dict)
 
     @classmethod
     def from_loader(
@@ -355,6 +373,8 @@ def parse_source(
     texts: str | Path | None = None,
     window_s: float | None = None,
     overlap_s: float = 0.0,
+    run_dir: str | Path | None = None,
+    show_progress: bool = False,
 ) -> Source:
     """Parse one ``--source`` spec (grammar in the module docstring).
 
@@ -363,9 +383,13 @@ def parse_source(
         seed: the corpus seed (default seed of ``synthetic`` sources).
         texts: the build's ``--texts`` folder, used by ``amass`` sources without ``texts=``.
         window_s, overlap_s: default fixed-window cutting for recordings without captions or timeline.
+        run_dir: the run's folder (the build passes the corpus output's parent): a ``bandai``
+            archive without ``unpack=`` is unpacked into ``run_dir/bandai-namco-2/``.
+        show_progress: progress of an archive's unpacking on stderr.
 
     Raises:
-        MotionInputError: unknown kind, bad numbers, missing folders, bad split lists.
+        MotionInputError: unknown kind, bad numbers, missing folders, bad split lists, a
+            ``bandai`` dataset that is not there or whose annotations disagree with its names.
     """
     kind, _, rest = spec.partition(":")
     kind = kind.strip().lower()
@@ -408,6 +432,8 @@ def parse_source(
             "synthetic:variety": str(variety),
         }
         return Source(kind, label, spec, work, {}, inputs)
+    if kind == "bandai":
+        return _bandai_source(spec, positional, options, run_dir, show_progress)
 
     root = Path(positional[0])
     label = options.get("name", f"{kind}:{root.resolve().name or kind}")
@@ -477,6 +503,57 @@ def parse_source(
         )
     overrides, windows = _split_entries(assignment, recordings, where, root)
     return Source(kind, label, spec, work, overrides, inputs, windows)
+
+
+def _bandai_source(
+    spec: str,
+    positional: list[str],
+    options: dict[str, str],
+    run_dir: str | Path | None,
+    show_progress: bool,
+) -> Source:
+    """A ``bandai`` spec: every kept take one work item, its split the source's official split."""
+    from semoco_motion.corpus.bandai import SPLIT_SEED, UNPACK_FOLDER, plan_bandai
+    from semoco_motion.io.bandai import take_captions
+
+    unknown = sorted(set(options) - set(BANDAI_OPTIONS))
+    if unknown or len(positional) > 1:
+        what = f"option {unknown[0]!r}" if unknown else f"argument {positional[1]!r}"
+        raise MotionInputError(
+            f"source {spec!r}: a bandai source takes no {what}; its options are {', '.join(BANDAI_OPTIONS)}"
+        )
+    share = _float_option(options, "share", spec, 1.0)
+    try:
+        split_seed = int(options.get("seed", SPLIT_SEED))
+    except ValueError:
+        raise MotionInputError(f"source {spec!r}: seed={options['seed']!r} is not an integer") from None
+    if not (math.isfinite(share) and 0.0 < share <= 1.0):
+        raise MotionInputError(f"source {spec!r}: share must be in (0, 1], got {options['share']}")
+    unpack = options.get("unpack")
+    unpack_dir = Path(unpack) if unpack else (Path(run_dir) / UNPACK_FOLDER if run_dir is not None else None)
+    try:
+        plan = plan_bandai(
+            Path(positional[0]),
+            share=share,
+            seed=split_seed,
+            unpack_dir=unpack_dir,
+            show_progress=show_progress,
+        )
+    except MotionInputError as e:
+        raise MotionInputError(f"source {spec!r}: {e}") from None
+    label = options.get("name", "bandai")
+    work = [
+        WorkItem(
+            label,
+            "semoco_motion.corpus.loaders:load_bandai",
+            (str(plan.folder), take.name, take.content, take.style, tuple(take_captions(take, split_seed))),
+            f"data/{take.name}.bvh",
+        )
+        for take, _ in plan.takes
+    ]
+    overrides = {take.name: split for take, split in plan.takes}
+    inputs = {f"bandai:{k}": v for k, v in plan.inputs.items()}
+    return Source("bandai", label, spec, work, overrides, inputs, [], plan.details)
 
 
 __all__ = [

@@ -49,6 +49,7 @@ class StagedSample:
     sizes: tuple[int, int, int]
     duplicates: list[str] = field(default_factory=list)
     window: str = ""
+    labels: dict[str, str] = field(default_factory=dict)
 
     @property
     def seconds(self) -> float:
@@ -127,6 +128,7 @@ def _stage_clip(raw: RawClip, source: str, path: Path, item: int, clip: int) -> 
         stage_file=path.name,
         sizes=(len(blobs[0]), len(blobs[1]), len(blobs[2])),
         window=raw.window,
+        labels=dict(raw.labels),
     )
 
 

@@ -3,8 +3,8 @@
 A joint map pairs SOMA77 joints with source joints (``{"LeftShin": "LeftLeg"}``).
 Built in: ``cmu`` (CMU BVH conversion, 31 joints), ``lafan1`` (Ubisoft LAFAN1,
 22 joints), ``mixamo`` (with or without the ``mixamorig:`` prefix, fingers
-included) and ``boxing`` (assimp's ``Boxing_Toes.bvh``); any other map loads
-from a JSON file ``{"SOMA77 name": "source name", ...}``.
+included), ``boxing`` (assimp's ``Boxing_Toes.bvh``) and ``bandai``
+(Bandai-Namco-Research-Motiondataset-2, 21 joints); any other map loads from a JSON file ``{"SOMA77 name": "source name", ...}``.
 
 The method is position based: the bones of SOMA77 are laid along the
 source's posed bones, so the source rest pose matters only for calibrating

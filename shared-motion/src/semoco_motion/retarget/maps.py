@@ -3,8 +3,8 @@
 A joint map pairs SOMA77 joints with source joints (``{"LeftShin": "LeftLeg"}``).
 Built in: ``cmu`` (CMU BVH conversion, 31 joints), ``lafan1`` (Ubisoft LAFAN1,
 22 joints), ``mixamo`` (with or without the ``mixamorig:`` prefix, fingers
-included) and ``boxing`` (assimp's ``Boxing_Toes.bvh``); any other map loads
-from a JSON file ``{"SOMA77 name": "source name", ...}``.
+included), ``boxing`` (assimp's ``Boxing_Toes.bvh``) and ``bandai``
+(Bandai-Namco-Research-Motiondataset-2, 21 joints); any other map loads from a JSON file ``{"SOMA77 name": "source name", ...}``.
 """
 
 from __future__ import annotations
@@ -102,11 +102,20 @@ _BOXING = _sided({
     "{S}ToeEnd": "{S}Toes_End",
 })  # fmt: skip
 
+# Bandai-Namco-Research-Motiondataset-2: joint_Root (a floor-level parent of Hips) stays
+# unmapped; the 21 body joints have one SOMA77 partner each
+_BANDAI = _sided({
+    "Hips": "Hips", "Spine1": "Spine", "Chest": "Chest", "Neck1": "Neck", "Head": "Head",
+    "{S}Shoulder": "Shoulder_{s}", "{S}Arm": "UpperArm_{s}", "{S}ForeArm": "LowerArm_{s}", "{S}Hand": "Hand_{s}",
+    "{S}Leg": "UpperLeg_{s}", "{S}Shin": "LowerLeg_{s}", "{S}Foot": "Foot_{s}", "{S}ToeBase": "Toes_{s}",
+})  # fmt: skip
+
 BUILTIN_JOINT_MAPS: dict[str, JointMap] = {
     "cmu": JointMap("cmu", _CMU),
     "lafan1": JointMap("lafan1", _LAFAN1),
     "mixamo": JointMap("mixamo", _MIXAMO, frozenset(_MIXAMO_FINGERS) | frozenset(_MIXAMO_ENDS)),
     "boxing": JointMap("boxing", _BOXING),
+    "bandai": JointMap("bandai", _BANDAI),
 }
 
 
@@ -143,7 +152,7 @@ def save_joint_map(joint_map: JointMap | Mapping[str, str], path: str | Path) ->
 
 
 def get_joint_map(name_or_path: str | Path | JointMap | Mapping[str, str]) -> JointMap:
-    """A built-in map by name (``cmu``, ``lafan1``, ``mixamo``, ``boxing``), a JSON file, or a dict."""
+    """A built-in map by name (``cmu``, ``lafan1``, ``mixamo``, ``boxing``, ``bandai``), a JSON file, or a dict."""
     if isinstance(name_or_path, JointMap):
         return _validated(name_or_path)
     if isinstance(name_or_path, Mapping):
