@@ -206,7 +206,8 @@ def iter_corpus_samples(
         dicts with ``key``; ``records`` float32 ``[N-1, 499]``; ``anchor``
         float32 ``[465]``; ``joints`` float32 ``[N, 77, 3]`` (metres,
         canonical, y up); ``meta`` (the sample JSON); and, copied from it for
-        convenience, ``captions``, ``group``, ``source``, ``split``, ``fps``.
+        convenience, ``captions``, ``group``, ``source``, ``split``, ``fps``, and
+        ``labels`` / ``label`` for a labelled source's clips (absent for the others).
     """
     for s in iter_samples(corpus_shards(corpus_dir, split), with_joints, damaged):
         meta = s["meta"]
@@ -217,6 +218,8 @@ def iter_corpus_samples(
             split=meta.get("split", split),
             fps=float(meta.get("fps", CORPUS_FPS)),
         )
+        if "labels" in meta:
+            s.update(labels=dict(meta["labels"]), label=str(meta.get("label", "")))
         yield s
 
 
