@@ -3,6 +3,11 @@
 set -euo pipefail
 DEMO_DIR=${DEMO_DIR:-runs/demo}
 BVH_DIR=/usr/share/assimp/models/BVH
+# Bandai-Namco-Research-Motiondataset-2 (real, labelled takes): its dataset-2.tar.xz, a folder holding
+# it, the unpacked folder or a git clone of its repository (docs/data.md); DEMO_BANDAI_SHARE of its
+# training takes (its val and test takes are the same whatever the share)
+BANDAI=${BANDAI:-$(cd "$(dirname "$0")/.." && pwd)/../shared/data/bandai-namco-2}
+DEMO_BANDAI_SHARE=${DEMO_BANDAI_SHARE:-0.25}
 mkdir -p "$DEMO_DIR"
 export HF_HUB_OFFLINE=1
 
@@ -30,7 +35,7 @@ else
     echo "NOTE: $BVH_DIR/01_01.bvh is absent (install the Debian package assimp-testmodels);"
     echo "      the real-data part of the demo is skipped."
 fi
-echo "== 2. corpus: synthetic text-paired clips (+ the Debian BVH recordings as a real source)"
+echo "== 2. corpus: synthetic text-paired clips (+ the Debian BVH recordings as a real source, + the Bandai-Namco-2 takes)"
 # variety=0: the synthesizer's posture style off; at this scale it costs the tiny generator more than
 # it gives (docs/experiments.md)
 SOURCES=(--source "synthetic:${DEMO_SYNTHETIC:-800}:variety=0")
@@ -38,6 +43,17 @@ if [ -d "$BVH_DIR" ]; then
     # 8 s windows; 01_01 trains, but its last window (01_01#14.93-22.93) is the real validation motion;
     # 01_03 and Boxing_Toes are held out as real test clips
     SOURCES+=(--source "bvh:$BVH_DIR:window=8:name=mocap:split=scripts/demo_bvh_split.csv")
+fi
+if [ -e "$BANDAI" ]; then
+    # each take one clip with three captions of its content and style; unpacked once (an archive)
+    # into $DEMO_DIR/bandai-namco-2/
+    echo "using $BANDAI: Bandai-Namco-Research-Motiondataset-2, training share $DEMO_BANDAI_SHARE"
+    echo "  (Bandai-Namco-Research-Motiondataset, Bandai Namco Research Inc., CC BY-NC 4.0)"
+    SOURCES+=(--source "bandai:$BANDAI:share=$DEMO_BANDAI_SHARE")
+else
+    echo "NOTE: $BANDAI is absent: the demo runs on the synthetic corpus (and the Debian BVH files) alone."
+    echo "      To add the Bandai-Namco-2 takes: git clone https://github.com/BandaiNamcoResearchInc/Bandai-Namco-Research-Motiondataset"
+    echo "      and run with BANDAI=<that clone> (docs/data.md)."
 fi
 stage "2. corpus build"
 if [ ! -f "$DEMO_DIR/corpus/manifest.json" ]; then

@@ -15,7 +15,8 @@ float32 ``[N-1, 499]`` (UMR499), ``anchor.npy`` float32 ``[465]``,
 evaluation) and ``json`` (format ``semoco-corpus-sample/1``: key, id, source,
 group, split, captions, annotations (one per caption: where it came from),
 actions, provenance, fps, frames, records, seconds, skeleton, content_hash,
-and ``duplicates`` when copies were merged into it).
+``duplicates`` when copies were merged into it, and ``labels`` (``{"content",
+"style"}``) and ``label`` (``content/style``) for a labelled source's clips).
 
 One sample is one motion; several captions of one motion are one sample
 with several captions, each counting as one text-motion pair.

@@ -190,7 +190,8 @@ def build_corpus(
         sources: ``--source`` spec strings (:func:`~semoco_motion.corpus.sources.parse_source`)
             or :class:`~semoco_motion.corpus.sources.Source` objects.
         out: corpus folder; must not exist or be empty unless ``overwrite``
-            (which replaces only a folder holding a ``manifest.json``).
+            (which replaces only a folder holding a ``manifest.json``). A ``bandai``
+            archive without ``unpack=`` is unpacked (once) into ``bandai-namco-2/`` beside it.
         seed: split and ordering seed (also the default seed of synthetic sources).
         workers: import processes (``spawn``); the output does not depend on it.
         overwrite: replace an existing corpus.
