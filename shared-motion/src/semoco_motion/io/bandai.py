@@ -91,10 +91,6 @@ class Take:
         """``content/style``: takes with the same label show the same thing done the same way."""
         return f"{self.content}/{self.style}"
 
-    @property
-    def labels(self) -> dict[str, str]:
-        return {"content": self.content, "style": self.style}
-
 
 def parse_take(stem: str, annotation: dict | None = None, source: str = "") -> Take:
     """The take named ``stem``; ``annotation`` (its JSON) must agree with the name when given.
