@@ -75,9 +75,16 @@ def test_fp32_greedy_sampling_gives_the_same_codes(cfg, text_conditioned):
     model = tiny_model(text_conditioned=text_conditioned)
     fast = fast_model(model, "fp32")
     text, mask = prompts() if text_conditioned else (None, None)
-    prefix = None if text_conditioned else torch.randint(0, K, (3, 4, 16), generator=torch.Generator().manual_seed(3))
+    prefix = (
+        None
+        if text_conditioned
+        else torch.randint(0, K, (3, 4, 16), generator=torch.Generator().manual_seed(3))
+    )
     settings = SamplingConfig(cfg_scale=cfg, temperature=0.0)
-    out = [sample_packets(m, text, mask, settings, lengths=[7, 5, 6], batch=3, prefix=prefix) for m in (model, fast)]
+    out = [
+        sample_packets(m, text, mask, settings, lengths=[7, 5, 6], batch=3, prefix=prefix)
+        for m in (model, fast)
+    ]
     assert [x.shape[0] for x in out[1]] == [7, 5, 6]
     for a, b in zip(*out, strict=True):
         assert torch.equal(a, b)
@@ -88,7 +95,10 @@ def test_fp32_nucleus_sampling_with_cfg_and_eos_matches_the_reference():
     fast = fast_model(model, "fp32")
     text, mask = prompts()
     settings = SamplingConfig(cfg_scale=3.0, max_packets=12)
-    out = [sample_packets(m, text, mask, settings, generator=torch.Generator().manual_seed(5)) for m in (model, fast)]
+    out = [
+        sample_packets(m, text, mask, settings, generator=torch.Generator().manual_seed(5))
+        for m in (model, fast)
+    ]
     for a, b in zip(*out, strict=True):
         assert torch.equal(a, b)
 

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from semoco_generator import __version__
+from semoco_generator.options import add_precision_option
 from semoco_generator.train.lightning_cli import run_lightning
 from semoco_motion.errors import MotionInputError
 from semoco_motion.train.console import console_parser, run_console
@@ -104,7 +105,8 @@ def _sample(a: argparse.Namespace) -> int:
 
     options = SampleOptions(a.model, a.codec, tuple(read_prompts(a.text, a.prompts)), a.out, seconds=a.seconds,
                             sampling=_sampling(a), num_samples=a.num_samples, seed=a.seed,
-                            text_encoder=a.text_encoder, device=a.device)  # fmt: skip
+                            text_encoder=a.text_encoder, device=a.device,
+                            precision=a.precision)  # fmt: skip
     index = sample_to_dir(options)
     for e in index["samples"]:
         print(f"{a.out}/{e['files']['gif']}: {e['seconds']:.2f} s ({e['packets']} packets)  {e['prompt']!r}")
@@ -132,6 +134,7 @@ def add_sample_command(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--text-encoder", default=None,
                    help="encoder spec when its weights live in a local folder (t5:/path); default: from the model")  # fmt: skip
     s.add_argument("--device", default="cpu")
+    add_precision_option(s)
     s.add_argument("--out", required=True, help="output folder")
     s.set_defaults(func=_sample)
 
@@ -166,7 +169,8 @@ def _predict(a: argparse.Namespace) -> int:
 
     options = PredictOptions(a.model, a.codec, a.motion, a.out, observe=a.observe, seconds=a.seconds,
                              num_samples=a.num_samples, seed=a.seed, start=a.start, joint_map=a.map, scale=a.scale,
-                             sampling=_sampling(a), device=a.device)  # fmt: skip
+                             sampling=_sampling(a), device=a.device,
+                            precision=a.precision)  # fmt: skip
     index = predict_to_dir(options)
     for e in index["samples"]:
         print(f"{a.out}/{e['files']['gif']}: {e['observed_frames']} + {e['predicted_frames']} frames")
@@ -243,6 +247,7 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
                    help="BVH joint map, as `semoco-motion import` (default: a SOMA77 file as it is, any other cmu)")  # fmt: skip
     r.add_argument("--scale", type=float, default=1.0, help="BVH units -> metres")
     r.add_argument("--device", default="cpu")
+    add_precision_option(r)
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(func=_predict)
 
@@ -292,7 +297,8 @@ def _evaluate(a: argparse.Namespace) -> int:
                               out_path=a.out, repeats=a.repeats, mode=a.mode, max_clips=a.max_clips,
                               captions_per_clip=a.captions_per_clip, gallery_size=a.gallery_size,
                               batch_size=a.batch_size, seed=a.seed, evaluator_text_store=a.evaluator_text_store,
-                              device=a.device)  # fmt: skip
+                              device=a.device,
+                            precision=a.precision)  # fmt: skip
     report = evaluate_generator(options)
     rows = report["results"]["overall"]["rows"]
     _print({"out": str(a.out), "table": report["files"]["table"], "mode": report["mode"],
@@ -331,6 +337,7 @@ def add_evaluate_command(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--batch-size", type=int, default=32, help="prompts per sampling call")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--device", default="cpu")
+    add_precision_option(e)
     e.add_argument("--out", required=True, help="report.json (the table goes beside it as .md)")
     e.set_defaults(func=_evaluate)
 

@@ -14,11 +14,13 @@ The sampling fields of a command are one :class:`~semoco_generator.infer.samplin
 
 from __future__ import annotations
 
+import argparse
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from semoco_generator.infer.fast import ALL_PRECISIONS, check_precision
 from semoco_generator.infer.sampling import SamplingConfig, check_sampling
 from semoco_generator.prediction_protocol import OBSERVE_SECONDS, PREDICT_SECONDS, START_EVERY_SECONDS
 from semoco_motion.errors import MotionInputError
@@ -28,6 +30,21 @@ MAX_SEED = 2**63 - 1
 #: ``evaluate`` seeds each sampling batch with ``seed * 1_000_003 + batch``, which must stay a seed.
 MAX_EVALUATION_SEED = 2**32 - 1
 EVALUATION_MODES = ("regenerate", "once")
+
+
+def check_device_precision(device: str, precision: str) -> None:
+    """Refuse an unknown sampling precision, and int8 off the CPU (torch's dynamic quantisation is CPU-only);
+    see :func:`semoco_generator.infer.fast.fast_model`."""
+    check_precision(precision)
+    if precision == "int8" and not str(device).startswith("cpu"):
+        raise MotionInputError(f"precision int8 on device {device}: int8 sampling runs on the CPU only")
+
+
+def add_precision_option(parser: argparse.ArgumentParser) -> None:
+    """``--precision`` of the commands that sample (semoco_generator.infer.fast)."""
+    parser.add_argument("--precision", choices=ALL_PRECISIONS, default="fp32",
+                        help="sampling path: fp32 (fused, the model's own logits), bf16, int8 (CPU only: int8 "
+                        "weights, about a quarter of the bytes per packet), reference (the unfused model)")  # fmt: skip
 
 
 def check_seed(seed: int, high: int = MAX_SEED) -> None:
@@ -62,6 +79,8 @@ class SampleOptions:
         num_samples: samples per prompt.
         seed: seeds the one random generator of the run.
         text_encoder: encoder spec when its weights live in a local folder (``t5:/path``).
+        precision: sampling path (:func:`~semoco_generator.infer.fast.fast_model`): ``fp32`` (fused, the
+            reference's logits), ``bf16``, ``int8`` (CPU only), or ``reference`` (the unfused model).
     """
 
     model_dir: str | Path
@@ -74,8 +93,10 @@ class SampleOptions:
     seed: int = 0
     text_encoder: str | None = None
     device: str = "cpu"
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
+        check_device_precision(self.device, self.precision)
         object.__setattr__(self, "prompts", tuple(self.prompts))
         if not self.prompts:
             raise MotionInputError("no prompt given")
@@ -100,6 +121,8 @@ class PredictOptions:
         start: seconds into the clip where observing starts.
         joint_map, scale: how a BVH file is retargeted (``semoco-motion import``).
         sampling: temperature and top-p; no guidance (the predictor reads no text).
+        precision: sampling path (:func:`~semoco_generator.infer.fast.fast_model`): ``fp32`` (fused, the
+            reference's logits), ``bf16``, ``int8`` (CPU only), or ``reference`` (the unfused model).
     """
 
     model_dir: str | Path
@@ -115,8 +138,10 @@ class PredictOptions:
     scale: float = 1.0
     sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(cfg_scale=1.0))
     device: str = "cpu"
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
+        check_device_precision(self.device, self.precision)
         check_count("number of samples", self.num_samples)
         object.__setattr__(self, "sampling", check_sampling(self.sampling))
         check_seed(self.seed)
@@ -181,6 +206,8 @@ class EvaluateOptions:
         gallery_size: R-precision galleries (1 true + N-1 others).
         batch_size: prompts per sampling call.
         sampling: the evaluation protocol's settings (:meth:`SamplingConfig.evaluation`).
+        precision: sampling path (:func:`~semoco_generator.infer.fast.fast_model`): ``fp32`` (fused, the
+            reference's logits), ``bf16``, ``int8`` (CPU only), or ``reference`` (the unfused model).
     """
 
     model_dir: str | Path
@@ -201,9 +228,11 @@ class EvaluateOptions:
     evaluator_text_store: str | Path | None = None
     sampling: SamplingConfig = field(default_factory=SamplingConfig.evaluation)
     device: str = "cpu"
+    precision: str = "fp32"
     show_progress: bool = True
 
     def __post_init__(self) -> None:
+        check_device_precision(self.device, self.precision)
         if self.mode not in EVALUATION_MODES:
             raise MotionInputError(f"mode {self.mode!r}: expected one of {EVALUATION_MODES}")
         check_count("repeats", self.repeats)
@@ -277,6 +306,8 @@ class ServeOptions:
         corpus_dir, corpus_split: the corpus split whose clips the predictor panel offers.
         host, port: where the page is served (loopback by default).
         text_encoder: encoder spec when its weights live in a local folder.
+        precision: sampling path (:func:`~semoco_generator.infer.fast.fast_model`): ``fp32`` (fused, the
+            reference's logits), ``bf16``, ``int8`` (CPU only), or ``reference`` (the unfused model).
     """
 
     model_dir: str | Path
@@ -284,15 +315,18 @@ class ServeOptions:
     host: str = "127.0.0.1"
     port: int = 8080
     device: str = "cpu"
+    precision: str = "fp32"
     text_encoder: str | None = None
     predictor_dir: str | Path | None = None
     corpus_dir: str | Path | None = None
     corpus_split: str = "test"
 
     def __post_init__(self) -> None:
+        check_device_precision(self.device, self.precision)
         if isinstance(self.port, bool) or not isinstance(self.port, int) or not 0 <= self.port <= 65535:
             raise MotionInputError(f"port {self.port}: must be in [0, 65535]")
 
 
 __all__ = ["MAX_EVALUATION_SEED", "MAX_SEED", "EvaluateOptions", "EvaluatePredictionOptions", "PredictOptions",
-           "PrepareOptions", "SampleOptions", "ServeOptions", "check_count", "check_positive", "check_seed"]  # fmt: skip
+           "PrepareOptions", "SampleOptions", "ServeOptions", "add_precision_option", "check_count", "check_device_precision", "check_positive",
+           "check_seed"]  # fmt: skip

@@ -437,7 +437,7 @@ def evaluate_generator(
     batch_size, seed, evaluator_text_store = o.batch_size, o.seed, o.evaluator_text_store
     settings, device, show_progress = o.sampling, o.device, o.show_progress
     if model is None:
-        model, model_meta = load_generator(model_dir, device)
+        model, model_meta = load_generator(model_dir, device, o.precision)
     # before anything is read: a predictor would only fail later, on its missing start anchor
     require_task(model_meta, model_dir, "text-to-motion", "evaluate")
     started = time.monotonic()

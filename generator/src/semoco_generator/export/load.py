@@ -17,14 +17,19 @@ from semoco_motion.atomic import read_json
 
 
 def load_generator(
-    directory: str | Path, device: str | torch.device = "cpu"
+    directory: str | Path, device: str | torch.device = "cpu", precision: str = "reference"
 ) -> tuple[DualAxisLM, dict[str, Any]]:
     """Load an exported generator: ``(DualAxisLM in eval mode, config.json dict)``; no Lightning, no pickle.
+
+    ``precision`` other than ``reference`` returns the fast sampling model of
+    :func:`semoco_generator.infer.fast.fast_model` instead (cached sampling only).
 
     Raises:
         MotionInputError: see :meth:`DualAxisLM.from_pretrained`.
     """
-    model = DualAxisLM.from_pretrained(directory, device)
+    from semoco_generator.infer.fast import fast_model
+
+    model = fast_model(DualAxisLM.from_pretrained(directory, device), precision)
     return model, read_json(Path(directory) / CONFIG_NAME)
 
 

@@ -37,6 +37,7 @@ fp32) and reported by ``bench_sampling``.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import warnings
 
@@ -47,7 +48,6 @@ from torch import Tensor, nn
 from semoco_generator.models import (
     CodePredictor,
     DualAxisLM,
-    GeneratorConfig,
     KVCache,
     TemporalCache,
     TemporalTransformer,
@@ -125,10 +125,17 @@ class FusedBlock(nn.Module):
         k = _rotate(F.rms_norm(k, (self.head_dim,), self.k_norm, self.qk_eps).transpose(1, 2), cos, sin)
         k, v = cache.append(k, v.transpose(1, 2))
         out = F.scaled_dot_product_attention(
-            q, k, v, attn_mask=mask, is_causal=is_causal and mask is None, enable_gqa=self.heads != self.kv_heads
+            q,
+            k,
+            v,
+            attn_mask=mask,
+            is_causal=is_causal and mask is None,
+            enable_gqa=self.heads != self.kv_heads,
         )
         x = x + self.o_proj(out.transpose(1, 2).reshape(b, s, self.heads * self.head_dim))
-        gate, up = self.gate_up(F.rms_norm(x, (self.width,), self.ffn_norm, self.eps)).split(self.hidden, dim=-1)
+        gate, up = self.gate_up(F.rms_norm(x, (self.width,), self.ffn_norm, self.eps)).split(
+            self.hidden, dim=-1
+        )
         return x + self.down(F.silu(gate) * up)
 
 
@@ -181,7 +188,9 @@ class FastTemporal(nn.Module):
         ell = tokens.shape[1]
         x = torch.cat([tokens, ref.bos.to(tokens.dtype).expand(batch, 1, -1)], dim=1).to(self.dtype)
         text_len = text_valid.sum(1)
-        positions = torch.cat([torch.arange(ell, device=x.device).expand(batch, ell), text_len[:, None]], dim=1)
+        positions = torch.cat(
+            [torch.arange(ell, device=x.device).expand(batch, ell), text_len[:, None]], dim=1
+        )
         mask = ref.attention_mask(text_valid, 1) if ell else None  # the predictor: BOS alone
         h = self._run(x, positions, mask, cache)
         cache.key_valid[:, :ell] = text_valid
@@ -206,18 +215,18 @@ class FastCodePredictor(nn.Module):
 
     def __init__(self, predictor: CodePredictor, dtype: torch.dtype) -> None:
         super().__init__()
-        c = self.config = predictor.config
+        self.config = predictor.config
         self.dtype = dtype
         self.bridge = (
             nn.Identity() if isinstance(predictor.bridge, nn.Identity) else _linear(predictor.bridge.weight)
         )
-        self.inputs = predictor.inputs  # one row gathered per level: fp32 tables, cast per row
+        self.inputs = copy.deepcopy(predictor.inputs)  # one row gathered per level: fp32, cast per row
         # the 16 positions are fixed: rotary rows [1, 1, S, D/2] per start/step
         cos, sin = predictor.rope.cos.to(dtype), predictor.rope.sin.to(dtype)
         self.register_buffer("cos", cos[None, None], persistent=False)  # [1, 1, 16, D/2]
         self.register_buffer("sin", sin[None, None], persistent=False)
         self.blocks = nn.ModuleList(FusedBlock(b) for b in predictor.blocks)
-        self.norm = predictor.norm
+        self.norm = copy.deepcopy(predictor.norm)
         self.heads = nn.ModuleList(_linear(w) for w in predictor.heads.detach())
 
     forward = _cached_only
@@ -258,7 +267,7 @@ class FastDualAxisLM(nn.Module):
         self.temporal = FastTemporal(model.temporal, dtype)
         self.code_predictor = FastCodePredictor(model.code_predictor, dtype)
         self.semantic_head = _linear(model.semantic_head.weight)
-        self.eos_head = model.eos_head  # one output: fp32 whatever the precision
+        self.eos_head = copy.deepcopy(model.eos_head)  # one output: fp32 whatever the precision
         if dtype != torch.float32:
             for m in (*self.temporal.blocks, *self.code_predictor.blocks, *self.code_predictor.heads,
                       self.code_predictor.bridge):  # fmt: skip
@@ -326,7 +335,9 @@ def bytes_per_packet(model: DualAxisLM | FastDualAxisLM) -> dict[str, int]:
     t, p = model.temporal, model.code_predictor
     emb_t = sum(e.weight.shape[1] * e.weight.element_size() for e in model_packet_tables(model))
     emb_d = c.num_kinematic * p.inputs[0].weight.shape[1] * p.inputs[0].weight.element_size()
-    heads = _weight_bytes(p.heads) if isinstance(p.heads, nn.Module) else p.heads.numel() * p.heads.element_size()
+    heads = (
+        _weight_bytes(p.heads) if isinstance(p.heads, nn.Module) else p.heads.numel() * p.heads.element_size()
+    )
     return {
         "temporal blocks (x1)": _weight_bytes(t.blocks),
         "semantic + EOS heads (x1)": _weight_bytes(model.semantic_head) + _weight_bytes(model.eos_head),
@@ -371,7 +382,10 @@ def agreement(
     capacity = max(ell, 1 if c.text_conditioned else 0) + 1 + packets
     models = (reference, candidate)
     caches = [m.temporal.new_cache(rows, capacity) for m in models]
-    hs = [m.temporal.prefill(cache, rows, text, text_mask, drop) for m, cache in zip(models, caches, strict=True)]
+    hs = [
+        m.temporal.prefill(cache, rows, text, text_mask, drop)
+        for m, cache in zip(models, caches, strict=True)
+    ]
     same, kls, n = 0, 0.0, 0
 
     def compare(logits: list[Tensor]) -> Tensor:
@@ -386,11 +400,15 @@ def agreement(
     for _ in range(packets):
         codes = [compare([m.semantic_head(h) for m, h in zip(models, hs, strict=True)])]
         dcaches = [m.code_predictor.new_cache(rows) for m in models]
-        logits = [m.code_predictor.start(dc, h, codes[0]) for m, dc, h in zip(models, dcaches, hs, strict=True)]
+        logits = [
+            m.code_predictor.start(dc, h, codes[0]) for m, dc, h in zip(models, dcaches, hs, strict=True)
+        ]
         for level in range(1, c.num_codes):
             codes.append(compare(logits))
             if level < c.num_kinematic:
-                logits = [m.code_predictor.step(dc, level, codes[-1]) for m, dc in zip(models, dcaches, strict=True)]
+                logits = [
+                    m.code_predictor.step(dc, level, codes[-1]) for m, dc in zip(models, dcaches, strict=True)
+                ]
         packet = torch.stack(codes, dim=1)
         hs = [m.temporal.step(cache, packet) for m, cache in zip(models, caches, strict=True)]
     return {"top1_agreement": same / n, "mean_kl": kls / n, "steps": n}

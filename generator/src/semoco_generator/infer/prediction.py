@@ -85,7 +85,11 @@ class Predictor:
 
 
 def load_predictor(
-    model_dir: str | Path, codec_dir: str | Path, device: str = "cpu", command: str = "predict"
+    model_dir: str | Path,
+    codec_dir: str | Path,
+    device: str = "cpu",
+    command: str = "predict",
+    precision: str = "reference",
 ) -> Predictor:
     """Load and pair a prediction model and its codec (``command`` names the caller in a refusal).
 
@@ -95,7 +99,7 @@ def load_predictor(
     from semoco_generator.export.load import load_generator
     from semoco_tokenizer.inference import load_codec
 
-    model, meta = load_generator(model_dir, device)
+    model, meta = load_generator(model_dir, device, precision)
     require_task(meta, model_dir, "prediction", command)
     if not Path(codec_dir).is_dir():
         raise MotionInputError(f"{codec_dir}: no such codec directory")
@@ -208,7 +212,7 @@ def predict_to_dir(options: PredictOptions) -> dict[str, Any]:
 
     motion_path, out_dir, start, seed = options.motion_path, options.out_dir, options.start, options.seed
     observe, settings, device = options.observe, options.sampling, options.device
-    predictor = load_predictor(options.model_dir, options.codec_dir, device)
+    predictor = load_predictor(options.model_dir, options.codec_dir, device, precision=options.precision)
     observed, packets = predictor.window(observe, options.seconds)
     motion = load_input_motion(motion_path, options.joint_map, options.scale, predictor.fps)
     first = round(start * predictor.fps)

@@ -181,7 +181,7 @@ def sample_to_dir(options: SampleOptions) -> dict:
     model_dir, codec_dir, out_dir, device = o.model_dir, o.codec_dir, o.out_dir, o.device
     prompts, seconds, num_samples, seed = o.prompts, o.seconds, o.num_samples, o.seed
     text_encoder, settings = o.text_encoder, o.sampling
-    model, meta = load_generator(model_dir, device)
+    model, meta = load_generator(model_dir, device, o.precision)
     require_task(meta, model_dir, "text-to-motion", "sample")
     if not Path(codec_dir).is_dir():
         raise MotionInputError(f"{codec_dir}: no such codec directory")

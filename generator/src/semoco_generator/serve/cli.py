@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from semoco_generator.options import add_precision_option
+
 
 def _serve(a: argparse.Namespace) -> int:
     from semoco_generator.options import ServeOptions
@@ -11,7 +13,8 @@ def _serve(a: argparse.Namespace) -> int:
     from semoco_motion.viewer.app import import_viser, serve_forever
 
     options = ServeOptions(a.model, a.codec, host=a.host, port=a.port, device=a.device, text_encoder=a.text_encoder,
-                           predictor_dir=a.predictor, corpus_dir=a.corpus, corpus_split=a.split)  # fmt: skip
+                           predictor_dir=a.predictor, corpus_dir=a.corpus, corpus_split=a.split,
+                           precision=a.precision)  # fmt: skip
     import_viser()  # the user error about the optional extra comes before the model loads
     app = GeneratorApp(options)
     print(f"semoco-generator serve: {app.url}  (model {app.meta['model_id']}; Ctrl-C stops)", flush=True)
@@ -42,4 +45,5 @@ def add_serve_command(sub: argparse._SubParsersAction) -> None:
         "--text-encoder", default=None, help="encoder spec when its weights live in a local folder"
     )
     s.add_argument("--device", default="cpu")
+    add_precision_option(s)
     s.set_defaults(func=_serve)

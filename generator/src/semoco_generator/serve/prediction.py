@@ -77,11 +77,13 @@ class PredictionControls:
         device: str,
         corpus_dir: str | Path | None,
         split: str,
+        precision: str = "reference",
     ) -> None:
         from semoco_generator.infer.prediction import load_predictor
 
         self.app, self.device = app, device
-        self.predictor = load_predictor(predictor_dir, codec_dir, device, command="serve --predictor")
+        self.predictor = load_predictor(predictor_dir, codec_dir, device, command="serve --predictor",
+                                        precision=precision)  # fmt: skip
         self.corpus = corpus_motions(corpus_dir, split) if corpus_dir is not None else {}
 
     def add_controls(self, panel: Panel) -> None:

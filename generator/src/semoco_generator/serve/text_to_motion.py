@@ -67,7 +67,7 @@ class GeneratorApp:
             options.device,
             options.text_encoder,
         )
-        self.model, self.meta = load_generator(model_dir, device)
+        self.model, self.meta = load_generator(model_dir, device, options.precision)
         require_task(self.meta, model_dir, "text-to-motion", "serve --model")
         if not Path(codec_dir).is_dir():
             raise MotionInputError(f"{codec_dir}: no such codec directory")
@@ -88,7 +88,13 @@ class GeneratorApp:
         self.prediction = None
         if options.predictor_dir is not None:
             self.prediction = PredictionControls(
-                self, options.predictor_dir, codec_dir, device, options.corpus_dir, options.corpus_split
+                self,
+                options.predictor_dir,
+                codec_dir,
+                device,
+                options.corpus_dir,
+                options.corpus_split,
+                options.precision,
             )
         self._queue: queue.Queue[Request | None] = queue.Queue()
         self._pending = 0
