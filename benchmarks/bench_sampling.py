@@ -152,6 +152,79 @@ def gpt2_peer(packets: int, repeats: int, slow_repeats: int, lite_config=None) -
     return out
 
 
+def triad_bandwidth(threads: int, mb: int = 256, repeats: int = 5) -> float:
+    """STREAM-style triad ``a = b + s c`` on three fp32 arrays of ``mb`` MB each, ``threads`` intra-op
+    threads: GB/s counting 2 arrays read and 1 written (best of ``repeats``)."""
+    import torch
+
+    n = mb * 1024 * 1024 // 4
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        a, b, c = torch.empty(n), torch.rand(n), torch.rand(n)
+        torch.add(b, c, alpha=3.0, out=a)  # touch every page first
+        t = _best(lambda: torch.add(b, c, alpha=3.0, out=a), repeats)
+    finally:
+        torch.set_num_threads(before)
+    return 3 * n * 4 / t / 1e9
+
+
+def bench_precisions(config, packets: int, repeats: int, threads: int, agreement_packets: int) -> dict:
+    """Lite at batch 1, CFG 3, forced ``packets``: the reference path (``baseline``) and the fast path
+    per precision, timed interleaved (``repeats`` rounds, best of each), with the bytes each reads per
+    packet, the triad bandwidth measured in the same run and the bound it gives; for bf16 and int8 the
+    top-1 agreement and mean KL against fp32 (a seeded random 2,048-D text stand-in)."""
+    import torch
+
+    from semoco_generator.infer.fast import PRECISIONS, agreement, bytes_per_packet, fast_model
+    from semoco_generator.models import DualAxisLM
+
+    torch.manual_seed(0)
+    reference = DualAxisLM(config).eval()
+    models = {"baseline": reference, **{p: fast_model(reference, p) for p in PRECISIONS}}
+    text, mask, _ = _inputs(config, 1, 1)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    out: dict = {}
+    try:
+        with torch.no_grad():
+            for m in models.values():  # warm-up (and int8's first-call packing)
+                end_to_end(m, text, mask, 2, 3.0, True)
+            bandwidth = triad_bandwidth(threads)
+            best = dict.fromkeys(models, float("inf"))
+            for _ in range(repeats):
+                for name, m in models.items():
+                    best[name] = min(
+                        best[name], _best(partial(end_to_end, m, text, mask, packets, 3.0, True), 1)
+                    )
+            bandwidth = max(bandwidth, triad_bandwidth(threads))  # before and after the timed runs
+            for name, m in models.items():
+                per_module = bytes_per_packet(m)
+                total = sum(per_module.values())
+                pps = packets / best[name]
+                bound = bandwidth * 1e9 / total
+                out[name] = {"packets_per_s": pps, "bytes_per_packet": total, "bandwidth_gb_s": bandwidth,
+                             "bound_packets_per_s": bound, "ratio_to_bound": pps / bound,
+                             "bytes_per_module": per_module}  # fmt: skip
+                print(f"  [lite {name}] {pps:.2f} packets/s, {total / 1e6:.0f} MB/packet, "
+                      f"bound {bound:.1f} packets/s at {bandwidth:.1f} GB/s: {pps / bound:.2f}x", flush=True)  # fmt: skip
+            for name in ("bf16", "int8"):
+                out[name].update(agreement(models["fp32"], models[name], text, mask, agreement_packets))
+    finally:
+        torch.set_num_threads(before)
+    return out
+
+
+def write_json(results: dict, path: str = "runs/bench/sampling.json") -> None:
+    import json
+    from pathlib import Path
+
+    from semoco_motion.atomic import atomic_write_text
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(results, indent=2, default=float) + "\n")
+
+
 def bench_config(
     name: str, config, packets: int, e2e_packets: int, repeats: int, slow_repeats: int, slow: bool
 ) -> dict:
@@ -219,6 +292,14 @@ def main(argv: list[str] | None = None) -> dict:
         "--slow-repeats", type=int, default=1, help="repeats of recomputation and of the end-to-end runs"
     )
     p.add_argument("--skip-lite", action="store_true")
+    p.add_argument("--precision-threads", type=int, default=2,
+                   help="threads of the per-precision Lite runs and of the triad (the issue's two)")  # fmt: skip
+    p.add_argument("--precision-packets", type=int, default=25, help="packets of each per-precision Lite run")
+    p.add_argument("--precision-repeats", type=int, default=3, help="interleaved rounds (best of each taken)")
+    p.add_argument("--agreement-packets", type=int, default=8,
+                   help="packets over which bf16 / int8 are compared with fp32 (x 16 codes each)")  # fmt: skip
+    p.add_argument("--precision-only", action="store_true", help="only the per-precision Lite table")
+    p.add_argument("--json", default="runs/bench/sampling.json", help="where the figures are written")
     args = p.parse_args(argv if argv is not None else [])
     import torch
 
@@ -230,11 +311,20 @@ def main(argv: list[str] | None = None) -> dict:
     if not args.skip_lite:
         configs["lite"] = GeneratorConfig.lite(codebook_sizes=(1024,) * 16)
     results: dict = {"threads": args.threads, "packets": n}
+    if not args.skip_lite:
+        lite = configs["lite"]
+        precision = bench_precisions(lite, args.precision_packets, args.precision_repeats, args.precision_threads,
+                                     args.agreement_packets)  # fmt: skip
+        results["lite"] = dict(precision)
+        print_precisions(precision, args)
+        write_json(results, args.json)
+    if args.precision_only:
+        return results
     for name, config in configs.items():
         t = time.perf_counter()
         tiny = name == "tiny"
-        results[name] = bench_config(name, config, n, n if tiny else args.lite_e2e_packets,
-                                     args.repeats, args.slow_repeats, tiny)  # fmt: skip
+        results.setdefault(name, {}).update(bench_config(name, config, n, n if tiny else args.lite_e2e_packets,
+                                                         args.repeats, args.slow_repeats, tiny))  # fmt: skip
         results[name]["seconds"] = time.perf_counter() - t
     t = time.perf_counter()
     results["gpt2"] = gpt2_peer(n, args.repeats + 1, args.slow_repeats, configs.get("lite"))
@@ -284,7 +374,50 @@ def main(argv: list[str] | None = None) -> dict:
             ok = value >= bound if op == ">=" else value <= bound
             results["targets"][label] = ok
             print(f"{'PASS' if ok else 'FAIL'}  {label}: {value:.2f} ({op} {bound:g})")
+        print_precisions({k: r[k] for k in ("baseline", "fp32", "bf16", "int8")}, args)
+        results["targets"].update(precision_targets(r))
+    write_json(results, args.json)
     return results
+
+
+def precision_targets(r: dict) -> dict[str, bool]:
+    """The fast path's targets (PASS/FAIL): fp32 and int8 at >= 0.7x their bandwidth bound, int8 at
+    real time (or, where 0.7x its bound is below 12.5 packets/s, at >= 0.7x the bound), int8 agreeing
+    with fp32 on >= 0.9 of the steps at a mean KL <= 0.05 (random Lite weights)."""
+    int8 = r["int8"]
+    need = min(PACKET_RATE, 0.7 * int8["bound_packets_per_s"])
+    checks = [
+        ("Lite fp32 end to end (batch 1, CFG 3) >= 0.7x its bandwidth bound", r["fp32"]["ratio_to_bound"], 0.7),
+        ("Lite int8 end to end (batch 1, CFG 3) >= 0.7x its bandwidth bound", int8["ratio_to_bound"], 0.7),
+        (f"Lite int8 end to end (batch 1, CFG 3) >= {need:.1f} packets/s (min(12.5, 0.7x bound))",
+         int8["packets_per_s"], need),
+        ("Lite int8 top-1 agreement with fp32 >= 0.9 (random weights, reported)", int8["top1_agreement"], 0.9),
+    ]  # fmt: skip
+    out = {}
+    for label, value, bound in checks:
+        out[label] = value >= bound
+        print(f"{'PASS' if value >= bound else 'FAIL'}  {label}: {value:.2f} (>= {bound:g})")
+    ok = int8["mean_kl"] <= 0.05
+    out["Lite int8 mean KL against fp32 <= 0.05 (random weights, reported)"] = ok
+    print(f"{'PASS' if ok else 'FAIL'}  Lite int8 mean KL against fp32 <= 0.05: {int8['mean_kl']:.4f}")
+    return out
+
+
+def print_precisions(rows: dict, args) -> None:
+    """The per-precision table: packets/s, x real time, MB per packet, the bound and the ratio to it."""
+    bw = rows["fp32"]["bandwidth_gb_s"]
+    print(f"Lite, batch 1, CFG 3, {args.precision_packets} packets, {args.precision_threads} threads; "
+          f"triad bandwidth {bw:.1f} GB/s ({args.precision_threads} threads, 3 x 256 MB)")  # fmt: skip
+    print(f"  {'path':<10}{'packets/s':>11}{'x real':>8}{'MB/packet':>11}{'bound':>8}{'ratio':>7}"
+          f"{'top-1':>7}{'KL':>8}")  # fmt: skip
+    for name, row in rows.items():
+        agree = f"{row['top1_agreement']:>7.3f}{row['mean_kl']:>8.4f}" if "top1_agreement" in row else ""
+        print(f"  {name:<10}{row['packets_per_s']:>11.2f}{row['packets_per_s'] / PACKET_RATE:>8.2f}"
+              f"{row['bytes_per_packet'] / 1e6:>11.0f}{row['bound_packets_per_s']:>8.1f}"
+              f"{row['ratio_to_bound']:>7.2f}{agree}")  # fmt: skip
+    print("  bytes per packet by module (MB): " + "; ".join(
+        f"{name}: " + ", ".join(f"{k} {v / 1e6:.1f}" for k, v in row["bytes_per_module"].items())
+        for name, row in rows.items() if name in ("baseline", "int8")))  # fmt: skip
 
 
 if __name__ == "__main__":
