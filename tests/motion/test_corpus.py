@@ -19,7 +19,17 @@ from semoco_motion.corpus import build as build_mod
 from semoco_motion.corpus import splits as splits_mod
 from semoco_motion.corpus.cli import main as corpus_main
 from semoco_motion.corpus.reader import corpus_shards, split_shards, window_starts
-from semoco_motion.corpus.shards import ShardWriter, read_shard
+from semoco_motion.corpus.shards import ShardWriter
+from semoco_motion.corpus.stream import tar_samples
+
+
+def read_shard(path):
+    return [
+        (s["__key__"], {k: v for k, v in s.items() if not k.startswith("__")})
+        for s in tar_samples([str(path)])
+    ]
+
+
 from semoco_motion.corpus.sources import LoadResult, RawClip
 from semoco_motion.skeleton import soma77
 from semoco_motion.stats import CONSTANT_STD, MIN_STD

@@ -15,7 +15,14 @@ import pytest
 from semoco_motion.corpus import build_corpus
 from semoco_motion.corpus import splits as splits_mod
 from semoco_motion.corpus.reader import iter_corpus_samples
-from semoco_motion.corpus.shards import DamagedShardError, DamageLog, ShardWriter, iter_shard, npy_bytes
+from semoco_motion.corpus.shards import DamagedShardError, DamageLog, ShardWriter, npy_bytes
+from semoco_motion.corpus.stream import tar_samples
+
+
+def iter_shard(path):
+    """``(key, {ext: bytes})`` of one shard through the reader's WebDataset pipeline."""
+    for s in tar_samples([str(path)]):
+        yield s["__key__"], {k: v for k, v in s.items() if not k.startswith("__")}
 
 
 def _shard(folder: Path, n: int = 3) -> Path:

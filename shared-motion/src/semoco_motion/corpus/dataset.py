@@ -2,11 +2,13 @@
 
 :class:`CorpusDataset` (a :class:`torch.utils.data.IterableDataset`)::
 
-    shard list (manifest order)
+    shard list (manifest order; local, http(s), pipe: or a brace pattern:
+                :mod:`semoco_motion.corpus.shard_source`)
       -> shuffled per epoch with the seed (same order on every rank)
-      -> split by node (torch.distributed rank / world size) and by DataLoader worker
-      -> tar -> samples (:func:`~semoco_motion.corpus.shards.iter_shard`, which
-         names the shard and member of a truncated or damaged tar and stops)
+      -> split by node (torch.distributed rank / world size) and by DataLoader worker,
+         every rank cut to the same number of samples (:func:`~semoco_motion.corpus.stream.reader_share`)
+      -> tar -> samples (the WebDataset pipeline :func:`~semoco_motion.corpus.stream.tar_samples`,
+         which names the shard and member of a truncated or damaged tar and stops)
       -> decode, normalise records with the train statistics (NormStats)
       -> ``mode="windows"``: up to ``max_windows`` windows of ``window`` records
          at stride ``stride`` per clip, chosen per epoch from the seed;
@@ -21,9 +23,12 @@ order, so the readers of one epoch see disjoint shards that together cover
 the split. A corpus with fewer shards than readers leaves some idle: build
 it with a smaller shard size.
 
-Under DDP, ranks may get different numbers of samples per epoch (shards
-differ in size); use ``repeat=True`` with a step budget (``max_steps``) so
-that no rank runs out first and leaves the others waiting in a collective.
+Under DDP every rank reads the same number of clips per epoch (the smallest
+share, from the manifest's per-shard sample counts; the rest of that epoch is
+dropped, other clips each epoch as the shard order changes). Windows per clip
+still differ, so training streams chain epochs (``repeat=True`` or the codec's
+window stream) under a step budget (``max_steps``): no rank runs out first and
+leaves the others waiting in a collective.
 
 Every random choice is drawn from a hash of ``(seed, epoch, ...)``, so an
 epoch's windows and order repeat exactly for the same seed, shards, rank and
@@ -35,10 +40,10 @@ from __future__ import annotations
 
 import random
 from collections.abc import Iterable, Iterator
-from pathlib import Path
 
 import numpy as np
 import torch
+import webdataset as wds
 from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
@@ -54,15 +59,16 @@ from semoco_motion.corpus.reader import (
     buffer_shuffle,
     collate,
     corpus_shards,
+    corpus_stats,
     decode_sample,
     dense_window_starts,
     hashed_rng,
     hashed_unit,
-    raw_samples,
-    split_shards,
     window_anchor,
     window_starts,
 )
+from semoco_motion.corpus.shard_source import SourceSpec, as_source
+from semoco_motion.corpus.stream import DamageHandler, limited, map_samples, reader_share, tar_samples
 from semoco_motion.distributed import node_rank_world
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT
@@ -77,7 +83,8 @@ class CorpusDataset(IterableDataset):
     """Windows or whole clips of one corpus split, normalised, for training.
 
     Args:
-        corpus_dir: the corpus folder.
+        corpus_dir: the corpus: a folder, a URL of one, a ``pipe:`` command or a brace
+            pattern (:mod:`semoco_motion.corpus.shard_source`).
         split: ``train``, ``val`` or ``test``.
         mode: ``"windows"`` (codec training) or ``"clips"``.
         window, stride, max_windows: windowing (records); paper: 64, 32, 4.
@@ -131,7 +138,7 @@ class CorpusDataset(IterableDataset):
 
     def __init__(
         self,
-        corpus_dir: str | Path,
+        corpus_dir: SourceSpec,
         split: str = "train",
         *,
         mode: str = "windows",
@@ -165,12 +172,13 @@ class CorpusDataset(IterableDataset):
             raise ValueError(f"mode must be 'windows' or 'clips', got {mode!r}")
         if window < 1 or stride < 1 or max_windows < 1:
             raise ValueError("window, stride and max_windows must be positive")
-        self.corpus_dir = Path(corpus_dir)
+        self.source = as_source(corpus_dir)
+        self.corpus_dir = self.source.root if self.source.local else self.source
         self.split = split
-        self.shards = corpus_shards(self.corpus_dir, split)
+        self.shards = corpus_shards(self.source, split)
         self.mode = mode
         self.window, self.stride, self.max_windows = window, stride, max_windows
-        self.stats = (stats or NormStats.load(self.corpus_dir / "stats.json")) if normalize else None
+        self.stats = (stats or corpus_stats(self.source)) if normalize else None
         self.seed = seed
         self.shuffle = shuffle
         self.shuffle_buffer = max(1, shuffle_buffer)
@@ -219,6 +227,12 @@ class CorpusDataset(IterableDataset):
         self, epoch: int | None = None, worker: int | None = None, num_workers: int | None = None
     ) -> list[str]:
         """The shards this reader (rank x DataLoader worker) reads in ``epoch``."""
+        return self._share(epoch, worker, num_workers)[0]
+
+    def _share(
+        self, epoch: int | None = None, worker: int | None = None, num_workers: int | None = None
+    ) -> tuple[list[str], int | None]:
+        """This reader's shards in ``epoch`` and the clips it reads of them (``None``: all)."""
         epoch = self.epoch if epoch is None else epoch
         if worker is None or num_workers is None:
             info = get_worker_info()
@@ -227,7 +241,7 @@ class CorpusDataset(IterableDataset):
         if self.shuffle:
             hashed_rng(self.seed, "shards", epoch).shuffle(shards)
         rank, world = self.rank_world()
-        return split_shards(shards, rank, world, worker, num_workers)
+        return reader_share(shards, rank, world, worker, num_workers)
 
     # -- stages
 
@@ -431,17 +445,26 @@ class CorpusDataset(IterableDataset):
         rank, _ = self.rank_world()
         rng = hashed_rng(self.seed, "buffer", epoch, rank, worker)
         expand = self._windows if self.mode == "windows" else self._clip
-        decoded = (
-            decode_sample(raw, self.with_joints)
-            for raw in raw_samples(self.reader_shards(epoch, worker, num_workers))
-        )
-        items = (x for s in decoded for x in expand(s, epoch))
-        items = self._shuffled(items, rng)
+        shards, clips = self._share(epoch, worker, num_workers)
+        handler = DamageHandler()  # no log: a damaged shard stops training, naming shard and member
+
+        def decode(raw: dict) -> dict:
+            return decode_sample(raw, self.with_joints)
+
+        # a WebDataset pipeline: shards -> samples -> decoded clips -> windows -> shuffle -> batches
+        stages = [
+            lambda: iter(shards),
+            lambda urls: tar_samples(urls, handler=handler),
+            lambda raws: limited(raws, clips),
+            lambda raws: map_samples(raws, decode, handler),
+            lambda clips_: (x for s in clips_ for x in expand(s, epoch)),
+            lambda items: self._shuffled(items, rng),
+        ]
         if self.mode == "windows":
-            items = self._augmented(items)
+            stages.append(self._augmented)
         if self.batch_size is not None:
-            items = self._batched(items, rng)
-        yield from items
+            stages.append(lambda items: self._batched(items, rng))
+        yield from wds.DataPipeline(*stages)
 
     def __iter__(self) -> Iterator[dict]:
         epoch = self.epoch

@@ -1,7 +1,9 @@
 """Reading a corpus: its manifest and shard lists, decoded samples, windows and batches.
 
 A corpus is a folder of WebDataset-layout tar shards per split, listed in ``manifest.json``
-(:func:`load_manifest`, :func:`corpus_shards`). Evaluation code iterates a split's decoded samples
+(:func:`load_manifest`, :func:`corpus_shards`), on local disk or anywhere WebDataset reads from
+(a URL, a ``pipe:`` command, a brace pattern: :mod:`semoco_motion.corpus.shard_source`); the shards
+are read by the WebDataset pipeline of :mod:`semoco_motion.corpus.stream`. Evaluation code iterates a split's decoded samples
 in shard order (:func:`iter_corpus_samples`); training reads it through
 :class:`~semoco_motion.corpus.dataset.CorpusDataset`, which splits shards between readers
 (:func:`split_shards`), cuts windows (:func:`window_starts`, :func:`dense_window_starts`) and batches
@@ -23,16 +25,16 @@ import io
 import json
 import random
 from collections.abc import Iterable, Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from semoco_motion.atomic import read_json
 from semoco_motion.canonical import CORPUS_FPS
-from semoco_motion.corpus.shards import DamagedShardError, DamageLog, handle_damage, iter_shard
+from semoco_motion.corpus.shard_source import ShardURL, SourceSpec, as_source
+from semoco_motion.corpus.shards import DamagedShardError, DamageLog
+from semoco_motion.corpus.stream import DamageHandler, map_samples, tar_samples
 from semoco_motion.errors import MotionInputError
 from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout
 
@@ -46,30 +48,41 @@ MIN_RECORDS = 8
 # --- shard lists and splitting ----------------------------------------------------------
 
 
-def load_manifest(corpus_dir: str | Path) -> dict:
-    """The corpus's ``manifest.json``.
+def load_manifest(corpus_dir: SourceSpec) -> dict:
+    """The corpus's ``manifest.json``, from wherever the corpus lives (a folder, a URL, a ``pipe:``).
 
     Raises:
         MotionInputError: no manifest, or invalid JSON.
     """
-    path = Path(corpus_dir) / "manifest.json"
-    return read_json(
-        path, missing=f"{corpus_dir}: no manifest.json (is it a corpus built by `corpus build`?)"
+    return as_source(corpus_dir).read_json(
+        "manifest.json", missing=f"{corpus_dir}: no manifest.json (is it a corpus built by `corpus build`?)"
     )
 
 
-def corpus_shards(corpus_dir: str | Path, split: str) -> list[str]:
-    """Paths of the shards of ``split``, in manifest order (sorted file names without a manifest)."""
-    corpus_dir = Path(corpus_dir)
-    if (corpus_dir / "manifest.json").is_file():
-        manifest = load_manifest(corpus_dir)
+def corpus_shards(corpus_dir: SourceSpec, split: str) -> list[str]:
+    """The shards of ``split`` (:class:`~semoco_motion.corpus.shard_source.ShardURL`: what WebDataset
+    opens, with the sample count the manifest lists), in manifest order; a local folder without a
+    manifest gives its ``<split>/*.tar``, sorted."""
+    source = as_source(corpus_dir)
+    if source.root is None or (source.root / "manifest.json").is_file():
+        manifest = load_manifest(source)
         if split not in manifest.get("shards", {}):
             raise MotionInputError(f"{corpus_dir}: no split {split!r} (have {sorted(manifest['shards'])})")
-        return [str(corpus_dir / s["path"]) for s in manifest["shards"][split]]
-    shards = sorted((corpus_dir / split).glob("*.tar"))
+        return list(source.shard_urls(split, manifest["shards"][split]))
+    shards = sorted((source.root / split).glob("*.tar"))
     if not shards:
-        raise MotionInputError(f"{corpus_dir / split}: no manifest.json and no *.tar shards")
-    return [str(s) for s in shards]
+        raise MotionInputError(f"{source.root / split}: no manifest.json and no *.tar shards")
+    return [ShardURL(str(s)) for s in shards]
+
+
+def corpus_stats(corpus_dir: SourceSpec):
+    """The corpus's ``stats.json`` (the train split's :class:`~semoco_motion.stats.NormStats`)."""
+    from semoco_motion.stats import NormStats
+
+    source = as_source(corpus_dir)
+    where = source.locate("stats.json")
+    data = source.read_json("stats.json", missing=f"{where}: statistics file not found")
+    return NormStats.from_dict(data, source=where)
 
 
 def split_shards(shards: list[str], rank: int, world_size: int, worker: int, num_workers: int) -> list[str]:
@@ -147,17 +160,12 @@ def decode_member(raw: dict[str, Any], ext: str) -> Any:
 def raw_samples(shards: list[str], damaged: DamageLog | None = None) -> Iterator[dict[str, Any]]:
     """``{"__key__", "__url__", "<ext>": bytes}`` for every sample of ``shards``, in order.
 
-    Read with :func:`~semoco_motion.corpus.shards.iter_shard` (not webdataset's
-    tar reader, which takes a shard cut between two members for a complete one).
-    A damaged shard raises, or, with a ``damaged`` log, is recorded and the rest
-    of that shard is skipped.
+    Read by the WebDataset pipeline :func:`~semoco_motion.corpus.stream.tar_samples` (local paths,
+    URLs, ``pipe:`` commands), which checks that each shard ends with its end-of-archive marker and
+    gives the sample count its manifest lists. A damaged shard raises, or, with a ``damaged`` log,
+    is recorded and the rest of that shard is skipped.
     """
-    for url in shards:
-        try:
-            for key, members in iter_shard(url):
-                yield {"__key__": key, "__url__": url, **members}
-        except DamagedShardError as e:
-            handle_damage(e, damaged)
+    return tar_samples(shards, damaged)
 
 
 def decode_sample(raw: dict[str, Any], with_joints: bool = True) -> dict:
@@ -188,15 +196,14 @@ def iter_samples(
     (naming shard and member); with a ``damaged`` log it is recorded there and
     skipped (the rest of a truncated shard, or the one sample that does not decode).
     """
-    for raw in raw_samples(shards, damaged):
-        try:
-            yield decode_sample(raw, with_joints)
-        except DamagedShardError as e:
-            handle_damage(e, damaged)
+    handler = DamageHandler(damaged)
+    yield from map_samples(
+        tar_samples(shards, handler=handler), lambda raw: decode_sample(raw, with_joints), handler
+    )
 
 
 def iter_corpus_samples(
-    corpus_dir: str | Path, split: str, with_joints: bool = True, damaged: DamageLog | None = None
+    corpus_dir: SourceSpec, split: str, with_joints: bool = True, damaged: DamageLog | None = None
 ) -> Iterator[dict]:
     """Every sample of ``split`` in shard order, decoded, unnormalised (for evaluation code).
 
@@ -340,6 +347,7 @@ __all__ = [
     "buffer_shuffle",
     "collate",
     "corpus_shards",
+    "corpus_stats",
     "decode_member",
     "decode_sample",
     "dense_window_starts",

@@ -3,9 +3,15 @@
 Every member gets the same fixed metadata (mtime 0, uid/gid 0, empty user
 and group names, mode 0644, USTAR format), members of a sample are written in
 sorted extension order and samples in the order given, so the same samples
-give byte-identical shards on any machine. (webdataset's ``TarWriter`` is
-deterministic only when ``mtime`` is fixed and still writes its own user and
-group names; writing the tar here keeps the format fully in this package.)
+give byte-identical shards on any machine.
+
+Why the writer is the project's own while the reader is WebDataset's
+(:mod:`semoco_motion.corpus.stream`): a shard's sha256 in the manifest
+identifies the corpus (a codec records the manifest's hash), so equal samples
+must give equal bytes. webdataset's ``TarWriter`` is deterministic only with a
+fixed ``mtime`` and still writes the writing user's and group's names, so two
+machines would write two different corpora. Reading has no such constraint;
+any WebDataset reader reads these shards.
 
 Each shard is written to a temporary name in its folder and renamed when it
 is complete, so a crash never leaves a partial ``shard-*.tar``.
@@ -170,11 +176,6 @@ class ShardWriter:
         self._keys.append(key)
 
 
-def read_shard(path: str | Path) -> list[tuple[str, dict[str, bytes]]]:
-    """All samples of a local shard as ``(key, {extension: bytes})``, in file order."""
-    return list(iter_shard(path))
-
-
 class DamagedShardError(MotionInputError):
     """A shard that cannot be read to its end, or one of its members that does not decode.
 
@@ -183,8 +184,13 @@ class DamagedShardError(MotionInputError):
 
     def __init__(self, message: str, shard: str | Path | None = None, member: str | None = None) -> None:
         super().__init__(message)
+        self.message = message
         self.shard = None if shard is None else str(shard)
         self.member = member
+
+    def __str__(self) -> str:
+        # webdataset's stages append the stream and URL to an exception's args as it passes them
+        return self.message
 
 
 class DamageLog:
@@ -213,69 +219,6 @@ def handle_damage(error: DamagedShardError, damaged: DamageLog | None) -> None:
     damaged.record(error)
 
 
-def _has_end_marker(path: str | Path, offset: int) -> bool:
-    """Whether a zero block (the end-of-archive marker) follows the last member, at ``offset``.
-
-    ``tarfile`` ends iteration silently at the end of the file, so a shard cut
-    exactly between two members would otherwise read as a complete, shorter one.
-    """
-    with open(path, "rb") as f:
-        f.seek(offset)
-        block = f.read(BLOCK)
-    return len(block) == BLOCK and block.count(0) == BLOCK
-
-
-def iter_shard(path: str | Path):
-    """Iterate ``(key, {extension: bytes})`` over a local shard (members grouped by key, WebDataset style).
-
-    A sample is yielded only once all its members are read, so a damaged shard
-    never gives a partial sample.
-
-    Raises:
-        DamagedShardError: the shard is missing, not a tar, truncated (including a cut
-            between members: the end-of-archive marker is missing) or has a bad header;
-            the message names the shard and the member where reading stopped.
-    """
-    key: str | None = None
-    sample: dict[str, bytes] = {}
-    member: str | None = None
-    last_good: str | None = None
-    try:
-        with tarfile.open(path, "r:") as tar:
-            for info in tar:
-                member = info.name
-                if not info.isreg():
-                    continue
-                base = info.name.rsplit("/", 1)[-1]
-                k, _, ext = base.partition(".")
-                prefix = info.name[: len(info.name) - len(base)]
-                k = prefix + k
-                if k != key:
-                    if key is not None:
-                        yield key, sample
-                    key, sample = k, {}
-                f = tar.extractfile(info)
-                assert f is not None
-                sample[ext] = f.read()
-                last_good = info.name
-            end = tar.offset
-    except FileNotFoundError:
-        raise DamagedShardError(f"{path}: shard not found", path) from None
-    except (tarfile.TarError, EOFError, OSError) as e:
-        where = (
-            f"member {member}"
-            if member and member != last_good
-            else (f"after member {last_good}" if last_good else "at the first member")
-        )
-        raise DamagedShardError(f"{path}: {where}: damaged or truncated tar ({e})", path, member) from None
-    if last_good is not None and not _has_end_marker(path, end):
-        raise DamagedShardError(
-            f"{path}: truncated after member {last_good} (no end-of-archive marker)", path, last_good
-        )
-    if key is not None:
-        yield key, sample
-
-
 __all__ = [
     "SHARD_PATTERN",
     "DamageLog",
@@ -283,9 +226,7 @@ __all__ = [
     "ShardInfo",
     "ShardWriter",
     "handle_damage",
-    "iter_shard",
     "json_bytes",
     "member_size",
     "npy_bytes",
-    "read_shard",
 ]
