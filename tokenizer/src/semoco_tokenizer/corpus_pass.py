@@ -5,28 +5,24 @@ and a progress bar over its clips."""
 from __future__ import annotations
 
 import hashlib
-from pathlib import Path
 from typing import Any
 
-from semoco_motion.corpus.reader import load_manifest
+from semoco_motion.corpus.shard_source import SourceSpec, as_source
 
 
-def manifest_sha256(corpus_dir: str | Path) -> str:
-    """SHA-256 of the corpus's ``manifest.json`` bytes (identifies the corpus a model was trained on)."""
-    return hashlib.sha256((Path(corpus_dir) / "manifest.json").read_bytes()).hexdigest()
+def manifest_sha256(corpus_dir: SourceSpec) -> str:
+    """SHA-256 of the corpus's ``manifest.json`` bytes (identifies the corpus a model was trained on),
+    read from wherever the corpus lives."""
+    source = as_source(corpus_dir)
+    return hashlib.sha256(
+        source.read_bytes("manifest.json", missing=f"{corpus_dir}: no manifest.json")
+    ).hexdigest()
 
 
-def shard_samples(corpus_dir: str | Path, shards: list[str]) -> int | None:
-    """Samples the corpus manifest lists for ``shards`` (paths as ``corpus_shards`` gives them); None if unknown."""
-    try:
-        listed = {
-            str(Path(corpus_dir) / s["path"]): s.get("samples")
-            for v in load_manifest(corpus_dir)["shards"].values()
-            for s in v
-        }
-    except Exception:  # no manifest: count without a total
-        return None
-    counts = [listed.get(str(s)) for s in shards]
+def shard_samples(corpus_dir: SourceSpec, shards: list[str]) -> int | None:
+    """Samples the corpus manifest lists for ``shards`` (as ``corpus_shards`` gives them: each
+    carries its listed count); None if one is unknown."""
+    counts = [getattr(s, "samples", None) for s in shards]
     return None if any(c is None for c in counts) else int(sum(counts))
 
 

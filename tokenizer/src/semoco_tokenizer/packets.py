@@ -23,7 +23,11 @@ This module holds the format's names, the per-sample json, the shard writer
 (:class:`PacketShardWriter`), the merge of the per-rank partials into
 ``meta.json``, and the one reader of packet samples (:func:`iter_shard_samples`,
 :func:`iter_packet_samples`, :func:`read_packet_sample`), which the tokenizer's
-commands and the generator share.
+commands and the generator share: the WebDataset pipeline of
+:mod:`semoco_motion.corpus.stream` over a packet folder wherever it lives (a
+folder, a URL, a ``pipe:`` command, a brace pattern:
+:mod:`semoco_motion.corpus.shard_source`; ``meta.json`` is read from the same
+place).
 """
 
 from __future__ import annotations
@@ -39,15 +43,9 @@ import numpy as np
 
 from semoco_motion.atomic import atomic_write_text, read_json
 from semoco_motion.corpus.reader import decode_member
-from semoco_motion.corpus.shards import (
-    DamagedShardError,
-    DamageLog,
-    ShardWriter,
-    handle_damage,
-    iter_shard,
-    json_bytes,
-    npy_bytes,
-)
+from semoco_motion.corpus.shard_source import ShardURL, SourceSpec, as_source, is_remote
+from semoco_motion.corpus.shards import DamageLog, ShardWriter, json_bytes, npy_bytes
+from semoco_motion.corpus.stream import DamageHandler, map_samples, tar_samples
 from semoco_motion.errors import MotionInputError
 
 META_FORMAT = "semoco-packets/1"
@@ -205,20 +203,18 @@ def merge_partials(out_dir: str | Path, world_size: int, base: dict[str, Any]) -
 # --- reading ----------------------------------------------------------------------------------
 
 
-def read_packet_meta(packet_dir: str | Path) -> dict[str, Any]:
-    """``packets/meta.json``, checked to be a packet cache's.
+def read_packet_meta(packet_dir: SourceSpec) -> dict[str, Any]:
+    """``packets/meta.json`` (from wherever the packets live), checked to be a packet cache's.
 
     Raises:
         MotionInputError: no meta.json, bad JSON, or another format.
     """
-    path = Path(packet_dir) / "meta.json"
-    meta = read_json(
-        path,
+    return as_source(packet_dir).read_json(
+        "meta.json",
         missing=f"{packet_dir}: no meta.json (make packets with `semoco-tokenizer cache --codec DIR "
         "--corpus DIR --out DIR`)",
         fmt=META_FORMAT,
     )
-    return meta
 
 
 def meta_codec_id(meta: dict[str, Any]) -> str:
@@ -226,28 +222,43 @@ def meta_codec_id(meta: dict[str, Any]) -> str:
     return str(meta["codec"]["id"])
 
 
-def packet_shards(packet_dir: str | Path, split: str) -> list[Path]:
-    """The shards of a packet split: those ``meta.json`` lists, else every ``shard-*.tar`` (sorted)."""
-    packet_dir = Path(packet_dir)
-    meta = packet_dir / "meta.json"
-    if meta.is_file():
-        return [packet_dir / s["path"] for s in read_json(meta).get("shards", {}).get(split, [])]
-    if not packet_dir.is_dir():
+def packet_shards(packet_dir: SourceSpec, split: str) -> list[Path] | list[str]:
+    """The shards of a packet split: those ``meta.json`` lists, else every ``shard-*.tar`` (sorted);
+    ``Path`` objects for a local folder, :class:`~semoco_motion.corpus.shard_source.ShardURL`
+    strings for the other sources (:func:`packet_shard_urls` gives the latter for every source)."""
+    urls = packet_shard_urls(packet_dir, split)
+    return urls if as_source(packet_dir).root is None else [Path(u) for u in urls]
+
+
+def packet_shard_urls(packet_dir: SourceSpec, split: str) -> list[str]:
+    """The shards of a packet split as the reader opens them (:class:`~semoco_motion.corpus.shard_source.ShardURL`,
+    each with the sample count ``meta.json`` lists): those ``meta.json`` lists (or the source's brace
+    pattern), else, for a local folder without one, every ``shard-*.tar`` (sorted)."""
+    source = as_source(packet_dir)
+    if source.root is None or (source.root / "meta.json").is_file():
+        return list(source.shard_urls(split, read_packet_meta(source).get("shards", {}).get(split, [])))
+    if not source.root.is_dir():
         raise MotionInputError(
             f"{packet_dir}: no such packet directory (make one with `semoco-tokenizer cache`)"
         )
-    return sorted((packet_dir / split).glob("shard-*.tar"))
+    return [ShardURL(str(p)) for p in sorted((source.root / split).glob("shard-*.tar"))]
 
 
-def _packet_sample(shard: str | Path, key: str, members: dict[str, bytes]) -> dict[str, Any]:
-    raw = {"__key__": key, "__url__": str(shard), **members}
+def _packet_sample(raw: dict[str, Any]) -> dict[str, Any]:
     return {
-        "key": key.rsplit("/", 1)[-1],
-        "shard": str(shard),
+        "key": str(raw["__key__"]).rsplit("/", 1)[-1],
+        "shard": str(raw["__url__"]),
         "codes": decode_member(raw, "codes.npy"),
         "anchor": decode_member(raw, "anchor.npy"),
         "meta": decode_member(raw, "json"),
     }
+
+
+def iter_packets(shards: list[str], damaged: DamageLog | None = None) -> Iterator[dict[str, Any]]:
+    """Every sample of ``shards`` (paths, URLs, ``pipe:`` commands), in order, decoded as
+    :func:`iter_shard_samples` gives them (one WebDataset pipeline over all of them)."""
+    handler = DamageHandler(damaged)
+    return map_samples(tar_samples(shards, handler=handler), _packet_sample, handler)
 
 
 def iter_shard_samples(shard: str | Path, damaged: DamageLog | None = None) -> Iterator[dict[str, Any]]:
@@ -257,24 +268,14 @@ def iter_shard_samples(shard: str | Path, damaged: DamageLog | None = None) -> I
     A damaged shard or sample raises :class:`~semoco_motion.corpus.shards.DamagedShardError`
     naming shard and member; with a ``damaged`` log it is recorded and skipped.
     """
-    try:
-        for k, members in iter_shard(shard):
-            try:
-                sample = _packet_sample(shard, k, members)
-            except DamagedShardError as e:
-                handle_damage(e, damaged)
-                continue
-            yield sample
-    except DamagedShardError as e:
-        handle_damage(e, damaged)
+    yield from iter_packets([shard if isinstance(shard, str) else str(shard)], damaged)
 
 
 def iter_packet_samples(
-    packet_dir: str | Path, split: str, damaged: DamageLog | None = None
+    packet_dir: SourceSpec, split: str, damaged: DamageLog | None = None
 ) -> Iterator[dict[str, Any]]:
     """Every sample of a packet split (as :func:`iter_shard_samples` gives them), shard by shard."""
-    for shard in packet_shards(packet_dir, split):
-        yield from iter_shard_samples(shard, damaged)
+    yield from iter_packets(packet_shard_urls(packet_dir, split), damaged)
 
 
 def read_packet_sample(shard: str | Path, key: str) -> dict[str, Any]:
@@ -284,13 +285,14 @@ def read_packet_sample(shard: str | Path, key: str) -> dict[str, Any]:
         MotionInputError: no sample ``key`` in the shard (the message lists a few keys it has).
         DamagedShardError: the shard is damaged before ``key`` or one of its members does not decode.
     """
-    if not Path(shard).is_file():
-        raise MotionInputError(f"{shard}: packet shard not found")
+    if not isinstance(shard, str) or not is_remote(shard):
+        if not Path(shard).is_file():
+            raise MotionInputError(f"{shard}: packet shard not found")
     keys = []
-    for k, members in iter_shard(shard):
-        short = k.rsplit("/", 1)[-1]
+    for raw in tar_samples([str(shard)]):
+        short = str(raw["__key__"]).rsplit("/", 1)[-1]
         if short == key:
-            return _packet_sample(shard, k, members)
+            return _packet_sample(raw)
         keys.append(short)
     have = ", ".join(keys[:3]) + (", ..." if len(keys) > 3 else "")
     raise MotionInputError(f"{shard}: no sample with key {key!r} ({len(keys)} samples: {have})")

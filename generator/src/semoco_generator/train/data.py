@@ -72,13 +72,21 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from semoco_motion.corpus.reader import buffer_shuffle, split_shards
+from semoco_motion.corpus.reader import buffer_shuffle
+from semoco_motion.corpus.shard_source import SourceSpec, is_remote
+from semoco_motion.corpus.stream import limited, reader_share
 from semoco_motion.distributed import node_rank_world
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text.store import TextFeatureStore
 from semoco_motion.train.loop import validation_loader
 from semoco_motion.train.resume import data_position_state, restore_data_position, stream_position
-from semoco_tokenizer.packets import iter_shard_samples, meta_codec_id, packet_shards, read_packet_meta
+from semoco_tokenizer.packets import (
+    iter_packets,
+    meta_codec_id,
+    packet_shard_urls,
+    packet_shards,
+    read_packet_meta,
+)
 
 #: Version of the data-position entry in a checkpoint.
 POSITION_FORMAT = "semoco-generator-data-position/1"
@@ -92,13 +100,13 @@ MAX_PACKETS = 300
 # --- packets ------------------------------------------------------------------------------
 
 
-def split_packet_shards(packet_dir: str | Path, split: str) -> list[str]:
+def split_packet_shards(packet_dir: SourceSpec, split: str) -> list[str]:
     """The shards of a packet split as ``meta.json`` lists them.
 
     Raises:
         MotionInputError: the cache has no shard of ``split``.
     """
-    shards = [str(s) for s in packet_shards(packet_dir, split)]
+    shards = packet_shard_urls(packet_dir, split)  # ShardURLs: they carry their sample counts
     if not shards:
         raise MotionInputError(f"{packet_dir}: no {split!r} packet shards listed in meta.json")
     return shards
@@ -187,7 +195,8 @@ class PacketTextStream(IterableDataset):
             raise ValueError(f"uncaptioned={uncaptioned!r}: expected one of {UNCAPTIONED_CHOICES}")
         if batch_size < 1 or max_packets < 2 or max_text_tokens < 1:
             raise ValueError("batch_size, max_packets (>= 2) and max_text_tokens must be positive")
-        self.packet_dir, self.split = Path(packet_dir), split
+        self.packet_dir = str(packet_dir) if is_remote(packet_dir) else Path(packet_dir)
+        self.split = split
         self.shards = split_packet_shards(packet_dir, split)
         self.store, self.batch_size, self.codec_id = store, batch_size, codec_id
         self.train = train
@@ -204,11 +213,16 @@ class PacketTextStream(IterableDataset):
 
     def reader_shards(self, epoch: int, worker: int, num_workers: int) -> list[str]:
         """The shards reader (this rank, ``worker``) reads in ``epoch`` (validation: all of them)."""
+        return self._share(epoch, worker, num_workers)[0]
+
+    def _share(self, epoch: int, worker: int, num_workers: int) -> tuple[list[str], int | None]:
+        """The reader's shards in ``epoch`` and how many clips it reads of them (``None``: all; under
+        DDP every rank reads as many, :func:`~semoco_motion.corpus.stream.reader_share`)."""
         shards = list(self.shards)
         if not self.train:
-            return shards  # every rank plans the whole split and takes its share of the batches
+            return shards, None  # every rank plans the whole split and takes its share of the batches
         _rng(self.seed, "shards", epoch).shuffle(shards)  # the same order on every rank
-        return split_shards(shards, self.rank, self.world_size, worker, num_workers)
+        return reader_share(shards, self.rank, self.world_size, worker, num_workers)
 
     def example(
         self, key: str, codes: np.ndarray, info: dict[str, Any], shard: str, epoch: int
@@ -240,11 +254,11 @@ class PacketTextStream(IterableDataset):
         }
 
     def _examples(self, epoch: int, worker: int, num_workers: int) -> Iterator[dict]:
-        for shard in self.reader_shards(epoch, worker, num_workers):
-            for sample in iter_shard_samples(shard):
-                ex = self.example(sample["key"], sample["codes"], sample["meta"], shard, epoch)
-                if ex is not None:
-                    yield ex
+        shards, clips = self._share(epoch, worker, num_workers)
+        for sample in limited(iter_packets(shards), clips):  # one WebDataset pipeline
+            ex = self.example(sample["key"], sample["codes"], sample["meta"], sample["shard"], epoch)
+            if ex is not None:
+                yield ex
 
     def plan_epoch(self, epoch: int, worker: int = 0, num_workers: int = 1) -> Iterator[list[dict]]:
         """The epoch's batches of examples for one reader, in order (before collation)."""

@@ -62,7 +62,8 @@ from semoco_generator.train.data import (
 )
 from semoco_motion.atomic import atomic_write_text, read_json
 from semoco_motion.corpus.reader import corpus_shards, decode_member, iter_samples, load_manifest
-from semoco_motion.corpus.shards import ShardWriter, iter_shard, json_bytes, npy_bytes
+from semoco_motion.corpus.shards import ShardWriter, json_bytes, npy_bytes
+from semoco_motion.corpus.stream import limited, tar_samples
 from semoco_motion.errors import MotionInputError
 from semoco_motion.skeleton import get_skeleton
 from semoco_motion.umr import materialize_motion
@@ -234,10 +235,15 @@ def prepare_prediction(options: PrepareOptions) -> dict[str, Any]:
 
 def iter_prediction_shard(shard: str) -> Iterator[tuple[str, np.ndarray, np.ndarray, dict[str, Any]]]:
     """``(key, prefix int16 [P, 16], future int16 [F, 16], json)`` of every window of one shard."""
-    for k, members in iter_shard(shard):
-        raw = {"__key__": k, "__url__": shard, **members}
-        yield (k.rsplit("/", 1)[-1], decode_member(raw, "prefix.npy"), decode_member(raw, "future.npy"),
-               decode_member(raw, "json"))  # fmt: skip
+    yield from (w[:4] for w in iter_prediction_windows([shard]))
+
+
+def iter_prediction_windows(shards: list[str]) -> Iterator[tuple[str, np.ndarray, np.ndarray, dict, str]]:
+    """``(key, prefix, future, json, shard)`` of every window of ``shards`` (one WebDataset pipeline:
+    :func:`~semoco_motion.corpus.stream.tar_samples`, local paths, URLs or ``pipe:`` commands)."""
+    for raw in tar_samples(shards):
+        yield (str(raw["__key__"]).rsplit("/", 1)[-1], decode_member(raw, "prefix.npy"),
+               decode_member(raw, "future.npy"), decode_member(raw, "json"), str(raw["__url__"]))  # fmt: skip
 
 
 class PredictionStream(PacketTextStream):
@@ -252,23 +258,23 @@ class PredictionStream(PacketTextStream):
         super().__init__(packet_dir, split, None, batch_size, codec_id, **kwargs)  # type: ignore[arg-type]
 
     def _examples(self, epoch: int, worker: int, num_workers: int) -> Iterator[dict]:
-        for shard in self.reader_shards(epoch, worker, num_workers):
-            for key, prefix, future, info in iter_prediction_shard(shard):
-                if info.get("codec_id", self.codec_id) != self.codec_id:
-                    raise MotionInputError(
-                        f"{shard}: window {key!r} holds packets of codec {info.get('codec_id')!r}, but the "
-                        f"predictor trains on codec {self.codec_id!r}"
-                    )
-                codes = np.concatenate([prefix, future])
-                stop = min(int(codes.shape[0]), self.max_packets)
-                if stop <= prefix.shape[0]:
-                    raise MotionInputError(
-                        f"{shard}: window {key!r}: max_packets {self.max_packets} leaves no room after "
-                        f"its {prefix.shape[0]} observed packets"
-                    )
-                yield {"key": key, "codes": codes[:stop], "length": stop, "start": 0, "caption": "",
-                       "truncated": stop < codes.shape[0] or bool(info.get("truncated", False)),
-                       "prefix": int(prefix.shape[0])}  # fmt: skip
+        shards, clips = self._share(epoch, worker, num_workers)
+        for key, prefix, future, info, shard in limited(iter_prediction_windows(shards), clips):
+            if info.get("codec_id", self.codec_id) != self.codec_id:
+                raise MotionInputError(
+                    f"{shard}: window {key!r} holds packets of codec {info.get('codec_id')!r}, but the "
+                    f"predictor trains on codec {self.codec_id!r}"
+                )
+            codes = np.concatenate([prefix, future])
+            stop = min(int(codes.shape[0]), self.max_packets)
+            if stop <= prefix.shape[0]:
+                raise MotionInputError(
+                    f"{shard}: window {key!r}: max_packets {self.max_packets} leaves no room after "
+                    f"its {prefix.shape[0]} observed packets"
+                )
+            yield {"key": key, "codes": codes[:stop], "length": stop, "start": 0, "caption": "",
+                   "truncated": stop < codes.shape[0] or bool(info.get("truncated", False)),
+                   "prefix": int(prefix.shape[0])}  # fmt: skip
 
     def collate(self, examples: list[dict]) -> dict[str, Any]:
         """Pad a batch of windows; the prefix gets no loss and no EOS target."""

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import lightning as L
@@ -51,9 +50,9 @@ from semoco_motion.augment.heading import heading_symmetric_stats
 from semoco_motion.augment.mirror import mirror_mixed_stats
 from semoco_motion.augment.pose_jitter import jittered_stats
 from semoco_motion.corpus.dataset import CorpusDataset
-from semoco_motion.corpus.reader import collate, load_manifest
+from semoco_motion.corpus.reader import collate, corpus_stats, load_manifest
+from semoco_motion.corpus.shard_source import as_source
 from semoco_motion.errors import MotionInputError
-from semoco_motion.stats import NormStats
 from semoco_motion.train.loop import validation_loader
 from semoco_motion.train.resume import data_position_state, restore_data_position, stream_position
 from semoco_motion.umr import SOMA77_LAYOUT
@@ -162,7 +161,9 @@ class CodecDataModule(L.LightningDataModule):
     """Codec training windows (train split) and validation windows (val split) of a corpus.
 
     Args:
-        corpus_dir: a corpus built by ``semoco-motion corpus build``.
+        corpus_dir: a corpus built by ``semoco-motion corpus build``: its folder, a URL of it, a
+            ``pipe:`` command or a brace pattern (:mod:`semoco_motion.corpus.shard_source`); the
+            manifest and statistics are read from the same place.
         batch_size: windows per batch and process (paper: 1,024 on each of 8 processes).
         num_workers: DataLoader workers per process (each reads its own shards).
         window, stride, max_windows: windowing in records (paper: 64, 32, 4).
@@ -245,7 +246,7 @@ class CodecDataModule(L.LightningDataModule):
         self.seed = seed
         self.train_split, self.val_split = train_split, val_split
         self.allow_empty_val = allow_empty_val
-        if not Path(corpus_dir).is_dir():
+        if not as_source(corpus_dir).is_folder():
             raise MotionInputError(
                 f"{corpus_dir}: no such corpus directory (make one with `semoco-motion corpus build`)"
             )
@@ -256,7 +257,7 @@ class CodecDataModule(L.LightningDataModule):
         self.oversample = dict(oversample or {})
         self.pose_augment, self.pose_augment_scale = float(pose_augment), float(pose_augment_scale)
         self.pose_augment_legs = bool(pose_augment_legs)
-        self.stats = NormStats.load(Path(corpus_dir) / "stats.json")
+        self.stats = corpus_stats(corpus_dir)
         # the jitter comes first in the reader, then the mirror, then the yaw
         if self.pose_augment > 0:
             self.stats = jittered_stats(
