@@ -13,6 +13,7 @@ import json
 from semoco_motion.corpus.build import DEFAULT_SEED, build_corpus
 from semoco_motion.corpus.coverage import corpus_coverage, format_coverage, write_coverage
 from semoco_motion.corpus.info import corpus_info, format_manifest
+from semoco_motion.corpus.shard_source import SOURCE_HELP as SOURCE_HELP_SHARDS
 from semoco_motion.errors import run_cli
 
 SOURCE_HELP = (
@@ -102,11 +103,11 @@ def add_corpus_commands(subparsers: argparse._SubParsersAction) -> argparse.Argu
     b.add_argument("--quiet", action="store_true", help="no progress bars or tables")
     b.set_defaults(func=_cmd_build)
     i = sub.add_parser("info", help="a corpus's composition and split tables")
-    i.add_argument("corpus", help="corpus folder")
+    i.add_argument("corpus", help=f"the corpus: {SOURCE_HELP_SHARDS}")
     i.add_argument("--json", action="store_true", help="print the manifest as JSON")
     i.set_defaults(func=_cmd_info)
     c = sub.add_parser("coverage", help="distance of each clip's poses to the nearest training pose (mm)")
-    c.add_argument("corpus", help="corpus folder")
+    c.add_argument("corpus", help=f"the corpus: {SOURCE_HELP_SHARDS}")
     c.add_argument("--split", default="test", help="the clips to measure (default %(default)s)")
     c.add_argument(
         "--reference-split", default="train", help="the poses to compare with (default %(default)s)"

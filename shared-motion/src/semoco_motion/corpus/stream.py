@@ -61,6 +61,8 @@ class _Checked:
     def read(self, n: int = -1) -> bytes:
         try:
             data = self.stream.read(n)
+            if not data and hasattr(self.stream, "wait_for_child"):
+                self.stream.wait_for_child()  # at the end of a command's output: its exit status
         except OSError as e:
             raise OSError(_stream_problem(self.stream, e)) from None
         if len(data) >= 2 * BLOCK:
