@@ -10,13 +10,21 @@ tiny codec (a random yaw per window, pose jitter on half of them, joints for
 the teacher), whose steps take about 0.2 s: the jitter of 32 windows in one
 pass (the reader's ``AUGMENT_CHUNK``) against window by window.
 
+The shard reader itself: the WebDataset pipeline (:mod:`semoco_motion.corpus.stream`) against the
+project's earlier ``tarfile`` loop (``iter_shard`` below, kept here only for this comparison), in the
+same run, from local disk (target: the pipeline within 15% of the loop) and from a loopback HTTP
+server; both figures go to ``runs/bench/reader.json`` (rendered by ``make results``).
+
 Run: ``python -m benchmarks bench_reader`` or ``python -m benchmarks.bench_reader [--corpus DIR]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -77,6 +85,71 @@ def windows_per_second(corpus: Path, num_workers: int, batches: int, **augment: 
     return n / (time.perf_counter() - t0)
 
 
+def iter_shard(path: str):
+    """The earlier reader: ``(key, {ext: bytes})`` of a local shard with :mod:`tarfile` (seekable
+    mode), members grouped by key, the end-of-archive marker checked after the last member."""
+    key, sample = None, {}
+    with tarfile.open(path, "r:") as tar:
+        for info in tar:
+            if not info.isreg():
+                continue
+            base = info.name.rsplit("/", 1)[-1]
+            k, _, ext = base.partition(".")
+            k = info.name[: len(info.name) - len(base)] + k
+            if k != key:
+                if key is not None:
+                    yield key, sample
+                key, sample = k, {}
+            f = tar.extractfile(info)
+            assert f is not None
+            sample[ext] = f.read()
+        end = tar.offset
+    with open(path, "rb") as f:
+        f.seek(end)
+        if f.read(512).count(0) != 512:
+            raise ValueError(f"{path}: truncated")
+    if key is not None:
+        yield key, sample
+
+
+def _loop_samples(urls, handler=None):
+    for url in urls:
+        for key, members in iter_shard(url):
+            yield {"__key__": key, "__url__": url, **members}
+
+
+@contextlib.contextmanager
+def earlier_reader():
+    """CorpusDataset with its tar stage replaced by the earlier loop (everything after it unchanged)."""
+    saved = dataset.tar_samples
+    dataset.tar_samples = _loop_samples
+    try:
+        yield
+    finally:
+        dataset.tar_samples = saved
+
+
+def compare_readers(corpus: Path, batches: int) -> dict[str, float]:
+    """Windows/s of the pipeline and the earlier loop (local disk, same run), and of the pipeline over HTTP."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.loopback import serve
+
+    out: dict[str, float] = {}
+    for _ in range(2):  # alternate, keep the better of two: the machine is shared
+        out["pipeline_local"] = max(out.get("pipeline_local", 0.0), windows_per_second(corpus, 0, batches))
+        with earlier_reader():
+            out["loop_local"] = max(out.get("loop_local", 0.0), windows_per_second(corpus, 0, batches))
+    with serve(corpus) as url:
+        out["pipeline_http"] = windows_per_second(url, 0, batches)  # type: ignore[arg-type]
+    return {
+        "windows_per_s_pipeline_local": round(out["pipeline_local"], 1),
+        "windows_per_s_loop_local": round(out["loop_local"], 1),
+        "pipeline_over_loop_local": round(out["pipeline_local"] / out["loop_local"], 3),
+        "windows_per_s_pipeline_http": round(out["pipeline_http"], 1),
+        "windows_per_s_codec_step_needs": round(NEEDED, 1),
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--corpus", type=Path, default=None, help="an existing corpus (default: build one)")
@@ -91,6 +164,14 @@ def main(argv: list[str] | None = None) -> None:
             corpus = build_bench_corpus(Path(tmp) / "corpus", args.clips)
             print(f"built a {args.clips}-clip corpus in {time.perf_counter() - t0:.1f} s")
         print(f"one codec step consumes {BATCH} windows in {STEP_S} s: {NEEDED:.1f} windows/s needed")
+        figures = compare_readers(corpus, args.batches)
+        print(f"shard reader, 0 workers: WebDataset pipeline {figures['windows_per_s_pipeline_local']:.1f} "
+              f"windows/s, earlier tarfile loop {figures['windows_per_s_loop_local']:.1f} "
+              f"(ratio {figures['pipeline_over_loop_local']:.3f}, target >= 0.85); over loopback HTTP "
+              f"{figures['windows_per_s_pipeline_http']:.1f} windows/s")  # fmt: skip
+        bench = Path(__file__).resolve().parents[1] / "runs" / "bench"
+        bench.mkdir(parents=True, exist_ok=True)
+        (bench / "reader.json").write_text(json.dumps(figures, indent=1) + "\n")
         for workers in (0, 2):
             rate = windows_per_second(corpus, workers, args.batches)
             print(

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 from semoco_generator import __version__
 from semoco_generator.train.lightning_cli import run_lightning
+from semoco_motion.corpus.shard_source import SOURCE_HELP
 from semoco_motion.errors import MotionInputError
 from semoco_motion.train.console import console_parser, run_console
 
@@ -202,7 +203,9 @@ def add_prediction_commands(sub: argparse._SubParsersAction) -> None:
         "future packets (the window encoded in the prefix's frame) and the observed anchor, as shards + meta.json.",
     )
     p.add_argument("--codec", required=True, help="exported codec")
-    p.add_argument("--corpus", required=True, help="corpus built by `semoco-motion corpus build`")
+    p.add_argument(
+        "--corpus", required=True, help=f"corpus built by `semoco-motion corpus build`: {SOURCE_HELP}"
+    )
     p.add_argument("--out", required=True, help="output folder (predpackets/)")
     p.add_argument("--splits", nargs="+", default=["train", "val"], help="splits to prepare (never test)")
     p.add_argument("--observe", type=float, default=0.5, help="observed seconds (1 + 4k frames)")
@@ -315,8 +318,12 @@ def add_evaluate_command(sub: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--evaluator", required=True, help="exported retrieval evaluator (not the codec's teacher)"
     )
-    e.add_argument("--packets", required=True, help="packet cache of the corpus (semoco-tokenizer cache)")
-    e.add_argument("--corpus", required=True, help="corpus (ground-truth joints, captions, sources)")
+    e.add_argument(
+        "--packets", required=True, help=f"packet cache of the corpus (semoco-tokenizer cache): {SOURCE_HELP}"
+    )
+    e.add_argument(
+        "--corpus", required=True, help=f"corpus (ground-truth joints, captions, sources): {SOURCE_HELP}"
+    )
     e.add_argument("--text-store", required=True, help="caption features of the model's text encoder")
     e.add_argument("--evaluator-text-store", default=None,
                    help="caption features of the evaluator's encoder, when it is not the model's")  # fmt: skip

@@ -25,6 +25,7 @@ import argparse
 import json
 import sys
 
+from semoco_motion.corpus.shard_source import SOURCE_HELP
 from semoco_motion.errors import MotionInputError
 from semoco_motion.train.console import console_parser, run_console
 from semoco_tokenizer import __version__
@@ -142,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(codes.npy int16 [T, 16], anchor.npy, json) and, once every rank is done, packets/meta.json.",
     )
     c.add_argument("--codec", required=True, help="exported codec directory (reads)")
-    c.add_argument("--corpus", required=True, help="corpus directory (reads)")
+    c.add_argument("--corpus", required=True, help=f"the corpus (reads): {SOURCE_HELP}")
     c.add_argument("--out", required=True, help="packet directory (writes)")
     c.add_argument("--rank", type=int, default=None, help="this process's rank (default: RANK or 0)")
     c.add_argument(
@@ -190,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
         "MPJPE CDF), report.worst_median.gif and, with --per-level, report.levels.png.",
     )
     v.add_argument("--codec", required=True, help="exported codec directory (reads)")
-    v.add_argument("--corpus", required=True, help="corpus directory (reads)")
+    v.add_argument("--corpus", required=True, help=f"the corpus (reads): {SOURCE_HELP}")
     v.add_argument("--split", default="test")
     v.add_argument("--out", required=True, help="report .json (writes; plots beside it)")
     g = v.add_mutually_exclusive_group()

@@ -369,7 +369,9 @@ class PacketDataModule(L.LightningDataModule):
     """Generator training batches (train split) and validation batches (val split).
 
     Args:
-        packet_dir: a packet cache written by ``semoco-tokenizer cache``.
+        packet_dir: a packet cache written by ``semoco-tokenizer cache``: its folder, a URL of it,
+            a ``pipe:`` command or a brace pattern (:mod:`semoco_motion.corpus.shard_source`;
+            ``meta.json`` is read from the same place).
         text_store: the caption feature store (``semoco-motion text cache``).
         batch_size: clips per batch and process (paper: 32).
         val_batch_size: clips per validation batch (default ``batch_size``).

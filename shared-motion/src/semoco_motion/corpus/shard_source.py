@@ -34,7 +34,7 @@ from typing import Any
 
 from semoco_motion.errors import MotionInputError
 
-__all__ = ["ShardSource", "ShardURL", "SourceSpec", "as_source", "is_remote"]
+__all__ = ["SOURCE_HELP", "ShardSource", "ShardURL", "SourceSpec", "as_source", "is_remote"]
 
 _BRACE = re.compile(r"\{\d+\.\.\d+\}")
 _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
