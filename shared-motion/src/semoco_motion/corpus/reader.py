@@ -34,7 +34,7 @@ from torch import Tensor
 from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.corpus.shard_source import ShardURL, SourceSpec, as_source
 from semoco_motion.corpus.shards import DamagedShardError, DamageLog
-from semoco_motion.corpus.stream import DamageHandler, map_samples, tar_samples
+from semoco_motion.corpus.stream import DamageHandler, map_samples, split_shards, tar_samples
 from semoco_motion.errors import MotionInputError
 from semoco_motion.umr import SOMA77_LAYOUT, UMRLayout
 
@@ -83,15 +83,6 @@ def corpus_stats(corpus_dir: SourceSpec):
     where = source.locate("stats.json")
     data = source.read_json("stats.json", missing=f"{where}: statistics file not found")
     return NormStats.from_dict(data, source=where)
-
-
-def split_shards(shards: list[str], rank: int, world_size: int, worker: int, num_workers: int) -> list[str]:
-    """The shards that worker ``worker`` of rank ``rank`` reads: every ``world_size * num_workers``-th one."""
-    if not (0 <= rank < world_size and 0 <= worker < num_workers):
-        raise ValueError(f"rank {rank} / {world_size}, worker {worker} / {num_workers} out of range")
-    readers = world_size * num_workers
-    me = rank * num_workers + worker
-    return [s for i, s in enumerate(shards) if i % readers == me]
 
 
 def buffer_shuffle(items: Iterable[Any], size: int, rng: random.Random) -> Iterator[Any]:

@@ -44,7 +44,7 @@ from webdataset.tariterators import tar_file_expander
 
 from semoco_motion.corpus.shards import BLOCK, DamagedShardError, DamageLog
 
-__all__ = ["DamageHandler", "map_samples", "reader_share", "tar_samples"]
+__all__ = ["DamageHandler", "limited", "map_samples", "reader_share", "split_shards", "tar_samples"]
 
 #: What reading a tar stream raises when it is damaged (tarfile's errors, a cut, a failed command).
 TAR_ERRORS = (tarfile.TarError, EOFError, OSError)
@@ -264,6 +264,15 @@ def map_samples(
         yield out
 
 
+def split_shards(shards: list[str], rank: int, world_size: int, worker: int, num_workers: int) -> list[str]:
+    """The shards that worker ``worker`` of rank ``rank`` reads: every ``world_size * num_workers``-th one."""
+    if not (0 <= rank < world_size and 0 <= worker < num_workers):
+        raise ValueError(f"rank {rank} / {world_size}, worker {worker} / {num_workers} out of range")
+    readers = world_size * num_workers
+    me = rank * num_workers + worker
+    return [s for i, s in enumerate(shards) if i % readers == me]
+
+
 def reader_share(
     order: list[Any], rank: int, world: int, worker: int, num_workers: int
 ) -> tuple[list[Any], int | None]:
@@ -273,8 +282,6 @@ def reader_share(
     (from ``ShardURL.samples``), so that every rank reads as many samples per epoch; ``None``
     (no limit) for a single process or when a shard's count is unknown.
     """
-    from semoco_motion.corpus.reader import split_shards
-
     mine = split_shards(order, rank, world, worker, num_workers)
     if world == 1:
         return mine, None
