@@ -123,6 +123,39 @@ def packets(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_packet_cache(root, default_clips(), shards_per_split={"train": 2})
 
 
+def scoring_pipeline(root: Path) -> dict:
+    """A synthetic corpus (48 clips, half train), its hash-encoder caption features and a tiny
+    retrieval evaluator trained 150 plain steps (no Lightning) on it, so that retrieval of the
+    train clips is well above chance: ``{"corpus", "text", "evaluator"}``."""
+    from semoco_motion.corpus import build_corpus
+    from semoco_motion.retrieval.corpus import corpus_captions
+    from semoco_motion.retrieval.data import RetrievalDataModule
+    from semoco_motion.retrieval.module import RetrievalModule
+
+    corpus = root / "corpus"
+    build_corpus(["synthetic:48"], corpus, split_ratios=(0.5, 0.1, 0.4), shard_mb=0.5, progress=False)
+    text = root / "textfeats"
+    build_text_store(corpus_captions(corpus), HashTextEncoder(TEXT_WIDTH), text)
+    torch.manual_seed(1234)
+    dm = RetrievalDataModule(corpus, text, {"batch_size": 16, "max_seconds": 2.0})
+    dm.setup("fit")
+    module = RetrievalModule(model={"latent_dim": 32, "num_layers": 1, "decoder_layers": 1, "num_heads": 2,
+                                    "ff_dim": 64, "dropout": 0.0, "text_width": TEXT_WIDTH,
+                                    "text_encoder_id": dm.store.encoder_id})  # fmt: skip
+    module.model.set_feature_stats(dm.stats.mean, dm.stats.std, dm.stats.count)
+    module.log = lambda *args, **kwargs: None
+    opt = torch.optim.AdamW(module.parameters(), lr=3e-3)
+    for _ in range(150):  # one batch per epoch: 24 train clips, batches of 16
+        for batch in dm.train_dataloader():
+            loss = module.training_step(batch, 0)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    evaluator = root / "evaluator"
+    module.model.save_pretrained(evaluator, extra={"training": {"seed": 1234}})
+    return {"corpus": corpus, "text": text, "evaluator": evaluator}
+
+
 def tiny_logger(root: Path, name: str = "fit") -> str:
     return json.dumps({"class_path": "lightning.pytorch.loggers.CSVLogger",
                        "init_args": {"save_dir": str(root), "name": name}})  # fmt: skip

@@ -18,16 +18,13 @@ import torch
 
 from semoco_motion.errors import MotionInputError
 from semoco_motion.text import HashTextEncoder, build_text_store
+from tests.generator.conftest import scoring_pipeline
 
 TEXT_WIDTH = 16
 
 
 @pytest.fixture(scope="module")
 def pipeline(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    from semoco_motion.corpus import build_corpus
-    from semoco_motion.retrieval.corpus import corpus_captions
-    from semoco_motion.retrieval.data import RetrievalDataModule
-    from semoco_motion.retrieval.module import RetrievalModule
     from semoco_motion.stats import NormStats
     from semoco_tokenizer.cache import CacheOptions, cache_packets
     from semoco_tokenizer.export import export_checkpoint
@@ -36,29 +33,8 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> dict:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("geneval")
-    corpus = root / "corpus"
-    build_corpus(["synthetic:48"], corpus, split_ratios=(0.5, 0.1, 0.4), shard_mb=0.5, progress=False)
-    text = root / "textfeats"
-    build_text_store(corpus_captions(corpus), HashTextEncoder(TEXT_WIDTH), text)
-
-    # evaluator: 150 plain training steps (no Lightning) of a small retrieval model
-    torch.manual_seed(1234)
-    dm = RetrievalDataModule(corpus, text, {"batch_size": 16, "max_seconds": 2.0})
-    dm.setup("fit")
-    module = RetrievalModule(model={"latent_dim": 32, "num_layers": 1, "decoder_layers": 1, "num_heads": 2,
-                                    "ff_dim": 64, "dropout": 0.0, "text_width": TEXT_WIDTH,
-                                    "text_encoder_id": dm.store.encoder_id})  # fmt: skip
-    module.model.set_feature_stats(dm.stats.mean, dm.stats.std, dm.stats.count)
-    module.log = lambda *args, **kwargs: None
-    opt = torch.optim.AdamW(module.parameters(), lr=3e-3)
-    for _ in range(150):  # one batch per epoch: 24 train clips, batches of 16
-        for batch in dm.train_dataloader():
-            loss = module.training_step(batch, 0)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-    evaluator = root / "evaluator"
-    module.model.save_pretrained(evaluator, extra={"training": {"seed": 1234}})
+    built = scoring_pipeline(root)
+    corpus, text, evaluator = built["corpus"], built["text"], built["evaluator"]
 
     # codec: tiny architecture, codebooks initialised from the corpus's records, exported
     config = CodecConfig.tiny(semantic_dim=32)

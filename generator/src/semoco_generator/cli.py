@@ -14,6 +14,8 @@ Commands (each has ``--help``)::
               continue an observed motion
     evaluate  --model model/ --codec codec/ --evaluator evaluator/ --packets packets/ --corpus corpus/
               --text-store textfeats/ --split test [--repeats 30] [--mode regenerate|once] --out report.json
+    evaluate-motions DIR --format npz|bvh|hml-joints [--map MAP] --evaluator evaluator/ --corpus corpus/
+              --text-store textfeats/ --split test --out report.json   score another model's motions
     evaluate-prediction --model predictor/ --codec codec/ --corpus corpus/ --split test|val [--samples 50]
               [--temperature 0.9] [--top-p 0.9] --out report.json    ADE/FDE, minADE/minFDE, APD, baselines, ceiling
     serve     --model model/ --codec codec/ [--predictor predictor/ --corpus corpus/] [--host H] [--port P]
@@ -350,11 +352,67 @@ def add_evaluate_command(sub: argparse._SubParsersAction) -> None:
     e.set_defaults(func=_evaluate)
 
 
+def _evaluate_motions(a: argparse.Namespace) -> int:
+    from semoco_generator.eval.foreign import EvaluateMotionsOptions, evaluate_motions
+
+    options = EvaluateMotionsOptions(a.motions, a.evaluator, a.corpus, a.text_store, fmt=a.format, split=a.split,
+                                     out_path=a.out, joint_map=a.map, scale=a.scale, fps=a.fps, repeats=a.repeats,
+                                     gallery_size=a.gallery_size, clips_per_repeat=a.clips_per_repeat or None,
+                                     seed=a.seed, device=a.device)  # fmt: skip
+    report = evaluate_motions(options)
+    rows = report["results"]["overall"]["rows"]
+    _print({"out": str(a.out), "table": report["files"]["table"], "retargeted_from": report["retargeted_from"],
+            "gallery_draw": report["gallery_draw"]["overall"],
+            **{m: {r: v[m]["mean"] for r, v in rows.items() if v[m]} for m in ("R@3", "FID")}})  # fmt: skip
+    return 0
+
+
+def add_evaluate_motions_command(sub: argparse._SubParsersAction) -> None:
+    """``evaluate-motions``: another model's motions scored with ``evaluate``'s table."""
+    from semoco_generator.eval.foreign import FORMATS, HML_FPS, PROMPTS_FILE
+
+    e = sub.add_parser(
+        "evaluate-motions",
+        help="score a folder of generated motions (ours, BVH, or HumanML3D SMPL-22 joints) with evaluate's table",
+        description=f'Reads DIR/{PROMPTS_FILE} ({{FILE: {{"clip": KEY, "prompt": TEXT}}}}, or {{FILE: TEXT}} with '
+        "the clip FILE's stem) and one motion file per entry; converts each to SOMA77 at 50 fps (BVH through the "
+        "joint map, SMPL-22 joint arrays by position-based retargeting) and scores it against the corpus clips "
+        "in the evaluator's space; writes the JSON report and a markdown table (same name, .md).",
+    )
+    e.add_argument("motions", help=f"folder with {PROMPTS_FILE} and the motion files")
+    e.add_argument("--format", choices=FORMATS, required=True,
+                   help="npz: our motion files; bvh: BVH files; hml-joints: .npy [T, 22, 3] SMPL-22 positions")  # fmt: skip
+    e.add_argument("--map", default=None,
+                   help="bvh: joint map, as `semoco-motion import` (default: a SOMA77 file as it is, any other cmu)")  # fmt: skip
+    e.add_argument("--scale", type=float, default=1.0, help="bvh: file units -> metres")
+    e.add_argument(
+        "--fps", type=float, default=None, help=f"hml-joints: frame rate of the arrays (default {HML_FPS:g})"
+    )
+    e.add_argument("--evaluator", required=True, help="exported retrieval evaluator")
+    e.add_argument("--corpus", required=True, help="corpus holding the clips the motions were generated for")
+    e.add_argument("--text-store", required=True, help="prompt features of the evaluator's text encoder")
+    e.add_argument("--split", default="test")
+    e.add_argument(
+        "--repeats", type=int, default=30, help="repeats (mean and sample std over them; default 30)"
+    )
+    e.add_argument(
+        "--gallery-size", type=int, default=32, help="R-precision gallery of distinct labels (default 32)"
+    )
+    e.add_argument("--clips-per-repeat", type=int, default=256,
+                   help="clips each repeat draws per block (default 256, the paper's); 0: as many whole galleries "
+                   "as a block fills")  # fmt: skip
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--device", default="cpu")
+    e.add_argument("--out", required=True, help="report.json (the table goes beside it as .md)")
+    e.set_defaults(func=_evaluate_motions)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p, sub = console_parser("semoco-generator", __version__, __doc__)
     add_export_command(sub)
     add_sample_command(sub)
     add_evaluate_command(sub)
+    add_evaluate_motions_command(sub)
     add_prediction_commands(sub)
     from semoco_generator.serve.cli import add_serve_command
 
@@ -366,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: Commands that sample: their many small matrix products run fastest on one thread for the tiny
 #: models (several times faster than two threads of a busy machine); big models want more.
-INFERENCE_COMMANDS = ("sample", "evaluate", "predict", "evaluate-prediction", "serve")
+INFERENCE_COMMANDS = ("sample", "evaluate", "evaluate-motions", "predict", "evaluate-prediction", "serve")
 
 
 def add_threads_option(parser: argparse.ArgumentParser) -> None:

@@ -320,11 +320,13 @@ def block_results(
     gallery_size: int,
     seed: int,
     clips_per_repeat: int | None = 256,
+    row_names: Sequence[str] = ROWS,
 ) -> dict[str, Any]:
     """Every row's metrics (mean and sample std over the repeats) in every block
     (:func:`eval_blocks`), each with its ``gallery_draw``. ``stats_of(row, clip, repeat)`` gives a
     motion's stats, ``draws[r]`` the caption drawn for each captioned clip in repeat ``r``;
-    ``clips_per_repeat`` None draws as many whole galleries as a block fills."""
+    ``clips_per_repeat`` None draws as many whole galleries as a block fills. ``row_names``: the
+    rows (``real`` first, FID's reference; a ``model`` row needs captions)."""
     repeats = len(draws)
     results: dict[str, Any] = {}
     for name, idx in eval_blocks(clips, captioned).items():
@@ -332,7 +334,7 @@ def block_results(
         members = with_text or idx
         labels = [clips[i].gallery_label for i in members]
         draw = plan_gallery_draw(labels, gallery_size, clips_per_repeat, repeats) if with_text else None
-        rows = {row: (lambda p, r, row=row, m=members: stats_of(row, m[p], r)) for row in ROWS
+        rows = {row: (lambda p, r, row=row, m=members: stats_of(row, m[p], r)) for row in row_names
                 if with_text or row != "model"}  # fmt: skip
 
         def text_of(p: int, r: int, m: list[int] = members) -> Tensor:
@@ -347,7 +349,7 @@ def block_results(
             "gallery_draw": draw.to_dict()
             if draw
             else _no_galleries(len(members), len(set(labels)), repeats),
-            "rows": {row: scored.get(row) for row in ROWS},
+            "rows": {row: scored.get(row) for row in row_names},
         }
     return results
 

@@ -34,6 +34,17 @@ Conversion:
   no fingers, so SOMA77's fingers stay at rest.
 * SMPL-22 -> SOMA77 goes through :func:`semoco_motion.retarget.retarget_to_soma77`
   with :data:`SMPL22_TO_SOMA77`.
+
+Joint positions only (HumanML3D's ``new_joints`` arrays, MoMask / T2M-GPT outputs:
+``[T, 22, 3]`` SMPL-22 positions, y up, metres): :func:`smpl22_from_positions` poses
+an SMPL-22 skeleton with the clip's own bone lengths on them (each joint's global
+rotation the smallest turn of its parent's that lays its rest bone along the posed
+bone; Wahba's fit where a joint has several bones, the pelvis and spine3), and the
+same retargeting carries it to SOMA77. The retargeting is position based, so the
+SOMA77 bones follow the posed bones exactly; joints SMPL-22 lacks (Neck2, the
+fingers, the face) are placed by it (rest local rotations under their solved
+parents), not copied from neighbours. Twist about a bone is not in positions: it
+is the parent's, and the knee / elbow bend planes calibrate the limbs.
 """
 
 from __future__ import annotations
@@ -170,6 +181,64 @@ def _info_from_data(data: dict[str, np.ndarray]) -> dict:
     return info
 
 
+def smpl22_from_positions(joints: np.ndarray | torch.Tensor, fps: float, source: str = "") -> Motion:
+    """SMPL-22 joint positions ``[T, 22, 3]`` (y up, metres) as a motion on an SMPL-22 skeleton.
+
+    The skeleton is :func:`smpl22`'s topology with frame 0's pose as its rest pose (bone
+    directions of frame 0, the clip's median bone lengths); each frame's rotations lay
+    those bones along the posed ones (module docstring). Forward kinematics reproduces the positions exactly where
+    the clip keeps its bone lengths.
+    """
+    from semoco_motion.retarget.geometry import align, wahba
+    from semoco_motion.skeleton import Skeleton
+
+    where = source or "joints"
+    p = torch.as_tensor(np.asarray(joints), dtype=torch.float64)
+    if p.ndim != 3 or p.shape[1:] != (BODY_JOINTS, 3):
+        raise MotionInputError(f"{where}: joint positions of shape {tuple(p.shape)}, expected [T, 22, 3]")
+    if p.shape[0] < 2:
+        raise MotionInputError(f"{where}: {p.shape[0]} frame(s); a motion needs at least 2")
+    if not bool(torch.isfinite(p).all()):
+        raise MotionInputError(f"{where}: joint positions contain NaN or infinite values")
+    template = smpl22()
+    parents = template.parents
+    # rest pose: frame 0's bone directions with the clip's median lengths, so that the rigid
+    # joints with several bones (pelvis, spine3) fit every frame exactly
+    rest_dir = torch.zeros(BODY_JOINTS, 3, dtype=torch.float64)
+    offsets = torch.zeros(BODY_JOINTS, 3, dtype=torch.float64)
+    offsets[0] = torch.from_numpy(template.offsets[0])
+    for j in range(1, BODY_JOINTS):
+        bone = p[:, j] - p[:, parents[j]]
+        length = bone.norm(dim=-1)
+        if float(length.min()) <= 1e-6:
+            raise MotionInputError(
+                f"{where}: joints {template.joint_names[j]} and {template.joint_names[parents[j]]} coincide; "
+                "not SMPL-22 positions"
+            )
+        rest_dir[j] = bone[0] / length[0]
+        offsets[j] = rest_dir[j] * length.median()
+    skeleton = Skeleton("smpl22", template.joint_names, parents, offsets.numpy())
+    n = p.shape[0]
+    eye = torch.eye(3, dtype=torch.float64).expand(n, 3, 3)
+    glob: list[torch.Tensor] = []
+    for j in range(BODY_JOINTS):
+        parent = glob[parents[j]] if parents[j] >= 0 else eye
+        kids = [c for c in range(BODY_JOINTS) if parents[c] == j]
+        bones = [
+            (rest_dir[c], (p[:, c] - p[:, j]) / (p[:, c] - p[:, j]).norm(dim=-1, keepdim=True)) for c in kids
+        ]
+        if len(bones) >= 2:
+            glob.append(wahba([(v, u, 1.0) for v, u in bones], parent))
+        elif bones:
+            glob.append(align(parent, *bones[0]))
+        else:  # a leaf (head, wrists, feet): no bone to turn, the parent's rotation
+            glob.append(parent)
+    from semoco_motion.kinematics import global_to_local
+
+    local = global_to_local(skeleton, torch.stack(glob, dim=1))
+    return Motion(skeleton, float(fps), p[:, 0].float(), local.float(), [], source)
+
+
 def read_amass_soma77(path: str | Path):
     """Read an AMASS ``.npz`` and retarget it to SOMA77.
 
@@ -188,4 +257,16 @@ def read_amass_soma77(path: str | Path):
     return motion, report, _info_from_data(data)
 
 
-__all__ = ["SMPL22_TO_SOMA77", "Z_UP_TO_Y_UP", "amass_info", "read_amass", "read_amass_soma77"]
+def smpl22_positions_soma77(joints: np.ndarray | torch.Tensor, fps: float, source: str = ""):
+    """SMPL-22 joint positions ``[T, 22, 3]`` retargeted to SOMA77 (:func:`smpl22_from_positions`,
+    then the AMASS path's retargeting): ``(SOMA77 motion at fps, RetargetReport)``."""
+    from semoco_motion.retarget import retarget_to_soma77
+
+    source_motion = smpl22_from_positions(joints, fps, source)
+    motion, report = retarget_to_soma77(source_motion, dict(SMPL22_TO_SOMA77))
+    motion.source = source
+    return motion, report
+
+
+__all__ = ["SMPL22_TO_SOMA77", "Z_UP_TO_Y_UP", "amass_info", "read_amass", "read_amass_soma77",
+           "smpl22_from_positions", "smpl22_positions_soma77"]  # fmt: skip
