@@ -57,6 +57,41 @@ def _cmd_export_bvh(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_hml263(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from semoco_motion.atomic import atomic_path
+    from semoco_motion.io import hml263
+
+    path = Path(args.file)
+    if path.suffix.lower() == ".npz":
+        from semoco_motion.io.npz import load_motion
+
+        joints = hml263.soma77_motion_to_smpl22(load_motion(path))
+    elif path.suffix.lower() == ".npy":
+        try:
+            joints = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise MotionInputError(f"{path}: not a readable .npy array ({e})") from None
+        joints = hml263.resample_positions(joints, args.fps, str(path))
+    else:
+        raise MotionInputError(
+            f"{path}: export-hml263 reads a motion .npz or SMPL-22 positions [T, 22, 3] .npy"
+        )
+    reference = None
+    if args.reference is not None:
+        reference = np.load(args.reference, allow_pickle=False)
+        if reference.shape != (22, 3):
+            raise MotionInputError(
+                f"{args.reference}: reference offsets must be [22, 3], got {reference.shape}"
+            )
+    features, _ = hml263.positions_to_hml263(joints, reference, str(path))
+    with atomic_path(args.out, suffix=".npy") as tmp:
+        np.save(tmp, features.astype(np.float32))
+    print(f"wrote {args.out}: HumanML3D features {tuple(features.shape)} at {hml263.FPS:g} fps")
+    return 0
+
+
 def _cmd_render(args: argparse.Namespace) -> int:
     from semoco_motion.io.npz import load_motion
     from semoco_motion.render import render_motions
@@ -184,6 +219,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.add_argument("--order", default="ZYX", help="Euler channel order of the written joints")
     s.set_defaults(func=_cmd_export_bvh)
+
+    s = sub.add_parser(
+        "export-hml263",
+        help="motion .npz or SMPL-22 positions .npy -> HumanML3D's [T-1, 263] features at 20 fps (.npy)",
+    )
+    s.add_argument(
+        "file", help="a SOMA77 motion .npz, or SMPL-22 joint positions [T, 22, 3] (.npy, metres, y up)"
+    )
+    s.add_argument("--out", required=True, help="output .npy, float32 [T-1, 263]")
+    s.add_argument("--fps", type=float, default=20.0, help="frame rate of a .npy input (resampled to 20 fps)")
+    s.add_argument(
+        "--reference",
+        default=None,
+        help="[22, 3] rest offsets (.npy) of the reference skeleton, e.g. HumanML3D's; default SOMA77's SMPL-22",
+    )
+    s.set_defaults(func=_cmd_export_hml263)
 
     s = sub.add_parser("render", help="motion .npz files -> GIF / MP4, side by side")
     s.add_argument("files", nargs="+")
