@@ -302,3 +302,60 @@ def test_tiny_evaluator_config_judges_whole_clips_with_another_seed() -> None:
     assert evaluator["seed"] != teacher["seed"]  # load_evaluator refuses a model with the teacher's seed
     # one architecture in two roles; only its training dropout differs
     assert {**evaluator["model"], "dropout": None} == {**teacher["model"], "dropout": None}
+
+
+def test_evaluate_reports_each_source_alone(monkeypatch):
+    """A split of two sources: the report's per_source blocks score each source's clips alone."""
+    from types import SimpleNamespace
+
+    from semoco_motion.retrieval import evaluate as ev
+    from semoco_motion.retrieval.data import Clip
+
+    # 40 synthetic clips (each its own label) and 40 labelled takes of 10 labels
+    clips = [Clip(f"s{i}", torch.zeros(4, 30, 3), [f"syn {i}"], "", "synthetic") for i in range(40)]
+    clips += [
+        Clip(f"b{i}", torch.zeros(4, 30, 3), [f"take {i % 10}"], f"l{i % 10}", "bandai") for i in range(40)
+    ]
+    index = {c.key: i for i, c in enumerate(clips)}
+    caption_clip = {c.captions[0]: index[c.key] for c in clips}
+    generator = torch.Generator().manual_seed(0)
+    motion_emb = torch.nn.functional.normalize(torch.randn(len(clips), 16, generator=generator), dim=-1)
+    # a take's text matches every take of its label equally: labels, not clips, are what text can tell
+    for i in range(40, 80):
+        motion_emb[i] = motion_emb[40 + (i - 40) % 10]
+
+    class Model:
+        model_id = "tmr-test"
+        config = SimpleNamespace(text_encoder_id="enc", max_frames=60)
+
+        def __init__(self):
+            self.pending = []
+
+        def embed_features(self, feats):
+            rows = self.pending[: len(feats)]
+            del self.pending[: len(feats)]
+            return motion_emb[rows]
+
+        def embed_text(self, keys, _mask):
+            return torch.stack([motion_emb[caption_clip[k]] for k in keys])
+
+    model = Model()
+    model.pending = list(range(len(clips)))
+
+    class Store:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def batch(self, captions):
+            return list(captions), None
+
+    monkeypatch.setattr(ev, "load_clips", lambda corpus, split: clips)
+    monkeypatch.setattr(ev, "TextFeatureStore", Store)
+    monkeypatch.setattr(ev, "motion_features", lambda j: j)
+    report = ev.evaluate_retrieval(model, "corpus", "test", "store", gallery_size=8, repeats=5)
+    assert set(report["per_source"]) == {"synthetic", "bandai"}
+    bandai = report["per_source"]["bandai"]
+    assert bandai["num_clips"] == 40 and bandai["num_captions"] == 40
+    # galleries of distinct labels: a take's own label is always found first
+    assert bandai["gallery"]["t2m"]["R@1"]["mean"] == 1.0
+    assert report["per_source"]["synthetic"]["gallery"]["t2m"]["R@1"]["mean"] == 1.0

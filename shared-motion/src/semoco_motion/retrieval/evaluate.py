@@ -170,6 +170,25 @@ def evaluate_retrieval(
     }
     labels = [c.label or c.key for c in clips]
     report.update(pair_retrieval(text, motion, text_clip, gallery_size, repeats, seed, labels))
+    # the same protocol on each source's clips alone (a split of one source: the report above)
+    sources = sorted({c.source for c in clips})
+    report["per_source"] = {}
+    for source in sources if len(sources) > 1 else []:
+        keep = [i for i, c in enumerate(clips) if c.source == source]
+        if len({labels[i] for i in keep}) < 2:
+            continue
+        index = {old: new for new, old in enumerate(keep)}
+        rows = [k for k, i in enumerate(text_clip.tolist()) if i in index]
+        block = pair_retrieval(
+            text[rows],
+            motion[keep],
+            torch.tensor([index[int(text_clip[k])] for k in rows]),
+            gallery_size,
+            repeats,
+            seed,
+            [labels[i] for i in keep],
+        )
+        report["per_source"][source] = {"num_clips": len(keep), "num_captions": len(rows), **block}
     return report
 
 
