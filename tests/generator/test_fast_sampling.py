@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from semoco_generator.infer.fast import (
+    Int8Linear,
     agreement,
     bytes_per_packet,
     check_precision,
@@ -103,7 +104,7 @@ def test_fp32_nucleus_sampling_with_cfg_and_eos_matches_the_reference():
         assert torch.equal(a, b)
 
 
-@pytest.mark.parametrize("precision", ["bf16", "int8"])
+@pytest.mark.parametrize("precision", ["bf16", "int8", "int8-weight"])
 def test_low_precision_samples_valid_codes_and_is_measured(precision):
     model = tiny_model()
     fast = fast_model(model, precision)
@@ -117,6 +118,32 @@ def test_low_precision_samples_valid_codes_and_is_measured(precision):
     # the weights stream in fewer bytes than fp32's
     full, low = bytes_per_packet(fast_model(model, "fp32")), bytes_per_packet(fast)
     assert low["depth blocks (x15)"] < 0.6 * full["depth blocks (x15)"]
+
+
+def test_int8_linear_matches_its_dequantised_weights_and_the_fp32_layer():
+    torch.manual_seed(3)
+    w = torch.randn(48, 32)
+    layer = Int8Linear(w)
+    assert layer.weight.dtype == torch.int8 and int(layer.weight.abs().max()) == 127
+    x = torch.randn(2, 3, 32)
+    y = layer(x)
+    assert y.shape == (2, 3, 48) and y.dtype == torch.float32
+    # the kernel equals its own arithmetic: bf16 input times the dequantised rows, to bf16 rounding
+    dequant = layer.weight.float() * layer.scale.float()[:, None]
+    torch.testing.assert_close(y, x.bfloat16().float() @ dequant.T, rtol=1e-2, atol=1e-2)
+    # and the layer it replaces to within int8 rounding of the weights (~1% of the output's scale)
+    ref = x @ w.T
+    assert float((y - ref).abs().max()) < 0.03 * float(ref.abs().max())
+
+
+def test_weight_only_int8_is_closer_to_fp32_than_dynamic():
+    model = tiny_model()
+    text, mask = prompts()
+    fp32 = fast_model(model, "fp32")
+    weight, dynamic = (
+        agreement(fp32, fast_model(model, p), text, mask, packets=4) for p in ("int8-weight", "int8")
+    )
+    assert weight["mean_kl"] < dynamic["mean_kl"]
 
 
 def test_agreement_is_one_for_the_same_model_and_below_for_another():

@@ -21,7 +21,12 @@ less Python work per layer:
 * ``precision="int8"``: torch's dynamic quantisation of the linear layers
   (int8 weights per output channel, activations quantised per call), the
   ``x86`` engine; the embeddings, norms, EOS head and text projection stay
-  fp32.
+  fp32. The fastest path here; its 7-bit activations (``reduce_range``, which
+  AVX2's 16-bit accumulation needs) cost it agreement with fp32;
+* ``precision="int8-weight"``: weight-only int8 (:class:`Int8Linear`, torch's
+  ``_weight_int8pack_mm``) with bf16 activations: the same weight bytes and
+  far closer to fp32, slower than ``int8`` at CFG's two rows (the kernel's
+  cost grows with the rows; ``bench_sampling`` measures both).
 
 The KV caches are the model's own (:class:`~semoco_generator.models.KVCache`,
 preallocated to the sequence's length, written in place), and the sampling
@@ -56,7 +61,7 @@ from semoco_generator.models import (
 from semoco_motion.errors import MotionInputError
 
 #: ``precision`` values: ``reference`` is the unfused DualAxisLM itself (what training evaluates).
-PRECISIONS: tuple[str, ...] = ("fp32", "bf16", "int8")
+PRECISIONS: tuple[str, ...] = ("fp32", "bf16", "int8", "int8-weight")
 ALL_PRECISIONS: tuple[str, ...] = ("reference", *PRECISIONS)
 
 
@@ -77,6 +82,33 @@ def _linear(*weights: Tensor) -> nn.Linear:
     layer = nn.Linear(w.shape[1], w.shape[0], bias=False, device=w.device, dtype=w.dtype)
     layer.weight.data.copy_(w)
     return layer
+
+
+class Int8Linear(nn.Module):
+    """A bias-free linear layer with int8 weights (symmetric, one scale per output row) and bf16
+    activations: ``torch._weight_int8pack_mm``, torch's weight-only int8 CPU kernel.
+
+    The kernel reads the int8 matrix and dequantises it in registers, so a matrix-vector product
+    streams a quarter of fp32's bytes. Its fp32-activation variant is not vectorised on AVX2 (ten
+    times slower than fp32 here), so the input is rounded to bf16 (8 mantissa bits, no clipping:
+    finer than dynamic quantisation's per-call 7-8-bit activations) and the output returned in the
+    input's dtype. The scales are rounded to bf16 before the weights are quantised against them, so
+    the kernel's bf16 scales are exactly the ones the weights were rounded with.
+    """
+
+    def __init__(self, weight: Tensor) -> None:
+        super().__init__()
+        w = weight.detach().float()
+        scale = (w.abs().amax(dim=1).clamp_min(1e-12) / 127.0).to(torch.bfloat16)
+        q = (w / scale.float()[:, None]).round().clamp(-127, 127).to(torch.int8)
+        self.out_features, self.in_features = w.shape
+        self.register_buffer("weight", q.contiguous())
+        self.register_buffer("scale", scale)
+
+    def forward(self, x: Tensor) -> Tensor:
+        flat = x.reshape(-1, self.in_features).to(torch.bfloat16)
+        y = torch._weight_int8pack_mm(flat, self.weight, self.scale)
+        return y.to(x.dtype).view(*x.shape[:-1], self.out_features)
 
 
 def _rotate(x: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
@@ -274,8 +306,28 @@ class FastDualAxisLM(nn.Module):
                 m.to(dtype)
         if precision == "int8":
             _quantize(self)
+        elif precision == "int8-weight":
+            _weight_only_int8(self)
 
     forward = _cached_only
+
+
+def _weight_only_int8(model: FastDualAxisLM) -> None:
+    """:class:`Int8Linear` for every linear layer of both axes, the code heads, the semantic head and
+    the bridge (the EOS head, one output, stays fp32)."""
+
+    def swap(parent: nn.Module) -> None:
+        for name, child in parent.named_children():
+            if isinstance(child, nn.Linear):
+                setattr(parent, name, Int8Linear(child.weight))
+            else:
+                swap(child)
+
+    for parent in (*model.temporal.blocks, *model.code_predictor.blocks, model.code_predictor.heads):
+        swap(parent)
+    model.semantic_head = Int8Linear(model.semantic_head.weight)
+    if isinstance(model.code_predictor.bridge, nn.Linear):
+        model.code_predictor.bridge = Int8Linear(model.code_predictor.bridge.weight)
 
 
 def _quantize(model: FastDualAxisLM) -> None:
@@ -316,7 +368,9 @@ def _weight_bytes(module: nn.Module) -> int:
     scales and zero points)."""
     total = 0
     for m in module.modules():
-        if isinstance(m, nn.Linear):
+        if isinstance(m, Int8Linear):
+            total += m.weight.numel() + m.scale.numel() * m.scale.element_size()
+        elif isinstance(m, nn.Linear):
             total += m.weight.numel() * m.weight.element_size()
         elif hasattr(m, "_packed_params") and hasattr(m, "weight"):  # torch.ao dynamic quantised Linear
             w = m.weight()
@@ -414,5 +468,5 @@ def agreement(
     return {"top1_agreement": same / n, "mean_kl": kls / n, "steps": n}
 
 
-__all__ = ["ALL_PRECISIONS", "PRECISIONS", "FastDualAxisLM", "agreement", "bytes_per_packet", "check_precision",
+__all__ = ["ALL_PRECISIONS", "PRECISIONS", "FastDualAxisLM", "Int8Linear", "agreement", "bytes_per_packet", "check_precision",
            "fast_model"]  # fmt: skip
