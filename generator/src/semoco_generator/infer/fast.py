@@ -137,24 +137,32 @@ class FusedBlock(nn.Module):
         self.eps = block.attn_norm.eps
         self.attn_norm = nn.Parameter(block.attn_norm.weight.detach().clone())
         self.ffn_norm = nn.Parameter(block.ffn_norm.weight.detach().clone())
-        self.q_norm = nn.Parameter(a.q_norm.weight.detach().clone())
-        self.k_norm = nn.Parameter(a.k_norm.weight.detach().clone())
+        # QK-norm's two weights as one [H + KV, D] table: q's and k's heads are normed and rotated
+        # in one call each (the same per-head arithmetic, half the small kernels)
+        qk_weight = [
+            a.q_norm.weight.detach().expand(a.heads, -1),
+            a.k_norm.weight.detach().expand(a.kv_heads, -1),
+        ]
+        self.qk_norm = nn.Parameter(torch.cat(qk_weight).clone())
         self.qk_eps = a.q_norm.eps
         self.qkv = _linear(a.q_proj.weight, a.k_proj.weight, a.v_proj.weight)
         self.o_proj = _linear(a.o_proj.weight)
         self.gate_up = _linear(block.ffn.gate.weight, block.ffn.up.weight)
         self.down = _linear(block.ffn.down.weight)
         self.hidden = block.ffn.gate.weight.shape[0]
-        self.split = (a.heads, a.kv_heads, a.kv_heads)
 
     def forward(
         self, x: Tensor, cos: Tensor, sin: Tensor, cache: KVCache, mask: Tensor | None, is_causal: bool
     ) -> Tensor:
         b, s, _ = x.shape
         h = F.rms_norm(x, (self.width,), self.attn_norm, self.eps)
-        q, k, v = self.qkv(h).view(b, s, -1, self.head_dim).split(self.split, dim=2)
-        q = _rotate(F.rms_norm(q, (self.head_dim,), self.q_norm, self.qk_eps).transpose(1, 2), cos, sin)
-        k = _rotate(F.rms_norm(k, (self.head_dim,), self.k_norm, self.qk_eps).transpose(1, 2), cos, sin)
+        qk, v = (
+            self.qkv(h)
+            .view(b, s, -1, self.head_dim)
+            .split((self.heads + self.kv_heads, self.kv_heads), dim=2)
+        )
+        qk = F.rms_norm(qk, (self.head_dim,), None, self.qk_eps) * self.qk_norm
+        q, k = _rotate(qk.transpose(1, 2), cos, sin).split((self.heads, self.kv_heads), dim=1)
         k, v = cache.append(k, v.transpose(1, 2))
         out = F.scaled_dot_product_attention(
             q,
