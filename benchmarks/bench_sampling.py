@@ -414,11 +414,11 @@ def print_precisions(rows: dict, args) -> None:
     bw = rows["fp32"]["bandwidth_gb_s"]
     print(f"Lite, batch 1, CFG 3, {args.precision_packets} packets, {args.precision_threads} threads; "
           f"triad bandwidth {bw:.1f} GB/s ({args.precision_threads} threads, 3 x 256 MB)")  # fmt: skip
-    print(f"  {'path':<10}{'packets/s':>11}{'x real':>8}{'MB/packet':>11}{'bound':>8}{'ratio':>7}"
+    print(f"  {'path':<12}{'packets/s':>11}{'x real':>8}{'MB/packet':>11}{'bound':>8}{'ratio':>7}"
           f"{'top-1':>7}{'KL':>8}")  # fmt: skip
     for name, row in rows.items():
         agree = f"{row['top1_agreement']:>7.3f}{row['mean_kl']:>8.4f}" if "top1_agreement" in row else ""
-        print(f"  {name:<10}{row['packets_per_s']:>11.2f}{row['packets_per_s'] / PACKET_RATE:>8.2f}"
+        print(f"  {name:<12}{row['packets_per_s']:>11.2f}{row['packets_per_s'] / PACKET_RATE:>8.2f}"
               f"{row['bytes_per_packet'] / 1e6:>11.0f}{row['bound_packets_per_s']:>8.1f}"
               f"{row['ratio_to_bound']:>7.2f}{agree}")  # fmt: skip
     print("  bytes per packet by module (MB): " + "; ".join(
