@@ -108,6 +108,14 @@ def extract_retrieval(r: dict[str, Any]) -> dict[str, Any]:
         "gallery": {d: {k: _mean_std((gallery.get(d) or {}).get(k)) for k in ks} for d in ("t2m", "m2t")},
         "gallery_chance": {k: _num((gallery.get("chance") or {}).get(k)) for k in ks},
         "full": {d: {k: _num((full.get(d) or {}).get(k)) for k in ks} for d in ("t2m", "m2t")},
+        "per_source": {
+            source: {
+                "clips": b.get("num_clips"),
+                "gallery_size": (b.get("gallery") or {}).get("size"),
+                "t2m": {k: _mean_std(((b.get("gallery") or {}).get("t2m") or {}).get(k)) for k in ks},
+            }
+            for source, b in sorted((r.get("per_source") or {}).items())
+        },
     }
 
 
@@ -136,6 +144,20 @@ def extract_generator(r: dict[str, Any]) -> dict[str, Any]:
         # per block: clips per repeat, gallery size, galleries, chance, repeats (absent in older reports)
         "gallery_draw": r.get("gallery_draw"),
         "rows": {row: {m: _metric(rows, row, m) for m in GEN_METRICS} for row in rows if rows.get(row)},
+        # the per-source and per-content blocks, the same rows in their own galleries
+        "blocks": {
+            name: {
+                "clips": b.get("captioned_clips"),
+                "gallery_size": b.get("gallery_size"),
+                "rows": {
+                    row: {m: _metric(b.get("rows") or {}, row, m) for m in GEN_METRICS}
+                    for row in (b.get("rows") or {})
+                    if (b.get("rows") or {}).get(row)
+                },
+            }
+            for name, b in (r.get("results") or {}).items()
+            if name != "overall" and isinstance(b, dict)
+        },
     }
 
 
@@ -145,12 +167,17 @@ PRED_KEYS = ("ADE_22", "FDE_22", "ADE_77", "minADE_K_22")
 def extract_prediction(r: dict[str, Any]) -> dict[str, Any]:
     results = r.get("results") or {}
     out: dict[str, Any] = {}
+    per_source: dict[str, Any] = {}
     for protocol, by_source in results.items():
-        block = by_source.get("overall") or {}
-        out[protocol] = {"windows": block.get("windows")}
-        for row, metrics in block.items():
-            if isinstance(metrics, dict):
-                out[protocol][row] = {k: _num(metrics.get(k)) for k in PRED_KEYS if k in metrics}
+        for source, block in by_source.items():
+            figures: dict[str, Any] = {"windows": block.get("windows")}
+            for row, metrics in block.items():
+                if isinstance(metrics, dict):
+                    figures[row] = {k: _num(metrics.get(k)) for k in PRED_KEYS if k in metrics}
+            if source == "overall":
+                out[protocol] = figures
+            else:
+                per_source.setdefault(source, {})[protocol] = figures
     return {
         "model_id": r.get("model_id"),
         "codec_id": r.get("codec_id"),
@@ -159,6 +186,7 @@ def extract_prediction(r: dict[str, Any]) -> dict[str, Any]:
         "samples": (r.get("protocol") or {}).get("samples"),
         "temperature": _num((r.get("sampling") or {}).get("temperature")),
         "results": out,
+        "per_source": per_source,
     }
 
 
@@ -393,11 +421,24 @@ def render_summary(r: dict[str, dict[str, Any]]) -> list[str]:
         rows.append(["codec Jerk / FootSkate (ground truth)", f"{_f(t['jerk_m_s3']['reconstruction'], 0)} m/s^3 "
                      f"({_f(t['jerk_m_s3']['ground_truth'], 0)}) / {_f(t['foot_skate_m_s']['reconstruction'])} m/s "
                      f"({_f(t['foot_skate_m_s']['ground_truth'])})"])  # fmt: skip
+        for source, sides in (t.get("physics_per_source") or {}).items():
+            rec, real = sides["reconstruction"], sides["ground_truth"]
+            rows.append([f"codec Jerk / FootSkate, {source} (real motion)",
+                         f"{_f(rec['jerk_m_s3'], 0)} ({_f(real['jerk_m_s3'], 0)}) m/s^3 / "
+                         f"{_f(rec['foot_skate_m_s'])} ({_f(real['foot_skate_m_s'])}) m/s"])  # fmt: skip
+    if c := r.get("coverage"):
+        mean = (c.get("overall") or {}).get("mean_mm")
+        if mean is not None:
+            rows.append([f"nearest training pose of the {', '.join(c.get('sources') or [])} {c['split']} clips",
+                         f"{_f(mean, 1)} mm"])  # fmt: skip
     for role in ("evaluator", "teacher"):
         if d := r.get(role):
             g = d["gallery"]["t2m"]
             rows.append([f"{role} text -> motion R@1 / R@3, galleries of {d['gallery_size']}",
                          f"{_ms(g['R@1'])} / {_ms(g['R@3'])}"])  # fmt: skip
+            for source, b in (d.get("per_source") or {}).items() if role == "evaluator" else []:
+                rows.append([f"{role} text -> motion R@1 / R@3, {source} clips, galleries of {b['gallery_size']}",
+                             f"{_ms(b['t2m']['R@1'])} / {_ms(b['t2m']['R@3'])}"])  # fmt: skip
     if g := r.get("generator"):
         rr = g["rows"]
         r3 = {k: ((rr.get(k) or {}).get("R@3") or {}).get("mean") for k in ("model", "real", "null_text")}
@@ -405,6 +446,23 @@ def render_summary(r: dict[str, dict[str, Any]]) -> list[str]:
         rows.append(["generator R@3: generated / real / null text",
                      f"{_f(r3['model'])} / {_f(r3['real'])} / {_f(r3['null_text'])}{ratio}"])  # fmt: skip
         rows.append(["generator FID", _ms((rr.get("model") or {}).get("FID"))])
+        for name, b in (g.get("blocks") or {}).items():
+            if not name.startswith("source:"):
+                continue
+            br = b["rows"]
+            r3 = {
+                k: ((br.get(k) or {}).get("R@3") or {}).get("mean")
+                for k in ("model", "codec", "real", "null_text")
+            }
+            if r3["real"] is None:
+                continue
+            ratio = (
+                f" ({r3['model'] / r3['real']:.2f}x real)" if r3["model"] is not None and r3["real"] else ""
+            )
+            jerk = {k: ((br.get(k) or {}).get("Jerk") or {}).get("mean") for k in ("model", "real")}
+            rows.append([f"generator R@3, {name[7:]} clips (galleries of {b['gallery_size']}): generated / codec / "
+                         "real / null text", f"{_f(r3['model'])} / {_f(r3['codec'])} / {_f(r3['real'])} / "
+                         f"{_f(r3['null_text'])}{ratio}; Jerk {_f(jerk['model'], 0)} (real {_f(jerk['real'], 0)})"])  # fmt: skip
     if p := r.get("prediction"):
         for protocol, label in PROTOCOL_NAMES.items():
             block = p["results"].get(protocol)
@@ -413,6 +471,17 @@ def render_summary(r: dict[str, dict[str, Any]]) -> list[str]:
                                                                       "constant_velocity")}  # fmt: skip
                 rows.append([f"predictor ADE-22 {label}: consensus / a sample / zero / constant velocity",
                              " / ".join(_f(v) for v in ade.values()) + " m"])  # fmt: skip
+        for source, protocols in (p.get("per_source") or {}).items():
+            cells = []
+            for protocol, label in PROTOCOL_NAMES.items():
+                block = protocols.get(protocol) or {}
+                fig = {
+                    k: (block.get(k) or {}) for k in ("model_consensus", "zero_velocity", "constant_velocity")
+                }
+                cells.append(f"{label} " + " / ".join(f"{_f(v.get('ADE_22'))}, {_f(v.get('FDE_22'))}"
+                                                      for v in fig.values()))  # fmt: skip
+            rows.append([f"predictor ADE-22, FDE-22 on {source}: consensus / zero / constant velocity",
+                         "; ".join(cells) + " m"])  # fmt: skip
     if t := r.get("timings"):
         total = next((s for n, s in t["stages"] if n == "total"), None)
         if total is not None:
@@ -422,14 +491,27 @@ def render_summary(r: dict[str, dict[str, Any]]) -> list[str]:
     stamps = sorted({_stamp(d) for d in r.values()})
     missing = [name for name in [*REPORTS, "timings"] if name not in r]
     note = [f"Not extracted yet: {', '.join(missing)} (`make demo` writes them).", ""] if missing else []
-    return [*lines, *_table(["figure", "value"], rows), "", "From " + "; ".join(stamps) + ".", "", *note]
+    credit = []
+    if any("bandai" in json.dumps(d) for d in r.values()):
+        credit = ["Figures on `bandai` clips: Bandai-Namco-Research-Motiondataset, Bandai Namco Research Inc. "
+                  "(CC BY-NC 4.0).", ""]  # fmt: skip
+    return [
+        *lines,
+        *_table(["figure", "value"], rows),
+        "",
+        "From " + "; ".join(stamps) + ".",
+        "",
+        *credit,
+        *note,
+    ]
 
 
 def render_page(r: dict[str, dict[str, Any]], benches: list[tuple[str, dict[str, Any]]]) -> str:
     lines = ["# Results", "",
              "<!-- generated by `python scripts/results.py render` from docs/results/*.json: do not edit -->", "",
              "What the last extracted `make demo` measured: the embedded default corpus (synthetic clips, plus the "
-             "Debian BVH recordings as the `mocap` source where `assimp-testmodels` is installed), tiny models "
+             "Debian BVH recordings as the `mocap` source where `assimp-testmodels` is installed, and Bandai-Namco-2 "
+             "takes as the `bandai` source where that dataset is present), tiny models "
              "trained on two CPU cores. These figures are a smoke test of the pipeline; they are not comparable "
              "with papers on HumanML3D.", ""]  # fmt: skip
     if "tokenizer" in r:
