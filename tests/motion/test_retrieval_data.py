@@ -164,8 +164,13 @@ def write_fake_corpus(
     actions: list[str] | None = None,
     seed: int = 0,
     seconds: tuple[float, float] = (2.0, 3.5),
+    labelled: bool = False,
 ) -> Path:
-    """Shards ``root/{split}/shard-000000.tar``; each clip gets 2 of its action's 3 captions."""
+    """Shards ``root/{split}/shard-000000.tar``; each clip gets 2 of its action's 3 captions.
+
+    ``labelled``: every clip carries the labels of a labelled source (content = its action,
+    style ``normal``), as a Bandai-Namco take does.
+    """
     root = Path(root)
     clips_per_action = clips_per_action or {"train": 8, "val": 2, "test": 3}
     actions = actions or list(ACTIONS)
@@ -187,6 +192,9 @@ def write_fake_corpus(
                         "source": f"synthetic/{action}",
                         "captions": [ACTIONS[action][p] for p in picks],
                     }
+                    if labelled:
+                        meta["labels"] = {"content": action, "style": "normal"}
+                        meta["label"] = f"{action}/normal"
                     _add(tar, f"{key}.records.npy", _npy(np.zeros((n - 1, 499), np.float32)))
                     _add(tar, f"{key}.anchor.npy", _npy(np.zeros(465, np.float32)))
                     _add(tar, f"{key}.joints.npy", _npy(joints))
@@ -197,6 +205,7 @@ def write_fake_corpus(
 # --- tests -------------------------------------------------------------------------
 
 from semoco_motion.retrieval.corpus import corpus_captions, iter_clips  # noqa: E402
+from semoco_motion.retrieval.data import load_clips  # noqa: E402
 from semoco_motion.retrieval.features import (  # noqa: E402
     FEATURE_DIM,
     FEATURE_SLICES,
@@ -258,3 +267,14 @@ def test_fake_corpus_reads_back(tmp_path: Path) -> None:
     ]
     assert clips[0]["joints"].shape[1:] == (77, 3) and len(clips[0]["captions"]) == 2
     assert len(corpus_captions(tmp_path)) == 8
+    # an unlabelled clip is its own label
+    assert clips[0]["label"] == clips[0]["key"] and clips[0]["labels"] == {}
+
+
+def test_labelled_clips_keep_their_labels(tmp_path: Path) -> None:
+    # the galleries of distinct labels (retrieval and generator evaluation) read these fields
+    write_fake_corpus(tmp_path, {"test": 2}, actions=["walk_forward", "wave_left"], labelled=True)
+    clips = list(iter_clips(tmp_path, "test"))
+    assert [c["label"] for c in clips] == ["walk_forward/normal"] * 2 + ["wave_left/normal"] * 2
+    assert clips[2]["labels"] == {"content": "wave_left", "style": "normal"}
+    assert [c.label for c in load_clips(tmp_path, "test")] == [c["label"] for c in clips]

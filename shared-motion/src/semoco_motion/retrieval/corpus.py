@@ -18,7 +18,9 @@ from semoco_motion.errors import MotionInputError
 
 
 def _normalise(sample: dict) -> dict:
-    meta = sample.get("json") or {}
+    # the corpus reader's samples carry the member's JSON as ``meta`` and its fields lifted to the
+    # top level; a raw WebDataset sample carries it undecoded as ``json``
+    meta = sample.get("meta") or sample.get("json") or {}
     if isinstance(meta, bytes | str):
         meta = json.loads(meta)
     joints = sample.get("joints", sample.get("joints.npy"))
@@ -33,8 +35,8 @@ def _normalise(sample: dict) -> dict:
         "group": str(sample.get("group") or meta.get("group") or key),
         "source": str(sample.get("source") or meta.get("source") or ""),
         # a labelled source's "content/style"; any other clip is its own label (its key)
-        "label": str(meta.get("label") or key),
-        "labels": dict(meta.get("labels") or {}),
+        "label": str(sample.get("label") or meta.get("label") or key),
+        "labels": dict(sample.get("labels") or meta.get("labels") or {}),
         "fps": float(sample.get("fps") or meta.get("fps") or CORPUS_FPS),
     }
 
