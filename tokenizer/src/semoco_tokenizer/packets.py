@@ -209,8 +209,11 @@ def merge_partials(out_dir: str | Path, world_size: int, base: dict[str, Any]) -
 # --- reading ----------------------------------------------------------------------------------
 
 
-def read_packet_meta(packet_dir: SourceSpec) -> dict[str, Any]:
+def read_packet_meta(packet_dir: SourceSpec, fmt: str = META_FORMAT) -> dict[str, Any]:
     """``packets/meta.json`` (from wherever the packets live), checked to be a packet cache's.
+
+    ``fmt``: the cache's format (the generator's prediction windows are packet shards with a
+    ``meta.json`` of their own format).
 
     Raises:
         MotionInputError: no meta.json, bad JSON, or another format.
@@ -219,7 +222,7 @@ def read_packet_meta(packet_dir: SourceSpec) -> dict[str, Any]:
         "meta.json",
         missing=f"{packet_dir}: no meta.json (make packets with `semoco-tokenizer cache --codec DIR "
         "--corpus DIR --out DIR`)",
-        fmt=META_FORMAT,
+        fmt=fmt,
     )
 
 
@@ -228,21 +231,23 @@ def meta_codec_id(meta: dict[str, Any]) -> str:
     return str(meta["codec"]["id"])
 
 
-def packet_shards(packet_dir: SourceSpec, split: str) -> list[Path] | list[str]:
-    """The shards of a packet split: those ``meta.json`` lists, else every ``shard-*.tar`` (sorted);
-    ``Path`` objects for a local folder, :class:`~semoco_motion.corpus.shard_source.ShardURL`
-    strings for the other sources (:func:`packet_shard_urls` gives the latter for every source)."""
-    urls = packet_shard_urls(packet_dir, split)
+def packet_shards(packet_dir: SourceSpec, split: str, fmt: str = META_FORMAT) -> list[Path] | list[str]:
+    """The shards of a packet split: those ``meta.json`` (of format ``fmt``) lists, else every
+    ``shard-*.tar`` (sorted); ``Path`` objects for a local folder,
+    :class:`~semoco_motion.corpus.shard_source.ShardURL` strings for the other sources
+    (:func:`packet_shard_urls` gives the latter for every source)."""
+    urls = packet_shard_urls(packet_dir, split, fmt)
     return urls if as_source(packet_dir).root is None else [Path(u) for u in urls]
 
 
-def packet_shard_urls(packet_dir: SourceSpec, split: str) -> list[str]:
+def packet_shard_urls(packet_dir: SourceSpec, split: str, fmt: str = META_FORMAT) -> list[str]:
     """The shards of a packet split as the reader opens them (:class:`~semoco_motion.corpus.shard_source.ShardURL`,
     each with the sample count ``meta.json`` lists): those ``meta.json`` lists (or the source's brace
-    pattern), else, for a local folder without one, every ``shard-*.tar`` (sorted)."""
+    pattern), else, for a local folder without one, every ``shard-*.tar`` (sorted). ``fmt``: as
+    :func:`read_packet_meta`."""
     source = as_source(packet_dir)
     if source.root is None or (source.root / "meta.json").is_file():
-        return list(source.shard_urls(split, read_packet_meta(source).get("shards", {}).get(split, [])))
+        return list(source.shard_urls(split, read_packet_meta(source, fmt).get("shards", {}).get(split, [])))
     if not source.root.is_dir():
         raise MotionInputError(
             f"{packet_dir}: no such packet directory (make one with `semoco-tokenizer cache`)"

@@ -86,6 +86,7 @@ from semoco_motion.text.store import TextFeatureStore
 from semoco_motion.train.loop import validation_loader
 from semoco_motion.train.resume import data_position_state, restore_data_position, stream_position
 from semoco_tokenizer.packets import (
+    META_FORMAT,
     iter_packets,
     meta_codec_id,
     packet_shard_urls,
@@ -107,13 +108,13 @@ MAX_PACKETS = 300
 # --- packets ------------------------------------------------------------------------------
 
 
-def split_packet_shards(packet_dir: SourceSpec, split: str) -> list[str]:
-    """The shards of a packet split as ``meta.json`` lists them.
+def split_packet_shards(packet_dir: SourceSpec, split: str, fmt: str = META_FORMAT) -> list[str]:
+    """The shards of a packet split as ``meta.json`` (of format ``fmt``) lists them.
 
     Raises:
         MotionInputError: the cache has no shard of ``split``.
     """
-    shards = packet_shard_urls(packet_dir, split)  # ShardURLs: they carry their sample counts
+    shards = packet_shard_urls(packet_dir, split, fmt)  # ShardURLs: they carry their sample counts
     if not shards:
         raise MotionInputError(f"{packet_dir}: no {split!r} packet shards listed in meta.json")
     return shards
@@ -179,6 +180,9 @@ class PacketTextStream(IterableDataset):
         batch, see :meth:`_validation_batches`).
     """
 
+    #: the ``meta.json`` format of the cache it reads
+    META_FORMAT = META_FORMAT
+
     def __init__(
         self,
         packet_dir: str | Path,
@@ -210,7 +214,7 @@ class PacketTextStream(IterableDataset):
             raise ValueError("batch_size, max_packets (>= 2) and max_text_tokens must be positive")
         self.packet_dir = str(packet_dir) if is_remote(packet_dir) else Path(packet_dir)
         self.split = split
-        self.shards = split_packet_shards(packet_dir, split)
+        self.shards = split_packet_shards(packet_dir, split, self.META_FORMAT)
         self.store, self.batch_size, self.codec_id = store, batch_size, codec_id
         self.train = train
         self.max_packets, self.max_text_tokens = max_packets, max_text_tokens
@@ -411,6 +415,8 @@ class PacketDataModule(L.LightningDataModule):
 
     #: the command (and option) that writes the folder in smaller shards, for the too-few-shards error
     SHARDS_HINT = "`semoco-tokenizer cache --shard-mb`"
+    #: the ``meta.json`` format of the cache it reads
+    META_FORMAT = META_FORMAT
 
     def __init__(
         self,
@@ -474,7 +480,7 @@ class PacketDataModule(L.LightningDataModule):
         self._batches = 0
 
     def has_split(self, split: str) -> bool:
-        return bool(packet_shards(self.packet_dir, split))
+        return bool(packet_shards(self.packet_dir, split, self.META_FORMAT))
 
     def packet_info(self) -> dict[str, Any]:
         """What an export records about the packets: codec id and the packet meta (no shard list)."""
@@ -506,7 +512,7 @@ class PacketDataModule(L.LightningDataModule):
             return
         _, world = node_rank_world()
         readers = world * max(1, self.num_workers)
-        shards = split_packet_shards(self.packet_dir, self.train_split)
+        shards = split_packet_shards(self.packet_dir, self.train_split, self.META_FORMAT)
         if len(shards) < readers:
             raise MotionInputError(
                 f"{self.packet_dir}: {len(shards)} {self.train_split!r} packet shards for {readers} readers "

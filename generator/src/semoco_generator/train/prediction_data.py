@@ -252,6 +252,8 @@ class PredictionStream(PacketTextStream):
     Args as :class:`~semoco_generator.train.data.PacketTextStream`, without the text store.
     """
 
+    META_FORMAT = PREDICTION_META_FORMAT
+
     def __init__(
         self, packet_dir: str | Path, split: str, batch_size: int, codec_id: str, **kwargs: Any
     ) -> None:
@@ -317,6 +319,7 @@ class PredictionDataModule(PacketDataModule):
     """
 
     SHARDS_HINT = "`semoco-generator prepare-prediction --shard-mb`"
+    META_FORMAT = PREDICTION_META_FORMAT
 
     def __init__(
         self,
@@ -354,7 +357,7 @@ class PredictionDataModule(PacketDataModule):
         self.caption_sampling = "none (no text)"
         self.shuffle_buffer, self.bucket_batches, self.seed = shuffle_buffer, bucket_batches, seed
         self.train_split, self.val_split = train_split, val_split
-        split_packet_shards(prediction_dir, train_split)
+        split_packet_shards(prediction_dir, train_split, PREDICTION_META_FORMAT)
         self._positions: dict[int, tuple[int, int, int]] = {}
         self._resume: dict[int, tuple[int, int]] = {}
         self._batches = 0
