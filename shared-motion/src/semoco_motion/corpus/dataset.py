@@ -6,7 +6,8 @@
                 :mod:`semoco_motion.corpus.shard_source`)
       -> shuffled per epoch with the seed (same order on every rank)
       -> split by node (torch.distributed rank / world size) and by DataLoader worker,
-         every rank cut to the same number of samples (:func:`~semoco_motion.corpus.stream.reader_share`)
+         every rank of a training pass cut to the same number of samples
+         (:func:`~semoco_motion.corpus.stream.reader_share`)
       -> tar -> samples (the WebDataset pipeline :func:`~semoco_motion.corpus.stream.tar_samples`,
          which names the shard and member of a truncated or damaged tar and stops)
       -> decode, normalise records with the train statistics (NormStats)
@@ -23,9 +24,10 @@ order, so the readers of one epoch see disjoint shards that together cover
 the split. A corpus with fewer shards than readers leaves some idle: build
 it with a smaller shard size.
 
-Under DDP every rank reads the same number of clips per epoch (the smallest
-share, from the manifest's per-shard sample counts; the rest of that epoch is
-dropped, other clips each epoch as the shard order changes). Windows per clip
+Under DDP every rank reads the same number of clips per training epoch (the
+smallest share, from the manifest's per-shard sample counts; the rest of that
+epoch is dropped, other clips each epoch as the shard order changes); an
+unshuffled (validation) pass reads every clip of its shards once. Windows per clip
 still differ, so training streams chain epochs (``repeat=True`` or the codec's
 window stream) under a step budget (``max_steps``): no rank runs out first and
 leaves the others waiting in a collective.
@@ -68,7 +70,14 @@ from semoco_motion.corpus.reader import (
     window_starts,
 )
 from semoco_motion.corpus.shard_source import SourceSpec, as_source
-from semoco_motion.corpus.stream import DamageHandler, limited, map_samples, reader_share, tar_samples
+from semoco_motion.corpus.stream import (
+    DamageHandler,
+    limited,
+    map_samples,
+    reader_share,
+    split_shards,
+    tar_samples,
+)
 from semoco_motion.distributed import node_rank_world
 from semoco_motion.stats import NormStats
 from semoco_motion.umr import SOMA77_LAYOUT
@@ -241,6 +250,10 @@ class CorpusDataset(IterableDataset):
         if self.shuffle:
             hashed_rng(self.seed, "shards", epoch).shuffle(shards)
         rank, world = self.rank_world()
+        if not self.shuffle:
+            # a validation pass reads every clip of its shards once: dropping clips would change
+            # the validation loss with the world size (the validation loop weighs the ranks' losses)
+            return split_shards(shards, rank, world, worker, num_workers), None
         return reader_share(shards, rank, world, worker, num_workers)
 
     # -- stages
