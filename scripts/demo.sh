@@ -8,6 +8,13 @@ BVH_DIR=/usr/share/assimp/models/BVH
 # training takes (its val and test takes are the same whatever the share)
 BANDAI=${BANDAI:-$(cd "$(dirname "$0")/.." && pwd)/../shared/data/bandai-namco-2}
 DEMO_BANDAI_SHARE=${DEMO_BANDAI_SHARE:-0.25}
+# What fits the 30 minutes on two cores: the tokenizer's tiny.yaml for 1,800 of its 2,400 steps and
+# the predictor's predictor_tiny.yaml for 1,000 of its 2,000 (each cosine schedule scaled to the
+# shorter run), the predictor scored with 10 samples per window (the paper: 50). The configs' full
+# runs: DEMO_TOKENIZER_STEPS=2400 DEMO_PREDICTOR_STEPS=2000 DEMO_PREDICTOR_SAMPLES=20 (about 40 min)
+DEMO_TOKENIZER_STEPS=${DEMO_TOKENIZER_STEPS:-1800}
+DEMO_PREDICTOR_STEPS=${DEMO_PREDICTOR_STEPS:-1000}
+DEMO_PREDICTOR_SAMPLES=${DEMO_PREDICTOR_SAMPLES:-10}
 mkdir -p "$DEMO_DIR"
 export HF_HUB_OFFLINE=1
 
@@ -61,12 +68,12 @@ if [ ! -f "$DEMO_DIR/corpus/manifest.json" ]; then
 fi
 semoco-motion corpus info "$DEMO_DIR/corpus"
 
-echo "== 3. text features and the semantic teacher (the evaluator trains in the generator's lane)"
+echo "== 3. text features, the semantic teacher and the evaluator"
 stage "3. text cache (MiniLM)"
 semoco-motion text cache --corpus "$DEMO_DIR/corpus" --encoder minilm --out "$DEMO_DIR/textfeats"
-# the teacher (tiny.yaml, 2 s crops: it describes 64-frame windows, one thread) here: the tokenizer
-# distils it. The evaluator (tiny_evaluator.yaml, whole clips, another seed) is needed only by the
-# generator's evaluation: it trains in the generator's lane, hidden inside the predictor's
+# the teacher (tiny.yaml, 2 s crops: it describes 64-frame windows; the tokenizer distils it) beside
+# the evaluator (tiny_evaluator.yaml, whole clips, another seed; the generator's evaluation reads
+# it), one thread each
 retrieval_model() {  # ROLE CONFIG
     stage "3. retrieval fit + export: $1"
     if [ ! -f "$DEMO_DIR/$1/model.safetensors" ]; then
@@ -81,15 +88,24 @@ retrieval_report() {  # ROLE REPORT_NAME
     OMP_NUM_THREADS=1 semoco-motion retrieval evaluate --model "$DEMO_DIR/$1" --corpus "$DEMO_DIR/corpus" --split test \
         --text-store "$DEMO_DIR/textfeats" --out "$DEMO_DIR/reports/$2.json"
 }
-retrieval_model teacher tiny
-retrieval_report teacher retrieval_teacher
+teacher_lane() {
+    retrieval_model teacher tiny
+    retrieval_report teacher retrieval_teacher
+}
+evaluator_lane() {
+    retrieval_model evaluator tiny_evaluator
+    retrieval_report evaluator retrieval
+}
+lane teacher teacher_lane
+lane evaluator evaluator_lane
+join_lanes "3. teacher beside evaluator (wall)"
 
 echo "== 4. SeMoCo tokenizer: train (tiny.yaml), export, cache packets (its test report runs in the generator's lane)"
 stage "4. tokenizer fit + export"
 if [ ! -f "$DEMO_DIR/codec/model.safetensors" ]; then
     semoco-tokenizer fit --config tiny --data.corpus_dir "$DEMO_DIR/corpus" --model.teacher_dir "$DEMO_DIR/teacher" \
         --trainer.default_root_dir "$DEMO_DIR/tokenizer" --trainer.logger.init_args.save_dir "$DEMO_DIR/tokenizer" \
-        ${DEMO_TOKENIZER_STEPS:+--trainer.max_steps "$DEMO_TOKENIZER_STEPS"}
+        --trainer.max_steps "$DEMO_TOKENIZER_STEPS"
     best=$(ls -t "$DEMO_DIR"/tokenizer/tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
     semoco-tokenizer export "$best" --out "$DEMO_DIR/codec"
     # training curves of this run: loss (training, validation) and codebook perplexity per column
@@ -126,16 +142,11 @@ tokenizer_report() {
 }
 
 # The generator and the motion predictor read only the codec, the packets and the corpus: side by
-# side, one thread each (the generator's tiny.yaml asks for two threads when it runs alone). The
-# generator's lane also trains the evaluator (its evaluation reads it): the predictor's lane is the
-# longer one
+# side, one thread each (the generator's tiny.yaml asks for two threads when it runs alone)
 # (one command per line, not `a && b`: set -e does not stop inside a function run left of &&)
 generator_lane() {
     export OMP_NUM_THREADS=1  # every command of this lane on one thread
     tokenizer_report
-    echo "== 3. the evaluator (tiny_evaluator.yaml): train, export, test report"
-    retrieval_model evaluator tiny_evaluator
-    retrieval_report evaluator retrieval
     echo "== 5. dual-axis generator: train (tiny.yaml), export, sample prompts, evaluate text-to-motion"
     stage "5. generator fit + export"
     if [ ! -f "$DEMO_DIR/model/model.safetensors" ]; then
@@ -168,18 +179,18 @@ predictor_lane() {
     if [ ! -f "$DEMO_DIR/predictor/model.safetensors" ]; then
         semoco-generator fit --config predictor_tiny --data.prediction_dir "$DEMO_DIR/predpackets" \
             --trainer.default_root_dir "$DEMO_DIR/predictor_run" --trainer.logger.init_args.save_dir "$DEMO_DIR/predictor_run" \
-            ${DEMO_PREDICTOR_STEPS:+--trainer.max_steps "$DEMO_PREDICTOR_STEPS"}
+            --trainer.max_steps "$DEMO_PREDICTOR_STEPS"
         best=$(ls -t "$DEMO_DIR"/predictor_run/predictor_tiny/version_*/checkpoints/best-*.ckpt | head -n 1)
         semoco-generator export "$best" --out "$DEMO_DIR/predictor"
     fi
     stage "6. predictor evaluate"
-    # every clip of the test split with 20 samples (--samples; the paper: 50; DEMO_PREDICTOR_EVAL_CLIPS=N
+    # every clip of the test split with DEMO_PREDICTOR_SAMPLES samples (--samples; DEMO_PREDICTOR_EVAL_CLIPS=N
     # evaluates the first N only, a smaller and less reliable sample); one intra-op thread: a model this
     # small only loses time to thread hand-offs. Temperature 0.3, chosen on the validation split
     # (docs/experiments.md)
     PREDICT_TEMPERATURE=0.3
     semoco-generator evaluate-prediction --model "$DEMO_DIR/predictor" --codec "$DEMO_DIR/codec" --corpus "$DEMO_DIR/corpus" \
-        --split test --samples "${DEMO_PREDICTOR_SAMPLES:-20}" ${DEMO_PREDICTOR_EVAL_CLIPS:+--max-clips "$DEMO_PREDICTOR_EVAL_CLIPS"} \
+        --split test --samples "$DEMO_PREDICTOR_SAMPLES" ${DEMO_PREDICTOR_EVAL_CLIPS:+--max-clips "$DEMO_PREDICTOR_EVAL_CLIPS"} \
         --temperature "$PREDICT_TEMPERATURE" \
         --out "$DEMO_DIR/reports/prediction.json"
     cat "$DEMO_DIR/reports/prediction.md"
