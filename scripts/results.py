@@ -120,6 +120,8 @@ def extract_retrieval(r: dict[str, Any]) -> dict[str, Any]:
 
 
 GEN_METRICS = ("FID", "R@1", "R@3", "MedR", "MM-Dist", "Diversity", "FootSkate", "Jerk")
+#: what the extract keeps of a per-content block (a labelled source has ten contents)
+CONTENT_METRICS = ("FID", "R@1", "R@3", "Jerk")
 
 
 def _metric(rows: dict[str, Any], row: str, name: str) -> dict[str, float | None] | None:
@@ -150,7 +152,10 @@ def extract_generator(r: dict[str, Any]) -> dict[str, Any]:
                 "clips": b.get("captioned_clips"),
                 "gallery_size": b.get("gallery_size"),
                 "rows": {
-                    row: {m: _metric(b.get("rows") or {}, row, m) for m in GEN_METRICS}
+                    row: {
+                        m: _metric(b.get("rows") or {}, row, m)
+                        for m in (CONTENT_METRICS if name.startswith("content:") else GEN_METRICS)
+                    }
                     for row in (b.get("rows") or {})
                     if (b.get("rows") or {}).get(row)
                 },
@@ -161,7 +166,8 @@ def extract_generator(r: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-PRED_KEYS = ("ADE_22", "FDE_22", "ADE_77", "minADE_K_22")
+#: the extract's names of the prediction report's metrics (``semoco-prediction-eval/1``)
+PRED_KEYS = {"ADE_22": "ADE_smpl22", "FDE_22": "FDE_smpl22", "ADE_77": "ADE_all77", "minADE_K_22": "minADE_K_smpl22"}
 
 
 def extract_prediction(r: dict[str, Any]) -> dict[str, Any]:
@@ -173,7 +179,7 @@ def extract_prediction(r: dict[str, Any]) -> dict[str, Any]:
             figures: dict[str, Any] = {"windows": block.get("windows")}
             for row, metrics in block.items():
                 if isinstance(metrics, dict):
-                    figures[row] = {k: _num(metrics.get(k)) for k in PRED_KEYS if k in metrics}
+                    figures[row] = {k: _num(metrics[src]) for k, src in PRED_KEYS.items() if src in metrics}
             if source == "overall":
                 out[protocol] = figures
             else:

@@ -51,10 +51,22 @@ def test_committed_extract_holds_no_paths_and_no_per_clip_rows():
         text = path.read_text()
         data = json.loads(text)
         assert data["format"] == results.FORMAT and "commit" in data and "date" in data, path
-        # "a / b" is a stage name, not a path
-        paths = [x for x in _strings(data) if re.search(r"\S/|/\S", x) and x != results.FORMAT]
+        # "a / b" is a stage name, "content:bandai/walk" a per-content block's name, not paths
+        paths = [x for x in _strings(data) if re.search(r"\S/|/\S", x) and x != results.FORMAT
+                 and not re.fullmatch(r"content:[\w-]+/[\w-]+", x)]  # fmt: skip
         assert not paths, f"{path}: paths in the extract: {paths}"
-        assert len(text) < 8_000, f"{path}: the extract is figures only"
+        # figures only: per-source and per-content blocks (a labelled source has ten contents), never
+        # one row per clip (a test split holds hundreds) nor a clip's key
+        assert len(text) < 40_000 and _longest_list(data) <= 64, f"{path}: the extract is figures only"
+        assert not any(re.search(r"-[0-9a-f]{10}$", x) for x in _strings(data)), f"{path}: a clip key"
+
+
+def _longest_list(x) -> int:
+    if isinstance(x, dict):
+        return max((_longest_list(v) for v in x.values()), default=0)
+    if isinstance(x, list):
+        return max([len(x), *(_longest_list(v) for v in x)])
+    return 0
 
 
 def _strings(x):
@@ -103,7 +115,8 @@ def fabricated_reports(d: Path) -> Path:
                                 "rows": {"real": {**row, "R@3": ms(0.87), "FID": None}, "codec": row,
                                          "model": row, "null_text": {**row, "R@3": ms(0.076)}}}},
     }))  # fmt: skip
-    pred_rows = {r: {"ADE_22": 0.4, "FDE_22": 0.7, "ADE_77": 0.5} for r in
+    # the metric names of evaluate-prediction's report (semoco-prediction-eval/1)
+    pred_rows = {r: {"ADE_smpl22": 0.4, "FDE_smpl22": 0.7, "ADE_all77": 0.5} for r in
                  ("model", "model_consensus", "zero_velocity", "constant_velocity", "codec_ceiling")}  # fmt: skip
     (d / "prediction.json").write_text(json.dumps({
         "model_id": "semoco-gen-2", "codec_id": "semoco-abc", "corpus": "/tmp/x/corpus", "split": "test",
@@ -146,6 +159,8 @@ def test_extract_keeps_figures_ids_commit_and_date_only(tmp_path):
     )
     page = results.render_page(results.load(out), [("bench_codec", {"frames_per_s": 129000.0})])
     assert "tmr-teacher" in page and "bench_codec" in page and "0.400 / 0.700" in page
+    pred = json.loads((out / "prediction.json").read_text())
+    assert pred["results"]["inside"]["model_consensus"] == {"ADE_22": 0.4, "FDE_22": 0.7, "ADE_77": 0.5}
 
 
 def test_render_check_fails_on_a_stale_block(tmp_path):
