@@ -167,7 +167,12 @@ def extract_generator(r: dict[str, Any]) -> dict[str, Any]:
 
 
 #: the extract's names of the prediction report's metrics (``semoco-prediction-eval/1``)
-PRED_KEYS = {"ADE_22": "ADE_smpl22", "FDE_22": "FDE_smpl22", "ADE_77": "ADE_all77", "minADE_K_22": "minADE_K_smpl22"}
+PRED_KEYS = {
+    "ADE_22": "ADE_smpl22",
+    "FDE_22": "FDE_smpl22",
+    "ADE_77": "ADE_all77",
+    "minADE_K_22": "minADE_K_smpl22",
+}
 
 
 def extract_prediction(r: dict[str, Any]) -> dict[str, Any]:
