@@ -258,3 +258,16 @@ def test_cli(pipeline: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str])
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "hash:8" in err[0] and str(foreign) in err[0]
     assert not out.exists() and not out.with_suffix(".md").exists()
+
+
+def test_evaluate_from_http_equals_the_local_folders(pipeline: dict, tmp_path: Path) -> None:
+    # the packets and the corpus served by a loopback server (started and stopped here) give the
+    # same report as the local folders
+    from tests.loopback import serve
+
+    model, meta = tiny_generator(pipeline)
+    local = run_eval(pipeline, tmp_path / "local.json", model, meta, max_clips=10)
+    with serve(pipeline["root"]) as url:
+        remote_pipeline = {**pipeline, "packets": f"{url}/packets", "corpus": f"{url}/corpus"}
+        remote = run_eval(remote_pipeline, tmp_path / "http.json", model, meta, max_clips=10)
+    assert remote["results"] == local["results"] and remote["counts"] == local["counts"]
