@@ -7,7 +7,9 @@ prediction windows)::
     shard URLs (semoco_motion.corpus.shard_source.ShardURL: path, http(s) URL or pipe: command)
       -> webdataset.gopen (curl for URLs, the shell for pipe:), through a stream that keeps
          the last bytes it read
-      -> webdataset.tar_file_expander (tarfile in stream mode: no seeking, so HTTP and pipes work)
+      -> the whole shard read into memory (one stream, so HTTP and pipes work), then tarfile in
+         seekable mode over it (:meth:`DamageHandler.expand`; webdataset's stream-mode expander
+         costs a Python call per 10 KiB record)
       -> members grouped by key into ``{"__key__", "__url__", "<ext>": bytes}``; a shard's last
          sample is given only after the shard is checked:
            * an end-of-archive marker (two zero blocks) ends the stream: tarfile's stream reader
@@ -33,14 +35,13 @@ out of data before the others and waits in a collective.
 
 from __future__ import annotations
 
+import io
 import tarfile
 from collections.abc import Callable, Iterable, Iterator
-from functools import partial
 from itertools import islice
 from typing import Any
 
 import webdataset as wds
-from webdataset.tariterators import tar_file_expander
 
 from semoco_motion.corpus.shards import BLOCK, DamagedShardError, DamageLog
 
@@ -74,6 +75,13 @@ class _Checked:
     def drain(self) -> None:
         while self.read(1 << 20):
             pass
+
+    def read_all(self) -> bytes:
+        """The rest of the stream as one buffer (read in 1 MiB chunks, the tail kept as by :meth:`read`)."""
+        chunks = []
+        while chunk := self.read(1 << 20):
+            chunks.append(chunk)
+        return b"".join(chunks)
 
     def ended(self) -> bool:
         """Whether the stream ended with the two zero blocks tar writers put at the end."""
@@ -161,10 +169,14 @@ class DamageHandler:
                 self.url, self.member, self.last_good = url, None, None
                 try:
                     self.stream = _Checked(wds.gopen(str(url)), str(url))
+                    # the whole shard in memory before tarfile parses it: its stream mode reads
+                    # 10 KiB records, and through the checked stream each record costs Python calls
+                    # (a shard is at most the writer's shard size, 64 MB by default)
+                    data = io.BytesIO(self.stream.read_all())
                 except Exception as exn:
                     self(exn)
                     continue
-                yield {"url": url, "stream": self.stream}
+                yield {"url": url, "stream": data}
         finally:
             self._close()
 
@@ -175,6 +187,29 @@ class DamageHandler:
                 stream.close()
             except OSError:
                 pass
+
+    def expand(self, sources: Iterable[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+        """``{"fname", "data", "__url__"}`` per regular member of each opened shard, then ``{}`` (the
+        end-of-shard marker :meth:`group` waits for). The shard is in memory (:meth:`open`), so
+        tarfile reads it in seekable mode, each member in one read; its stream mode (webdataset's
+        ``tar_file_expander``) costs a Python call per 10 KiB record."""
+        for source in sources:
+            try:
+                with tarfile.open(fileobj=source["stream"], mode="r:") as tar:
+                    for info in tar:
+                        if not info.isreg():
+                            continue
+                        name = self._name(info.name)
+                        member = tar.extractfile(info)
+                        assert member is not None  # a regular file
+                        yield {"fname": name, "data": member.read(), "__url__": source["url"]}
+                        tar.members = []  # tarfile keeps every header otherwise
+            except Exception as exn:
+                if self(exn):
+                    yield {}  # the shard was recorded as damaged: group drops what it holds
+                    continue
+                raise
+            yield {}
 
     def _name(self, fname: str) -> str:
         # tar_file_iterator's rename hook: called before each member is read, so an error names it
@@ -243,8 +278,7 @@ def tar_samples(
     """``{"__key__", "__url__", "<ext>": bytes}`` for every sample of ``urls`` in order (a WebDataset
     pipeline, see the module docstring); damage raises, or with ``damaged`` is recorded and skipped."""
     h = handler or DamageHandler(damaged)
-    expand = partial(tar_file_expander, handler=h, rename_files=h._name)
-    return iter(wds.DataPipeline(lambda: iter(urls), h.open, expand, h.group))
+    return iter(wds.DataPipeline(lambda: iter(urls), h.open, h.expand, h.group))
 
 
 def map_samples(
