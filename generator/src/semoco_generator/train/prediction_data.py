@@ -357,7 +357,7 @@ class PredictionDataModule(PacketDataModule):
         self.caption_sampling = "none (no text)"
         self.shuffle_buffer, self.bucket_batches, self.seed = shuffle_buffer, bucket_batches, seed
         self.train_split, self.val_split = train_split, val_split
-        split_packet_shards(prediction_dir, train_split, PREDICTION_META_FORMAT)
+        split_packet_shards(prediction_dir, train_split, self.META_FORMAT)
         self._positions: dict[int, tuple[int, int, int]] = {}
         self._resume: dict[int, tuple[int, int]] = {}
         self._batches = 0

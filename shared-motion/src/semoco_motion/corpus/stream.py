@@ -169,9 +169,7 @@ class DamageHandler:
                 self.url, self.member, self.last_good = url, None, None
                 try:
                     self.stream = _Checked(wds.gopen(str(url)), str(url))
-                    # the whole shard in memory before tarfile parses it: its stream mode reads
-                    # 10 KiB records, and through the checked stream each record costs Python calls
-                    # (a shard is at most the writer's shard size, 64 MB by default)
+                    # at most the writer's shard size (64 MB by default); expand says why
                     data = io.BytesIO(self.stream.read_all())
                 except Exception as exn:
                     self(exn)
@@ -212,7 +210,7 @@ class DamageHandler:
             yield {}
 
     def _name(self, fname: str) -> str:
-        # tar_file_iterator's rename hook: called before each member is read, so an error names it
+        # called by expand before each member is read, so an error names it
         self.member = fname
         return fname
 
