@@ -67,6 +67,9 @@ if [ ! -f "$DEMO_DIR/corpus/manifest.json" ]; then
     semoco-motion corpus build "${SOURCES[@]}" --out "$DEMO_DIR/corpus" --workers 2
 fi
 semoco-motion corpus info "$DEMO_DIR/corpus"
+# the seconds of each build phase (sources, synthesize, import, retarget, UMR, shards), for the README
+mkdir -p "$DEMO_DIR/reports"
+if [ -f "$DEMO_DIR/corpus/timings.json" ]; then cp "$DEMO_DIR/corpus/timings.json" "$DEMO_DIR/reports/corpus_build.json"; fi
 
 echo "== 3. text features, the semantic teacher and the evaluator"
 stage "3. text cache (MiniLM)"

@@ -5,7 +5,7 @@ Two steps, so that the docs never carry a hand-typed measurement:
 ``python scripts/results.py extract REPORTS_DIR --out docs/results``
     reads the JSON reports ``make demo`` writes (``tokenizer.json``, ``retrieval.json``,
     ``retrieval_teacher.json``, ``generator.json``, ``prediction.json``, ``coverage.json``,
-    ``.timings.tsv`` or ``timings.md``) and writes one small JSON file per report: the figures,
+    ``corpus_build.json`` (the corpus's ``timings.json``), ``.timings.tsv`` or ``timings.md``) and writes one small JSON file per report: the figures,
     the model ids, the git commit and the date only (no paths, no per-clip rows).
 
 ``python scripts/results.py render [--check]``
@@ -38,6 +38,7 @@ REPORTS = {
     "generator": "generator.json",
     "prediction": "prediction.json",
     "coverage": "coverage.json",
+    "corpus_build": "corpus_build.json",
 }
 
 
@@ -230,6 +231,17 @@ def read_timings(reports: Path) -> list[list[Any]] | None:
     return rows or None
 
 
+def extract_corpus_build(r: dict[str, Any]) -> dict[str, Any]:
+    """The corpus build's seconds per phase (``semoco-corpus-timings/1``)."""
+    return {
+        "workers": r.get("workers"),
+        "items": r.get("items"),
+        "wall_s": _num(r.get("wall_s")),
+        "phase_s": {k: _num(v) for k, v in (r.get("phase_s") or {}).items()},
+        "phase_share": {k: _num(v) for k, v in (r.get("phase_share") or {}).items()},
+    }
+
+
 EXTRACTORS = {
     "tokenizer": extract_tokenizer,
     "evaluator": extract_retrieval,
@@ -237,6 +249,7 @@ EXTRACTORS = {
     "generator": extract_generator,
     "prediction": extract_prediction,
     "coverage": extract_coverage,
+    "corpus_build": extract_corpus_build,
 }
 
 
@@ -394,10 +407,24 @@ def render_coverage(d: dict[str, Any]) -> list[str]:
             f"90th percentile {_f(o.get('p90_mm'), 1)}).", ""]  # fmt: skip
 
 
-def render_timings(d: dict[str, Any]) -> list[str]:
+def render_timings(d: dict[str, Any], corpus: dict[str, Any] | None = None) -> list[str]:
     rows = [[name or "total", f"{seconds:,}"] for name, seconds in d["stages"]]
-    return [f"**Demo stage wall times** (seconds, two CPU cores; {_stamp(d)})", "",
-            *_table(["stage", "seconds"], rows), ""]  # fmt: skip
+    lines = [f"**Demo stage wall times** (seconds, two CPU cores; {_stamp(d)})", "",
+             *_table(["stage", "seconds"], rows), ""]  # fmt: skip
+    if corpus:
+        lines += [f"**Corpus build phases** ({corpus_phases(corpus, d)}; {_stamp(corpus)})", ""]
+    return lines
+
+
+def corpus_phases(c: dict[str, Any], timings: dict[str, Any] | None) -> str:
+    """The corpus build's wall time, its share of the demo and the seconds of each phase (summed over
+    the import workers: they add up to more than the wall time)."""
+    total = next((s for n, s in (timings or {}).get("stages", []) if n == "total"), None)
+    share = f", {c['wall_s'] / total:.1%} of the demo" if total and c.get("wall_s") is not None else ""
+    phases = ", ".join(f"{name} {_f(sec, 0)} s ({_f(100 * (c['phase_share'].get(name) or 0), 0)}%)"
+                       for name, sec in c["phase_s"].items() if sec)  # fmt: skip
+    return (f"{_f(c.get('wall_s'), 0)} s with {c.get('workers')} workers{share}; seconds per phase, summed "
+            f"over the workers: {phases}")  # fmt: skip
 
 
 def render_bench(benches: list[tuple[str, dict[str, Any]]]) -> list[str]:
@@ -497,6 +524,8 @@ def render_summary(r: dict[str, dict[str, Any]]) -> list[str]:
         total = next((s for n, s in t["stages"] if n == "total"), None)
         if total is not None:
             rows.append(["`make demo` wall time, two CPU cores", f"{total / 60:.1f} min"])
+    if c := r.get("corpus_build"):
+        rows.append(["corpus build (stage 2)", corpus_phases(c, r.get("timings"))])
     if not rows:
         return [*lines, "No results extracted yet: run `make demo`, then `make results`.", ""]
     stamps = sorted({_stamp(d) for d in r.values()})
@@ -537,7 +566,7 @@ def render_page(r: dict[str, dict[str, Any]], benches: list[tuple[str, dict[str,
     if "prediction" in r:
         lines += render_prediction(r["prediction"])
     if "timings" in r:
-        lines += render_timings(r["timings"])
+        lines += render_timings(r["timings"], r.get("corpus_build"))
     if benches:
         lines += render_bench(benches)
     return "\n".join(_collapse(lines)).rstrip() + "\n"

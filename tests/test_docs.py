@@ -132,6 +132,12 @@ def fabricated_reports(d: Path) -> Path:
     (d / "timings.md").write_text(
         "| stage | seconds |\n|---|---|\n| 2. corpus build | 31 |\n| total | 1473 |\n"
     )
+    phases = {"sources": 1.0, "synthesize": 10.0, "import": 4.0, "retarget": 5.0, "umr": 30.0, "shards": 10.0}
+    (d / "corpus_build.json").write_text(json.dumps({
+        "format": "semoco-corpus-timings/1", "workers": 2, "items": 900, "wall_s": 29.46,
+        "steps_wall_s": {"sources": 1.0, "import_loop": 18.0, "shards": 10.0}, "phase_s": phases,
+        "phase_share": {k: v / 60.0 for k, v in phases.items()},
+    }))  # fmt: skip
     return d
 
 
@@ -139,8 +145,9 @@ def test_extract_keeps_figures_ids_commit_and_date_only(tmp_path):
     reports = fabricated_reports(tmp_path / "reports")
     out = tmp_path / "results"
     written = results.extract(reports, out, commit="0123456789abcdef", date="2026-01-02")
-    assert sorted(p.name for p in written) == ["coverage.json", "evaluator.json", "generator.json",
-                                               "prediction.json", "teacher.json", "timings.json", "tokenizer.json"]  # fmt: skip
+    assert sorted(p.name for p in written) == ["corpus_build.json", "coverage.json", "evaluator.json",
+                                               "generator.json", "prediction.json", "teacher.json", "timings.json",
+                                               "tokenizer.json"]  # fmt: skip
     for path in written:
         text = path.read_text()
         assert "/tmp/x" not in text and "synthetic_0001" not in text and "mocap_1" not in text, path
@@ -157,6 +164,8 @@ def test_extract_keeps_figures_ids_commit_and_date_only(tmp_path):
     assert (
         "120.7 / 34.3 mm" in block and "0.360 / 0.870 / 0.076 (0.41x real)" in block and "24.6 min" in block
     )
+    # the corpus stage's share of the demo (29 of 1,473 s) and each phase's
+    assert "29 s with 2 workers, 2.0% of the demo" in block and "umr 30 s (50%)" in block, block
     page = results.render_page(results.load(out), [("bench_codec", {"frames_per_s": 129000.0})])
     assert "tmr-teacher" in page and "bench_codec" in page and "0.400 / 0.700" in page
     pred = json.loads((out / "prediction.json").read_text())

@@ -119,7 +119,8 @@ def test_same_seed_gives_byte_identical_corpus_for_any_worker_count(corpus, tmp_
     assert sorted(a) == sorted(b)
     assert any(k.endswith(".tar") for k in a)
     for k in a:
-        assert a[k] == b[k], k
+        if k != build_mod.TIMINGS:  # the seconds it took, beside the corpus
+            assert a[k] == b[k], k
     # members carry fixed metadata
     with tarfile.open(corpus / next(k for k in a if k.endswith(".tar"))) as tar:
         assert {(m.mtime, m.uid, m.gid, m.uname, m.gname) for m in tar} == {(0, 0, 0, "", "")}
@@ -392,6 +393,15 @@ def test_corrupt_inputs_are_reported_in_skipped_json(tmp_path):
     assert prov["importer"] == "bvh" and prov["source_fps"] == pytest.approx(120.0, rel=1e-3)
     assert prov["retarget"]["joint_map"] == "cmu" and prov["cut"] == "timeline"
     assert by_source["amass:amass"]["group"] == "amass:amass/S1/good"
+    # the seconds per build phase, beside the manifest (which depends on the inputs only)
+    timings = json.loads((out / build_mod.TIMINGS).read_text())
+    assert timings["format"] == build_mod.TIMINGS_FORMAT and timings["items"] == 6
+    phases = timings["phase_s"]
+    assert list(phases) == ["sources", "synthesize", "import", "retarget", "umr", "shards"]
+    assert phases["synthesize"] == 0.0 and all(phases[k] > 0 for k in ("import", "retarget", "umr", "shards"))
+    assert sum(timings["phase_share"].values()) == pytest.approx(1.0, abs=1e-3)
+    assert timings["wall_s"] >= timings["steps_wall_s"]["import_loop"] + timings["steps_wall_s"]["shards"]
+    assert "timings" not in manifest and "phase_s" not in json.dumps(manifest)
 
 
 def test_bvh_source_reads_our_own_soma77_bvh_without_a_map(tmp_path):
@@ -598,6 +608,7 @@ def test_cli_build_and_info(tmp_path, capsys):
         and "Text-motion pairs per source and partition" in text
         and "amass:amass" in text
     )
+    assert "build: built in" in text and "retarget" in text  # timings.json's line
     assert corpus_main(["corpus", "info", str(out), "--json"]) == 0
     manifest = json.loads(capsys.readouterr().out)
     # 100 frames at 60 fps = 1.65 s: windows 0-1, 0.5-1.5, and 0.65-1.65 to reach the end
@@ -614,6 +625,8 @@ def test_synthetic_source(tmp_path):
     metas = [json.loads(m["json"]) for items in all_samples(out).values() for _, m in items]
     assert manifest["per_source"]["synthetic"]["motions"] + manifest["dedup"]["removed"] == 3
     assert all(m["captions"] and m["provenance"]["importer"] == "synthetic" for m in metas)
+    phases = json.loads((out / "timings.json").read_text())["phase_s"]
+    assert phases["synthesize"] > 0 and phases["import"] == phases["retarget"] == 0.0 and phases["umr"] > 0
 
 
 def test_synthetic_source_variety_option():

@@ -24,7 +24,14 @@ Pipeline:
    (:func:`~semoco_motion.corpus.splits.split_counts`; the manifest's ``split_notes`` says so).
 5. Write each split's samples, in a seeded order, into size-capped tar shards;
    compute normalisation statistics from the train records; write
-   ``stats.json``, ``skipped.json`` and, last, ``manifest.json``.
+   ``stats.json``, ``skipped.json``, ``timings.json`` (seconds per build phase, below) and, last,
+   ``manifest.json``.
+
+``timings.json`` (``semoco-corpus-timings/1``) gives the build's wall seconds and, per phase of
+:data:`~semoco_motion.corpus.sources.BUILD_PHASES`, the seconds spent: ``synthesize``, ``import``
+(reading the input files), ``retarget`` and ``umr`` summed over the items (so over the workers:
+with two workers they add up to about twice the import loop's wall time); ``sources`` (step 1,
+with the labels' checks and an archive's unpacking) and ``shards`` (steps 3-5) on the wall clock. It is apart from the manifest, which depends on the inputs only.
 
 Determinism: the same inputs, seed and options give byte-identical shards
 for any ``workers`` (items are imported with one torch thread each and
@@ -48,6 +55,7 @@ import os
 import shutil
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -58,7 +66,7 @@ import semoco_motion
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.corpus.shards import ShardInfo, ShardWriter, json_bytes
-from semoco_motion.corpus.sources import Source, WorkItem, parse_source
+from semoco_motion.corpus.sources import BUILD_PHASES, Source, WorkItem, parse_source, timed
 from semoco_motion.corpus.splits import DEFAULT_RATIOS, SPLITS, assign_splits, carve_windows, order_key
 from semoco_motion.corpus.staging import (
     HASH_QUANTUM,
@@ -78,6 +86,8 @@ DEFAULT_SEED = 20260717
 MANIFEST = "manifest.json"
 STATS = "stats.json"
 SKIPPED = "skipped.json"
+TIMINGS = "timings.json"
+TIMINGS_FORMAT = "semoco-corpus-timings/1"
 _STAGE = ".stage"
 _MEMBERS = ("records.npy", "anchor.npy", "joints.npy")
 
@@ -207,6 +217,7 @@ def build_corpus(
         MotionInputError: bad specs, an existing ``out``, no usable sample, an empty train split.
     """
     out = Path(out)
+    started = time.perf_counter()
     say = log or ((lambda msg: print(msg, file=sys.stderr)) if progress else (lambda msg: None))
     _check_out(out, overwrite)
     if workers < 1:
@@ -223,6 +234,7 @@ def build_corpus(
         show_progress=progress,
     )
     items = [w for s in srcs for w in s.work]
+    resolved_s = time.perf_counter() - started
     out.parent.mkdir(parents=True, exist_ok=True)
     building = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".building", dir=out.parent))
     try:
@@ -249,15 +261,60 @@ def build_corpus(
                     results.append(res)
                     bar.update(1)
         bar.close()
-        manifest = _finish(
-            building, stage, srcs, results, seed, shard_mb, split_ratios, window_s, overlap_s, progress, say
-        )
+        import_s = time.perf_counter() - started - resolved_s
+        seconds: dict[str, float] = {}
+        with timed(seconds, "shards"):
+            manifest = _finish(building, stage, srcs, results, seed, shard_mb, split_ratios, window_s,
+                               overlap_s, progress, say)  # fmt: skip
+        timings = build_timings(results, workers, resolved_s, import_s, seconds["shards"],
+                                time.perf_counter() - started)  # fmt: skip
+        atomic_write_text(building / TIMINGS, _pretty(timings))
+        say("corpus: " + timings_line(timings))
         shutil.rmtree(stage)
         _swap_into_place(building, out)
     except BaseException:
         shutil.rmtree(building, ignore_errors=True)
         raise
     return manifest
+
+
+def build_timings(
+    results: list[ItemResult],
+    workers: int,
+    sources_s: float,
+    import_s: float,
+    shards_s: float,
+    total_s: float,
+) -> dict:
+    """``timings.json``: the wall seconds of the build and of its steps, and the seconds per phase."""
+    phases = dict.fromkeys(BUILD_PHASES, 0.0)
+    for r in results:
+        for phase, sec in r.seconds.items():
+            phases[phase] += sec
+    phases["sources"], phases["shards"] = sources_s, shards_s
+    total = sum(phases.values()) or 1.0
+    return {
+        "format": TIMINGS_FORMAT,
+        "workers": workers,
+        "items": len(results),
+        "wall_s": round(total_s, 3),
+        "steps_wall_s": {
+            "sources": round(sources_s, 3),
+            "import_loop": round(import_s, 3),
+            "shards": round(shards_s, 3),
+        },
+        "phase_s": {k: round(v, 3) for k, v in phases.items()},
+        "phase_share": {k: round(v / total, 4) for k, v in phases.items()},
+    }
+
+
+def timings_line(timings: dict) -> str:
+    """One line: the build's wall time and each phase's seconds and share."""
+    parts = [
+        f"{k} {v:.0f} s ({timings['phase_share'][k]:.0%})" for k, v in timings["phase_s"].items() if v > 0
+    ]
+    return (f"built in {timings['wall_s']:.0f} s with {timings['workers']} worker(s); "
+            f"seconds per phase (over the workers): " + ", ".join(parts))  # fmt: skip
 
 
 def _finish(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from semoco_motion.corpus.build import TIMINGS, timings_line
 from semoco_motion.corpus.reader import load_manifest
 
 SPLITS = ("train", "val", "test")
@@ -154,7 +155,14 @@ def corpus_info(corpus_dir: str | Path, as_json: bool = False) -> str:
     manifest = load_manifest(corpus_dir)
     if as_json:
         return json.dumps(manifest, indent=1, ensure_ascii=False)
-    return format_manifest(manifest, str(corpus_dir))
+    text = format_manifest(manifest, str(corpus_dir))
+    timings = Path(corpus_dir) / TIMINGS
+    if timings.is_file():  # absent in a corpus built before it was written; informative only
+        try:
+            text = text.rstrip("\n") + "\n\nbuild: " + timings_line(json.loads(timings.read_text())) + "\n"
+        except (ValueError, KeyError, TypeError):
+            text = text.rstrip("\n") + f"\n\nbuild: {TIMINGS} is unreadable\n"
+    return text
 
 
 __all__ = ["corpus_info", "format_manifest", "source_details"]

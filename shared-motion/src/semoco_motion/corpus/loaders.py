@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from semoco_motion.corpus.sources import LoadResult, RawClip, display_path, jsonable
+from semoco_motion.corpus.sources import LoadResult, RawClip, display_path, jsonable, timed
 from semoco_motion.errors import MotionInputError
 from semoco_motion.exports import file_sha256
 from semoco_motion.io.humanml3d import caption_segments, read_caption_file
@@ -41,7 +41,9 @@ def load_synthetic(seed: int, index: int, variety: float = 1.0) -> LoadResult:
     """Clip ``index`` of the synthetic corpus with ``seed`` and posture ``variety``."""
     from semoco_motion.synth import synthesize_clip
 
-    clip = synthesize_clip(seed, index, variety=variety)
+    seconds: dict[str, float] = {}
+    with timed(seconds, "synthesize"):
+        clip = synthesize_clip(seed, index, variety=variety)
     captions = [str(c) for c in clip.captions]
     raw = RawClip(
         motion=clip.motion,
@@ -58,7 +60,7 @@ def load_synthetic(seed: int, index: int, variety: float = 1.0) -> LoadResult:
             "spans": jsonable(getattr(clip, "spans", [])),
         },
     )
-    return LoadResult([raw], [], {})
+    return LoadResult([raw], [], {}, seconds)
 
 
 def _segments_for(
@@ -181,15 +183,17 @@ def load_bvh(
     root_p = Path(root)
     path = root_p / rel
     result = LoadResult(inputs={rel: file_sha256(path)})
-    data = read_bvh_full(path, scale)
-    source_motion = data.to_motion()
-    as_is = soma77_as_is(data) if joint_map is None else None
-    if as_is is not None:
-        motion, report = as_is, None
-    elif joint_map is None:
-        motion, report = _retarget_guessing(source_motion)
-    else:
-        motion, report = retarget_to_soma77(source_motion, joint_map)
+    with timed(result.seconds, "import"):
+        data = read_bvh_full(path, scale)
+        source_motion = data.to_motion()
+    with timed(result.seconds, "retarget"):
+        as_is = soma77_as_is(data) if joint_map is None else None
+        if as_is is not None:
+            motion, report = as_is, None
+        elif joint_map is None:
+            motion, report = _retarget_guessing(source_motion)
+        else:
+            motion, report = retarget_to_soma77(source_motion, joint_map)
     motion.source = rel
     segments, method, annotation_file = _segments_for(
         motion, path, root_p, timeline_dir, window, overlap, result
@@ -222,7 +226,8 @@ def load_amass(
     (reported as such): a text-motion corpus has no use for it, and leaving it
     out keeps the pair tables honest.
     """
-    from semoco_motion.io.amass import read_amass_soma77
+    from semoco_motion.io.amass import SMPL22_TO_SOMA77, amass_info, read_amass
+    from semoco_motion.retarget import retarget_to_soma77
 
     root_p = Path(root)
     path = root_p / rel
@@ -230,7 +235,10 @@ def load_amass(
     if texts_dir is not None and caption_file is None:
         result.skipped.append({"file": rel, "reason": f"no caption file in {Path(texts_dir).name}/"})
         return result
-    motion, report, info = read_amass_soma77(path)
+    with timed(result.seconds, "import"):
+        source_motion, info = read_amass(path), amass_info(path)
+    with timed(result.seconds, "retarget"):
+        motion, report = retarget_to_soma77(source_motion, dict(SMPL22_TO_SOMA77))
     motion.source = rel
     provenance = {"importer": "amass", "file": rel, **info, "retarget": retarget_summary(report)}
     if caption_file is not None:
@@ -268,9 +276,10 @@ def load_bandai(root: str, name: str, content: str, style: str, captions: tuple[
     path = Path(root) / rel
     result = LoadResult(inputs={f"bandai:{rel}": file_sha256(path)})
     # centimetres; retargeting rescales to the SOMA77 template's leg length anyway
-    data = read_bvh_full(path, 0.01)
-    source_motion = data.to_motion()
-    motion, report = retarget_to_soma77(source_motion, "bandai")
+    with timed(result.seconds, "import"):
+        source_motion = read_bvh_full(path, 0.01).to_motion()
+    with timed(result.seconds, "retarget"):
+        motion, report = retarget_to_soma77(source_motion, "bandai")
     motion.source = rel
     labels = {"content": content, "style": style}
     result.clips.append(

@@ -64,6 +64,9 @@ from __future__ import annotations
 
 import importlib
 import math
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -118,11 +121,32 @@ class LoadResult:
         clips: the clips it produced.
         skipped: ``{"file": ..., "reason": ...}`` for every part it had to drop.
         inputs: ``{relative path: sha256}`` of the files it read.
+        seconds: time spent per build phase (:data:`BUILD_PHASES`: ``synthesize``, ``import``,
+            ``retarget``), filled with :func:`timed`; the build sums them over items.
     """
 
     clips: list[RawClip] = field(default_factory=list)
     skipped: list[dict] = field(default_factory=list)
     inputs: dict[str, str] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+#: The phases of a corpus build whose seconds the build reports (``timings.json`` in the corpus):
+#: parsing the sources into work items (with an archive's unpacking), generating synthetic clips,
+#: reading input files, retargeting them to SOMA77, standardising and encoding to UMR (with FK
+#: joints and the staged arrays), and writing the shards (with the de-duplication, the splits and
+#: the normalisation statistics).
+BUILD_PHASES: tuple[str, ...] = ("sources", "synthesize", "import", "retarget", "umr", "shards")
+
+
+@contextmanager
+def timed(seconds: dict[str, float], phase: str) -> Iterator[None]:
+    """Add the wall time of the ``with`` body to ``seconds[phase]``."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        seconds[phase] = seconds.get(phase, 0.0) + time.perf_counter() - start
 
 
 @dataclass(frozen=True)
@@ -557,6 +581,7 @@ def _bandai_source(
 
 
 __all__ = [
+    "BUILD_PHASES",
     "SOURCE_KINDS",
     "LoadResult",
     "RawClip",
@@ -568,4 +593,5 @@ __all__ = [
     "display_path",
     "jsonable",
     "parse_source",
+    "timed",
 ]

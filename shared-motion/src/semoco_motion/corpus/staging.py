@@ -18,7 +18,7 @@ import torch
 
 from semoco_motion.canonical import CORPUS_FPS, standardize
 from semoco_motion.corpus.shards import npy_bytes
-from semoco_motion.corpus.sources import LoadResult, RawClip, WorkItem, call_loader
+from semoco_motion.corpus.sources import LoadResult, RawClip, WorkItem, call_loader, timed
 from semoco_motion.errors import MotionInputError
 from semoco_motion.skeleton import soma77
 from semoco_motion.umr import encode_umr
@@ -62,10 +62,14 @@ class StagedSample:
 
 @dataclass
 class ItemResult:
+    """One work item imported: its staged clips, what it skipped, the inputs it read and the
+    seconds per build phase (``synthesize`` / ``import`` / ``retarget`` from the loader, ``umr``)."""
+
     index: int
     samples: list[StagedSample]
     skipped: list[dict]
     inputs: dict[str, str]
+    seconds: dict[str, float] = field(default_factory=dict)
 
 
 def sample_key(sample_id: str) -> str:
@@ -141,12 +145,16 @@ def process_item(index: int, item: WorkItem, stage_dir: str | Path) -> ItemResul
         return ItemResult(index, [], [{"source": item.source, "file": item.name, "reason": _reason(e)}], {})
     skipped = [{"source": item.source, **s} for s in loaded.skipped]
     samples: list[StagedSample] = []
+    seconds = dict(loaded.seconds)
     for k, raw in enumerate(loaded.clips):
         try:
-            samples.append(_stage_clip(raw, item.source, stage_dir / f"{index:08d}-{k:04d}.bin", index, k))
+            with timed(seconds, "umr"):
+                samples.append(
+                    _stage_clip(raw, item.source, stage_dir / f"{index:08d}-{k:04d}.bin", index, k)
+                )
         except Exception as e:
             skipped.append({"source": item.source, "file": raw.clip_id, "reason": _reason(e)})
-    return ItemResult(index, samples, skipped, loaded.inputs)
+    return ItemResult(index, samples, skipped, loaded.inputs, seconds)
 
 
 def process_packed(args: tuple[int, WorkItem, str]) -> ItemResult:
