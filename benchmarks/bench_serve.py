@@ -1,14 +1,26 @@
-"""Time to the first streamed frame of ``semoco-generator serve``, per sampling precision, server-side.
+"""Time to the first streamed frame of ``semoco-generator serve``, per sampling precision: on the page and
+server-side.
 
-What a user waits for after pressing Generate: the serve worker's own
-request path (:meth:`semoco_generator.serve.text_to_motion.GeneratorApp.make_request`
-and ``generate``: the prompt checked and encoded, the sampler run with its
-``on_packet`` callback, every packet pushed into the row's
-:class:`~semoco_tokenizer.streaming.StreamingDecoder`) timed from the prompt's
-submission to the moment the first frame the decoder makes final is appended
-to the clip the page draws. Measured in the server process, so the websocket
-hop to the browser and the page's draw are not in it (the browser test checks
-that frames arrive); the queue is empty (one request at a time).
+What a user waits for after pressing Generate, measured two ways:
+
+* ``page``: the serve page itself (the real :class:`~semoco_generator.serve.text_to_motion.GeneratorApp`
+  with its request queue, worker and viser server on a loopback port) in a
+  headless Chromium driven by Playwright: a fresh tab presses Generate (the
+  panel's defaults: the default prompt, 4 s, CFG 3, seed 0, one sample) and the
+  figure is the page's own clock (``performance.now()``) from the click to the
+  first time line that shows a drawn frame (the viewer writes it in the same
+  update as the bones it draws). Then the tab cancels, waits for the
+  cancellation and closes. Needs Chromium on PATH and ``playwright``
+  (requirements-dev.txt); without them only the server-side figure is taken
+  and the page targets are not judged.
+* ``server``: the serve worker's request path alone
+  (:meth:`~semoco_generator.serve.text_to_motion.GeneratorApp.make_request`
+  and ``generate``: the prompt checked and encoded, the sampler run with its
+  ``on_packet`` callback, every packet pushed into the row's
+  :class:`~semoco_tokenizer.streaming.StreamingDecoder`) from the prompt's
+  submission to the first final frame appended to the clip the page draws:
+  what the page figure adds on top of it is the websocket hop and the page's
+  draw.
 
 Two models with random weights, batch 1 (one sample), CFG 3, a forced 4 s:
 
@@ -23,9 +35,10 @@ microseconds), so a real encoder's time per prompt (MiniLM, Flan-T5) is not
 in the figure; the first frame waits for the decoder's look-ahead
 (``lookahead_packets + 1`` packets sampled), which the figure includes.
 Each (model, precision) is timed ``--repeats`` times interleaved with the
-others, best kept, after one warm-up request. Targets (PASS/FAIL): under
-1 s for the demo model, under 3 s for Lite, with the fast path
-(``--precision``, default ``int8``). Writes ``runs/bench/serve.json``.
+others, best kept, after one warm-up request. Targets (PASS/FAIL), on the
+page: under 1 s for the demo model, under 3 s for Lite, with the fast path
+(``--precision``, default ``int8``); two threads by default (the sampling
+benchmark's). Writes ``runs/bench/serve.json``.
 
 Run: ``python -m benchmarks bench_serve`` or
 ``python -m benchmarks.bench_serve [--threads 2 --repeats 3 --skip-lite]``.
@@ -40,6 +53,18 @@ from pathlib import Path
 TARGETS_S = {"demo": 1.0, "lite": 3.0}
 CFG = 3.0
 SECONDS = 4.0
+#: Set in every tab before the page loads: the page's clock at the first click, and at the first time
+#: line that shows a frame (``... (frame F of N) · k of n packets sampled``, written with the bones).
+FIRST_FRAME_OBSERVER = r"""
+window.__clickAt = null; window.__frameAt = null;
+document.addEventListener("click", () => { if (window.__clickAt === null) window.__clickAt = performance.now(); },
+                          true);
+new MutationObserver(() => {
+  if (window.__clickAt === null || window.__frameAt !== null) return;
+  const t = document.body ? document.body.innerText : "";
+  if (/\(frame \d+ of \d+\) · \d+ of \d+ packets sampled/.test(t)) window.__frameAt = performance.now();
+}).observe(document, {subtree: true, childList: true, characterData: true});
+"""
 
 
 class _Progress:
@@ -92,8 +117,8 @@ def _demo_config():
 
 
 def _app(name: str, precision: str, reference):
-    """A :class:`GeneratorApp` holding ``reference`` at ``precision`` with a random codec, without its
-    viewer, worker or files (its request path is what is timed)."""
+    """A :class:`GeneratorApp` holding ``reference`` at ``precision`` with a random codec and the hash text
+    encoder, without files, and without its page until :meth:`GeneratorApp.open` is called."""
     import numpy as np
 
     from benchmarks.bench_streaming import _codec
@@ -116,7 +141,63 @@ def _app(name: str, precision: str, reference):
     app.rate = float(codec.config.packet_rate)
     app.max_packets = reference.config.max_packets
     app.max_tokens = min(app.encoder.max_tokens, reference.config.max_text_tokens)
+    app.prediction = None
     return app
+
+
+def page_first_frame_seconds(browser, app, timeout_s: float = 120.0) -> float:
+    """Seconds on the page's clock from pressing Generate to the first drawn frame, in a fresh tab of
+    ``browser`` on ``app``'s page; the request is then cancelled and the tab closed."""
+    context = browser.new_context(viewport={"width": 960, "height": 600})
+
+    def route(r) -> None:  # the page loads nothing from the network
+        url = r.request.url
+        if url.startswith(("http://127.0.0.1:", "ws://127.0.0.1:", "data:", "blob:")):
+            r.continue_()
+        else:
+            r.abort()
+
+    context.route("**/*", route)
+    context.add_init_script(FIRST_FRAME_OBSERVER)
+    try:
+        page = context.new_page()
+        page.goto(app.url)
+        generate = page.get_by_role("button", name="Generate")
+        generate.wait_for(timeout=60_000)
+        page.wait_for_timeout(200)  # the panel's initial values have reached the server
+        generate.click()
+        page.wait_for_function("window.__frameAt !== null", timeout=timeout_s * 1000, polling=5)
+        seconds = page.evaluate("(window.__frameAt - window.__clickAt) / 1000")
+        page.get_by_role("button", name="Cancel").click()
+        ended = page.get_by_text("Cancelled after").or_(page.get_by_text("Done:"))
+        ended.first.wait_for(timeout=timeout_s * 1000)
+        return float(seconds)
+    finally:
+        context.close()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _page_driver():
+    """``(playwright, browser)`` of a headless Chromium, or ``(None, why)`` when the page cannot be driven."""
+    from semoco_motion.viewer.headless import HEADLESS_CHROMIUM_ARGS, find_chromium
+
+    chromium = find_chromium()
+    if chromium is None:
+        return None, "no chromium on PATH"
+    try:
+        import viser  # noqa: F401
+        from playwright.sync_api import sync_playwright
+    except ImportError as e:
+        return None, f"{e.name} is not installed"
+    p = sync_playwright().start()
+    return p, p.chromium.launch(executable_path=chromium, args=list(HEADLESS_CHROMIUM_ARGS))
 
 
 def first_frame_seconds(app, seed: int = 0) -> float:
@@ -134,16 +215,13 @@ def first_frame_seconds(app, seed: int = 0) -> float:
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(prog="bench_serve", description=__doc__.splitlines()[0])
-    p.add_argument(
-        "--threads",
-        type=int,
-        default=1,
-        help="intra-op threads (1: on a shared machine a second thread waits for a busy core)",
-    )
+    p.add_argument("--threads", type=int, default=2,
+                   help="intra-op threads (the sampling benchmark's two; 1 where something else holds a core)")  # fmt: skip
     p.add_argument("--repeats", type=int, default=3, help="interleaved rounds (best of each taken)")
     p.add_argument("--precisions", default="reference,fp32,int8,int8-weight", help="comma-separated paths")
     p.add_argument("--precision", default="int8", help="the fast path the targets are checked on")
     p.add_argument("--skip-lite", action="store_true")
+    p.add_argument("--no-page", action="store_true", help="the server-side figure only (no browser)")
     p.add_argument("--json", default="runs/bench/serve.json", help="where the figures are written")
     args = p.parse_args(argv if argv is not None else [])
     import torch
@@ -159,30 +237,57 @@ def main(argv: list[str] | None = None) -> dict:
     configs = {"demo": _demo_config()}
     if not args.skip_lite:
         configs["lite"] = GeneratorConfig.lite(codebook_sizes=(1024,) * 16)
-    results: dict = {"threads": args.threads, "cfg": CFG, "seconds": SECONDS, "measured": "server-side"}
+    playwright, browser = (None, "--no-page") if args.no_page else _page_driver()
+    page = playwright is not None
+    measured = ["page", "server"] if page else ["server"]
+    results: dict = {"threads": args.threads, "cfg": CFG, "seconds": SECONDS, "measured": measured}
+    if not page:
+        results["page_skipped"] = browser
     targets: dict[str, bool] = {}
-    print(f"serve: prompt submitted -> first decoded frame on the clip (server-side), batch 1, CFG {CFG:g}, "
-          f"{args.threads} threads, random weights, hash text stand-in")  # fmt: skip
-    with torch.no_grad():
-        for name, config in configs.items():
-            torch.manual_seed(0)
-            reference = DualAxisLM(config).eval()
-            apps = {pr: _app(name, pr, reference) for pr in precisions}
-            for app in apps.values():
-                first_frame_seconds(app)  # warm-up (allocations, int8's first-call packing)
-            best = dict.fromkeys(apps, float("inf"))
-            for _ in range(args.repeats):
-                for pr, app in apps.items():
-                    best[pr] = min(best[pr], first_frame_seconds(app))
-            first = apps[precisions[0]]
-            lookahead = StreamingDecoder(first.codec, first.stats, first.anchor).lookahead_packets
-            results[name] = {"first_frame_s": best, "lookahead_packets": lookahead}
-            for pr, s in best.items():
-                print(f"  [{name}] {pr:<12} {s:7.3f} s to the first frame (look-ahead {lookahead} packets)")
-            ok = best[args.precision] < TARGETS_S[name]
-            label = f"serve {name}: first frame < {TARGETS_S[name]:g} s ({args.precision}, server-side)"
-            targets[label] = ok
-            print(f"{'PASS' if ok else 'FAIL'}  {label}: {best[args.precision]:.3f} s")
+    print(f"serve: Generate pressed -> first decoded frame ({' and '.join(measured)}), batch 1, CFG {CFG:g}, "
+          f"{args.threads} threads, random weights, hash text stand-in"
+          + ("" if page else f"; the page is not driven: {browser}"))  # fmt: skip
+    try:
+        with torch.no_grad():
+            for name, config in configs.items():
+                torch.manual_seed(0)
+                reference = DualAxisLM(config).eval()
+                apps = {pr: _app(name, pr, reference) for pr in precisions}
+                for app in apps.values():
+                    if page:
+                        app.open("127.0.0.1", _free_port())
+                    first_frame_seconds(app)  # warm-up (allocations, int8's first-call packing)
+                    if page:
+                        page_first_frame_seconds(browser, app)
+                best = {kind: dict.fromkeys(apps, float("inf")) for kind in measured}
+                for _ in range(args.repeats):
+                    for pr, app in apps.items():
+                        best["server"][pr] = min(best["server"][pr], first_frame_seconds(app))
+                        if page:
+                            best["page"][pr] = min(best["page"][pr], page_first_frame_seconds(browser, app))
+                for app in apps.values():
+                    if page:
+                        app.stop()
+                first = apps[precisions[0]]
+                lookahead = StreamingDecoder(first.codec, first.stats, first.anchor).lookahead_packets
+                results[name] = {"lookahead_packets": lookahead, "first_frame_s": best["server"]}
+                if page:
+                    results[name]["first_frame_page_s"] = best["page"]
+                for pr in precisions:
+                    on_page = f"{best['page'][pr]:7.3f} s on the page, " if page else ""
+                    print(f"  [{name}] {pr:<12} {on_page}{best['server'][pr]:7.3f} s server-side to the first "
+                          f"frame (look-ahead {lookahead} packets)")  # fmt: skip
+                if page:
+                    ok = best["page"][args.precision] < TARGETS_S[name]
+                    label = (
+                        f"serve {name}: first frame on the page < {TARGETS_S[name]:g} s ({args.precision})"
+                    )
+                    targets[label] = ok
+                    print(f"{'PASS' if ok else 'FAIL'}  {label}: {best['page'][args.precision]:.3f} s")
+    finally:
+        if page:
+            browser.close()
+            playwright.stop()
     results["targets"] = targets
     write_json(results, args.json)
     return results

@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import queue
 import re
-import shutil
 import signal
 import socket
 import subprocess
@@ -29,11 +28,12 @@ import pytest
 from semoco_motion.io.bvh import read_bvh, write_bvh
 from semoco_motion.io.npz import save_motion
 from semoco_motion.motion import Motion
+from semoco_motion.viewer.headless import HEADLESS_CHROMIUM_ARGS, find_chromium
 from tests.conftest import ASSIMP_BVH, random_motion
 
 pytestmark = pytest.mark.slow
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMIUM = find_chromium()
 if CHROMIUM is None:
     pytest.skip(
         "no chromium on PATH (Debian: apt-get install chromium; .ci/run installs it)", allow_module_level=True
@@ -44,8 +44,7 @@ sync_api = pytest.importorskip(
 pytest.importorskip("viser", reason="viser is not installed (pip install './shared-motion[viewer]')")
 
 #: Software WebGL (no GPU on CI); the dead proxy: nothing but loopback is reachable.
-BROWSER_ARGS = ["--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox",
-                "--proxy-server=http://127.0.0.1:9", "--proxy-bypass-list=<-loopback>;127.0.0.1"]  # fmt: skip
+BROWSER_ARGS = list(HEADLESS_CHROMIUM_ARGS)
 VIEWPORT = {"width": 960, "height": 600}
 CMU_SCALE = 0.056444  # CMU BVH units -> metres (as scripts/demo.sh imports 01_01)
 #: Records the time line's text each time the page changes: the order in which the page saw things.

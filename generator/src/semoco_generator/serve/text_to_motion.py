@@ -96,12 +96,14 @@ class GeneratorApp:
                 options.corpus_split,
                 options.precision,
             )
+        self.open(options.host, options.port)
+
+    def open(self, host: str, port: int) -> None:
+        """Start the request queue, its worker thread and the page on ``host:port``."""
         self._queue: queue.Queue[Request | None] = queue.Queue()
         self._pending = 0
         self._lock = threading.Lock()
-        self.viewer = MotionViewer(
-            [], options.host, options.port, extra_gui=self._add_panel, title="SeMoCo generator"
-        )
+        self.viewer = MotionViewer([], host, port, extra_gui=self._add_panel, title="SeMoCo generator")
         self._worker = threading.Thread(target=self._work, name="generator-worker", daemon=True)
         self._worker.start()
 
