@@ -6,11 +6,13 @@ import pytest
 import torch
 
 from semoco_generator.infer.fast import (
+    DynamicInt8Linear,
     Int8Linear,
     agreement,
     bytes_per_packet,
     check_precision,
     fast_model,
+    full_range_int8,
 )
 from semoco_generator.infer.sampling import SamplingConfig, sample_packets
 from semoco_generator.models import DualAxisLM, GeneratorConfig
@@ -134,6 +136,31 @@ def test_int8_linear_matches_its_dequantised_weights_and_the_fp32_layer():
     # and the layer it replaces to within int8 rounding of the weights (~1% of the output's scale)
     ref = x @ w.T
     assert float((y - ref).abs().max()) < 0.03 * float(ref.abs().max())
+
+
+def test_dynamic_int8_linear_matches_the_fp32_layer_within_its_rounding():
+    torch.manual_seed(4)
+    w = torch.randn(48, 64)
+    layer = DynamicInt8Linear(w)
+    assert layer.reduce_range == (not full_range_int8()) and layer.weight_bytes == 48 * 64 + 8 * 48
+    x = torch.randn(2, 3, 64)
+    y, ref = layer(x), x @ w.T
+    assert y.shape == (2, 3, 48) and y.dtype == torch.float32
+    # int8 weights per row and 7- or 8-bit activations per call: a few % of the output's scale
+    assert float((y - ref).abs().max()) < 0.05 * float(ref.abs().max())
+
+
+def test_full_range_probe_sees_a_saturating_kernel():
+    """Forced onto fbgemm's AVX2 kernels (pairwise 16-bit sums), the probe finds the saturation that full
+    8-bit activations would hit, so int8 falls back to 7-bit ones there."""
+    import os
+    import subprocess
+    import sys
+
+    code = "from semoco_generator.infer.fast import full_range_int8 as f; print(f())"
+    env = {**os.environ, "FBGEMM_ENABLE_INSTRUCTIONS": "AVX2"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr
 
 
 def test_weight_only_int8_is_closer_to_fp32_than_dynamic():

@@ -18,11 +18,14 @@ less Python work per layer:
 * ``precision="bf16"``: every matrix and the activations in bfloat16 (half
   the bytes; on an AVX2 CPU without native bf16 arithmetic the conversion
   can cost what the bytes save: ``bench_sampling`` measures it);
-* ``precision="int8"``: torch's dynamic quantisation of the linear layers
-  (int8 weights per output channel, activations quantised per call), the
-  ``x86`` engine; the embeddings, norms, EOS head and text projection stay
-  fp32. The fastest path here; its 7-bit activations (``reduce_range``, which
-  AVX2's 16-bit accumulation needs) cost it agreement with fp32;
+* ``precision="int8"``: dynamic int8 for the linear layers
+  (:class:`DynamicInt8Linear`: int8 weights per output channel, activations
+  quantised per call; torch's ``quantized::linear_dynamic``, the ``x86``
+  engine); the embeddings, norms, EOS head and text projection stay fp32. The
+  fastest path here. Its activations get the full 8 bits where the kernel
+  sums without saturating (VNNI's 32-bit dot products: :func:`full_range_int8`
+  probes it), else 7 bits (``reduce_range``: AVX2's pairwise 16-bit sums
+  would saturate), which costs it agreement with fp32;
 * ``precision="int8-weight"``: weight-only int8 (:class:`Int8Linear`, torch's
   ``_weight_int8pack_mm``) with bf16 activations: the same weight bytes and
   far closer to fp32, slower than ``int8`` at CFG's two rows (the kernel's
@@ -44,6 +47,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import warnings
 
 import torch
@@ -109,6 +113,55 @@ class Int8Linear(nn.Module):
         flat = x.reshape(-1, self.in_features).to(torch.bfloat16)
         y = torch._weight_int8pack_mm(flat, self.weight, self.scale)
         return y.to(x.dtype).view(*x.shape[:-1], self.out_features)
+
+
+@functools.cache
+def full_range_int8() -> bool:
+    """Whether the quantised engine's dynamic int8 linear takes 8-bit activations without saturating.
+
+    AVX2's u8 x s8 kernels add products pairwise into 16 bits: 255 x -127 twice is below -32,768, so
+    full-range activations against full-range weights can saturate, which is why torch quantises
+    activations to 7 bits (``reduce_range``) by default; VNNI dot products sum into 32 bits. The probe
+    is that worst case: ``ones [2, 64]`` (quantised to 255) against ``-ones`` weights (-127) is -64 exactly,
+    or about half that where the sums saturate.
+    """
+    weight = -torch.ones(8, 64)
+    with warnings.catch_warnings():  # torch.ao's quantised tensors warn of their own deprecation
+        warnings.simplefilter("ignore")
+        q = torch.quantize_per_channel(weight, torch.full((8,), 1 / 127, dtype=torch.float64),
+                                       torch.zeros(8, dtype=torch.long), 0, torch.qint8)  # fmt: skip
+    packed = torch.ops.quantized.linear_prepack(q, None)
+    y = torch.ops.quantized.linear_dynamic(torch.ones(2, 64), packed, False)
+    return bool((y + 64.0).abs().max() < 0.5)
+
+
+class DynamicInt8Linear(nn.Module):
+    """A bias-free linear layer with int8 weights (symmetric, one scale per output row) and activations
+    quantised per call (asymmetric uint8, one scale per call): torch's ``quantized::linear_dynamic``.
+
+    ``reduce_range`` (7-bit activations) unless :func:`full_range_int8` says the kernel takes 8 bits.
+    Input ``[..., in]`` -> output ``[..., out]`` fp32.
+    """
+
+    def __init__(self, weight: Tensor) -> None:
+        super().__init__()
+        w = weight.detach().float()
+        self.out_features, self.in_features = w.shape
+        scale = w.abs().amax(dim=1).clamp_min(1e-12) / 127.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            q = torch.quantize_per_channel(w, scale.double(), torch.zeros(w.shape[0], dtype=torch.long), 0,
+                                           torch.qint8)  # fmt: skip
+        self._packed = torch.ops.quantized.linear_prepack(q, None)
+        self.reduce_range = not full_range_int8()
+        #: bytes the kernel streams per call: the int8 matrix and its per-row scales and zero points
+        self.weight_bytes = q.numel() + 8 * self.out_features
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.ops.quantized.linear_dynamic(x, self._packed, self.reduce_range)
+
+    def extra_repr(self) -> str:
+        return f"in_features={self.in_features}, out_features={self.out_features}, reduce_range={self.reduce_range}"
 
 
 def _rotate(x: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
@@ -313,45 +366,31 @@ class FastDualAxisLM(nn.Module):
                       self.code_predictor.bridge):  # fmt: skip
                 m.to(dtype)
         if precision == "int8":
-            _quantize(self)
+            if "x86" in torch.backends.quantized.supported_engines:
+                torch.backends.quantized.engine = "x86"
+            _swap_linears(self, DynamicInt8Linear)
         elif precision == "int8-weight":
-            _weight_only_int8(self)
+            _swap_linears(self, Int8Linear)
 
     forward = _cached_only
 
 
-def _weight_only_int8(model: FastDualAxisLM) -> None:
-    """:class:`Int8Linear` for every linear layer of both axes, the code heads, the semantic head and
+def _swap_linears(model: FastDualAxisLM, layer: type[nn.Module]) -> None:
+    """``layer(weight)`` for every linear layer of both axes' blocks, the code heads, the semantic head and
     the bridge (the EOS head, one output, stays fp32)."""
 
     def swap(parent: nn.Module) -> None:
         for name, child in parent.named_children():
             if isinstance(child, nn.Linear):
-                setattr(parent, name, Int8Linear(child.weight))
+                setattr(parent, name, layer(child.weight))
             else:
                 swap(child)
 
     for parent in (*model.temporal.blocks, *model.code_predictor.blocks, model.code_predictor.heads):
         swap(parent)
-    model.semantic_head = Int8Linear(model.semantic_head.weight)
+    model.semantic_head = layer(model.semantic_head.weight)
     if isinstance(model.code_predictor.bridge, nn.Linear):
-        model.code_predictor.bridge = Int8Linear(model.code_predictor.bridge.weight)
-
-
-def _quantize(model: FastDualAxisLM) -> None:
-    """Dynamic int8 (per output channel) for every linear layer of both axes and the code heads."""
-    from torch.ao.quantization import per_channel_dynamic_qconfig, quantize_dynamic
-
-    if "x86" in torch.backends.quantized.supported_engines:
-        torch.backends.quantized.engine = "x86"
-    with warnings.catch_warnings():  # torch.ao's eager quantisation warns of its own deprecation
-        warnings.simplefilter("ignore")
-        for parent in (*model.temporal.blocks, *model.code_predictor.blocks):
-            quantize_dynamic(parent, {nn.Linear: per_channel_dynamic_qconfig}, inplace=True)
-        quantize_dynamic(model.code_predictor.heads, {nn.Linear: per_channel_dynamic_qconfig}, inplace=True)
-        holder = nn.ModuleDict({"semantic": model.semantic_head, "bridge": model.code_predictor.bridge})
-        quantize_dynamic(holder, {nn.Linear: per_channel_dynamic_qconfig}, inplace=True)
-        model.semantic_head, model.code_predictor.bridge = holder["semantic"], holder["bridge"]
+        model.code_predictor.bridge = layer(model.code_predictor.bridge.weight)
 
 
 @torch.no_grad()
@@ -378,13 +417,10 @@ def _weight_bytes(module: nn.Module) -> int:
     for m in module.modules():
         if isinstance(m, Int8Linear):
             total += m.weight.numel() + m.scale.numel() * m.scale.element_size()
+        elif isinstance(m, DynamicInt8Linear):
+            total += m.weight_bytes
         elif isinstance(m, nn.Linear):
             total += m.weight.numel() * m.weight.element_size()
-        elif hasattr(m, "_packed_params") and hasattr(m, "weight"):  # torch.ao dynamic quantised Linear
-            w = m.weight()
-            total += w.numel() * w.element_size()
-            if w.qscheme() in (torch.per_channel_affine, torch.per_channel_symmetric):
-                total += w.q_per_channel_scales().numel() * 4 + w.q_per_channel_zero_points().numel() * 4
     return total
 
 
@@ -476,5 +512,5 @@ def agreement(
     return {"top1_agreement": same / n, "mean_kl": kls / n, "steps": n}
 
 
-__all__ = ["ALL_PRECISIONS", "PRECISIONS", "FastDualAxisLM", "Int8Linear", "agreement", "bytes_per_packet", "check_precision",
-           "fast_model"]  # fmt: skip
+__all__ = ["ALL_PRECISIONS", "PRECISIONS", "DynamicInt8Linear", "FastDualAxisLM", "Int8Linear", "agreement",
+           "bytes_per_packet", "check_precision", "fast_model", "full_range_int8"]  # fmt: skip
