@@ -136,6 +136,7 @@ def test_four_rows_and_sanity(pipeline: dict, tmp_path: Path, monkeypatch: pytes
     assert counts["generated_samples"] == counts["captions"] + counts["clips"]
     assert report["evaluator"]["evaluator_id"].startswith("tmr-")
     assert report["sampling"]["cfg_scale"] == 4.0 and report["sampling"]["temperature"][0] == 0.9
+    assert report["sampling"]["precision"] == "reference"  # the model object given, sampled as it is
 
     # the null-text samples have their text dropped (one per clip), the model's (one per caption) do not
     assert sum(int(d.sum()) for d, _, _ in calls) == counts["clips"]

@@ -359,6 +359,7 @@ def test_predict_and_evaluate_prediction(predictor_export, codec_dir, corpus, tm
     index = json.loads((out / "index.json").read_text())
     assert index["observed_frames"] == 25 and index["predicted_packets"] == 12 and index["start_frame"] == 25
     assert (index["sampling"]["temperature"], index["sampling"]["top_p"]) == (0.7, 0.95)
+    assert index["sampling"]["precision"] == "fp32"
     assert index["consensus"] in (0, 1)
     for stem in ("sample-00", "sample-01"):
         assert all((out / f"{stem}{ext}").is_file() for ext in (".npz", ".bvh", ".gif"))

@@ -85,6 +85,7 @@ from semoco_generator.eval.text_to_motion_report import (
 )
 from semoco_generator.export.format import require_task
 from semoco_generator.export.load import anchor_tensor, load_generator
+from semoco_generator.infer.fast import precision_of
 from semoco_generator.infer.sampling import SamplingConfig, sample_packets
 from semoco_generator.infer.text_to_motion import check_codes, check_pair, packets_to_motion
 from semoco_generator.models import DualAxisLM
@@ -511,6 +512,7 @@ def evaluate_generator(
         "text_store": str(text_store),
         "sampling": {
             **settings.to_dict(),
+            "precision": precision_of(model),
             "lengths": "ground truth (forced)",
             "anchor": "the model's canonical anchor",
             "batch_size": batch_size,

@@ -393,6 +393,12 @@ def _swap_linears(model: FastDualAxisLM, layer: type[nn.Module]) -> None:
         model.code_predictor.bridge = layer(model.code_predictor.bridge.weight)
 
 
+def precision_of(model: nn.Module) -> str:
+    """The sampling path a model runs (:data:`ALL_PRECISIONS`), for the reports: a fast model's precision,
+    ``reference`` for the DualAxisLM itself."""
+    return model.precision if isinstance(model, FastDualAxisLM) else "reference"
+
+
 @torch.no_grad()
 def fast_model(model: DualAxisLM, precision: str = "fp32") -> DualAxisLM | FastDualAxisLM:
     """The model to sample with at ``precision`` (:data:`ALL_PRECISIONS`); ``reference`` returns
@@ -513,4 +519,4 @@ def agreement(
 
 
 __all__ = ["ALL_PRECISIONS", "PRECISIONS", "DynamicInt8Linear", "FastDualAxisLM", "Int8Linear", "agreement",
-           "bytes_per_packet", "check_precision", "fast_model", "full_range_int8"]  # fmt: skip
+           "bytes_per_packet", "check_precision", "fast_model", "full_range_int8", "precision_of"]  # fmt: skip

@@ -23,6 +23,7 @@ import torch
 from torch import Tensor
 
 from semoco_generator.export.format import require_task
+from semoco_generator.infer.fast import precision_of
 from semoco_generator.infer.sampling import SamplingConfig, sample_packets
 from semoco_generator.infer.text_to_motion import check_pair, seconds_to_packets
 from semoco_generator.models import DualAxisLM
@@ -251,7 +252,8 @@ def predict_to_dir(options: PredictOptions) -> dict[str, Any]:
         index = {"format": "semoco-prediction-samples/1", "model_id": predictor.meta["model_id"],
                  "codec_id": predictor.codec_meta["codec_id"], "motion": str(motion_path), "start_s": float(start),
                  "start_frame": first, "observe_s": float(observe), "observed_frames": observed,
-                 "predicted_packets": packets, "seed": int(seed), "sampling": settings.to_dict(),
+                 "predicted_packets": packets, "seed": int(seed),
+                 "sampling": {**settings.to_dict(), "precision": precision_of(predictor.model)},
                  "frames_note": "frames 0 .. observed-1 are the codec's decoding of the observed prefix, the rest "
                                 "the prediction; world frame of the input file", "samples": entries,
                  "consensus": consensus, "consensus_note": "the medoid of the samples (SMPL-22 joints, predicted "

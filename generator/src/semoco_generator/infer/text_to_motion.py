@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from semoco_generator.infer.fast import precision_of
 from semoco_generator.options import SampleOptions
 from semoco_motion.errors import MotionInputError
 from semoco_motion.motion import Motion
@@ -209,6 +210,6 @@ def sample_to_dir(options: SampleOptions) -> dict:
     anchor = anchor_tensor(meta)
     motions = [packets_to_motion(codec, stats, codes, anchor) for codes in samples]
     return write_samples(out_dir, prompts, samples, motions, anchor.numpy(), codec_id=codec_meta["codec_id"],
-                         packet_rate=rate, settings={**settings.to_dict(), "seed": int(seed),
+                         packet_rate=rate, settings={**settings.to_dict(), "precision": precision_of(model), "seed": int(seed),
                          "forced_packets": lengths[0] if lengths else None}, model_id=meta["model_id"],
                          num_samples=num_samples)  # fmt: skip
