@@ -643,3 +643,20 @@ def test_synthetic_source_variety_option():
     for bad in ("synthetic:2:variety=-1", "synthetic:2:variety=lots", "synthetic:2:variety=nan"):
         with pytest.raises(MotionInputError, match="variety"):
             parse_source(bad, seed=1)
+
+
+def test_a_split_file_is_named_by_its_own_folder_not_by_where_the_checkout_lies(tmp_path):
+    """The input hash of a source with a split file is the same wherever the repository is cloned."""
+    from semoco_motion.corpus.sources import parse_source
+    from semoco_motion.io.bvh import write_bvh
+
+    def source_inputs(checkout: Path) -> dict[str, str]:
+        bvh, scripts = checkout / "data" / "bvh", checkout / "scripts"
+        bvh.mkdir(parents=True)
+        scripts.mkdir()
+        write_bvh(random_motion(30, seed=1), bvh / "take.bvh")
+        (scripts / "split.csv").write_text("take,test\n")
+        return parse_source(f"bvh:{bvh}:name=mocap:split={scripts / 'split.csv'}", seed=1).inputs
+
+    here, there = source_inputs(tmp_path / "clone-a"), source_inputs(tmp_path / "elsewhere" / "clone-b")
+    assert here == there and "split:scripts/split.csv" in here, here

@@ -320,9 +320,12 @@ def _official_split(
     except MotionInputError as e:
         raise MotionInputError(f"source {spec!r}: {e}") from None
     files = [where / f"{s}.txt" for s in ("train", "val", "test")] if where.is_dir() else [where]
+    # named from the parent of the split folder (``HumanML3D/splits/train.txt``) or of the split file
+    # (``scripts/split.csv``), not from the folders above it: the input hash must not depend on where a
+    # checkout lies
     return (
         assignment,
-        {f"split:{display_path(f, f.parent.parent)}": file_sha256(f) for f in files if f.is_file()},
+        {f"split:{display_path(f, where.parent)}": file_sha256(f) for f in files if f.is_file()},
         str(where),
     )
 
