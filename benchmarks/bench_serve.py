@@ -36,9 +36,11 @@ in the figure; the first frame waits for the decoder's look-ahead
 (``lookahead_packets + 1`` packets sampled), which the figure includes.
 Each (model, precision) is timed ``--repeats`` times interleaved with the
 others, best kept, after one warm-up request. Targets (PASS/FAIL), on the
-page: under 1 s for the demo model, under 3 s for Lite, with the fast path
-(``--precision``, default ``int8``); two threads by default (the sampling
-benchmark's). Writes ``runs/bench/serve.json``.
+page: under 1 s for the demo model, under 3 s for Lite, each on its fast path
+(``--precision``: the demo model on ``fp32``, serve's default, whose fused
+path is its fastest (its matrices are too small for int8's per-call
+quantisation to pay); Lite on ``int8``); every precision's figure is printed
+and written. Two threads by default (the sampling benchmark's). Writes ``runs/bench/serve.json``.
 
 Run: ``python -m benchmarks bench_serve`` or
 ``python -m benchmarks.bench_serve [--threads 2 --repeats 3 --skip-lite]``.
@@ -148,6 +150,8 @@ def _app(name: str, precision: str, reference):
 def page_first_frame_seconds(browser, app, timeout_s: float = 120.0) -> float:
     """Seconds on the page's clock from pressing Generate to the first drawn frame, in a fresh tab of
     ``browser`` on ``app``'s page; the request is then cancelled and the tab closed."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     context = browser.new_context(viewport={"width": 960, "height": 600})
 
     def route(r) -> None:  # the page loads nothing from the network
@@ -168,7 +172,10 @@ def page_first_frame_seconds(browser, app, timeout_s: float = 120.0) -> float:
         generate.click()
         page.wait_for_function("window.__frameAt !== null", timeout=timeout_s * 1000, polling=5)
         seconds = page.evaluate("(window.__frameAt - window.__clickAt) / 1000")
-        page.get_by_role("button", name="Cancel").click()
+        try:  # a fast model may be done before the click lands (the button is then disabled)
+            page.get_by_role("button", name="Cancel").click(timeout=3000)
+        except PlaywrightTimeout:
+            pass
         ended = page.get_by_text("Cancelled after").or_(page.get_by_text("Done:"))
         ended.first.wait_for(timeout=timeout_s * 1000)
         return float(seconds)
@@ -219,7 +226,9 @@ def main(argv: list[str] | None = None) -> dict:
                    help="intra-op threads (the sampling benchmark's two; 1 where something else holds a core)")  # fmt: skip
     p.add_argument("--repeats", type=int, default=3, help="interleaved rounds (best of each taken)")
     p.add_argument("--precisions", default="reference,fp32,int8,int8-weight", help="comma-separated paths")
-    p.add_argument("--precision", default="int8", help="the fast path the targets are checked on")
+    p.add_argument("--precision", default="demo=fp32,lite=int8",
+                   help="the fast path each model's target is checked on (MODEL=PRECISION,...): the demo model "
+                        "on serve's default fp32 (its matrices are too small for int8 to pay), Lite on int8")  # fmt: skip
     p.add_argument("--skip-lite", action="store_true")
     p.add_argument("--no-page", action="store_true", help="the server-side figure only (no browser)")
     p.add_argument("--json", default="runs/bench/serve.json", help="where the figures are written")
@@ -232,8 +241,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     torch.set_num_threads(args.threads)
     precisions = args.precisions.split(",")
-    if args.precision not in precisions:
-        precisions.append(args.precision)
+    judged = dict(item.split("=", 1) for item in args.precision.split(","))
+    precisions += [pr for pr in judged.values() if pr not in precisions]
     configs = {"demo": _demo_config()}
     if not args.skip_lite:
         configs["lite"] = GeneratorConfig.lite(codebook_sizes=(1024,) * 16)
@@ -278,12 +287,11 @@ def main(argv: list[str] | None = None) -> dict:
                     print(f"  [{name}] {pr:<12} {on_page}{best['server'][pr]:7.3f} s server-side to the first "
                           f"frame (look-ahead {lookahead} packets)")  # fmt: skip
                 if page:
-                    ok = best["page"][args.precision] < TARGETS_S[name]
-                    label = (
-                        f"serve {name}: first frame on the page < {TARGETS_S[name]:g} s ({args.precision})"
-                    )
+                    pr = judged[name]
+                    ok = best["page"][pr] < TARGETS_S[name]
+                    label = f"serve {name}: first frame on the page < {TARGETS_S[name]:g} s ({pr})"
                     targets[label] = ok
-                    print(f"{'PASS' if ok else 'FAIL'}  {label}: {best['page'][args.precision]:.3f} s")
+                    print(f"{'PASS' if ok else 'FAIL'}  {label}: {best['page'][pr]:.3f} s")
     finally:
         if page:
             browser.close()
