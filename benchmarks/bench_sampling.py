@@ -296,7 +296,7 @@ def main(argv: list[str] | None = None) -> dict:
                    help="threads of the per-precision Lite runs and of the triad (the issue's two)")  # fmt: skip
     p.add_argument("--precision-packets", type=int, default=25, help="packets of each per-precision Lite run")
     p.add_argument("--precision-repeats", type=int, default=3, help="interleaved rounds (best of each taken)")
-    p.add_argument("--agreement-packets", type=int, default=8,
+    p.add_argument("--agreement-packets", type=int, default=32,
                    help="packets over which bf16 / int8 / int8-weight are compared with fp32 (x 16 codes each)")  # fmt: skip
     p.add_argument("--precision-only", action="store_true", help="only the per-precision Lite table")
     p.add_argument("--json", default="runs/bench/sampling.json", help="where the figures are written")
@@ -415,9 +415,12 @@ def print_precisions(rows: dict, args) -> None:
     print(f"Lite, batch 1, CFG 3, {args.precision_packets} packets, {args.precision_threads} threads; "
           f"triad bandwidth {bw:.1f} GB/s ({args.precision_threads} threads, 3 x 256 MB)")  # fmt: skip
     print(f"  {'path':<12}{'packets/s':>11}{'x real':>8}{'MB/packet':>11}{'bound':>8}{'ratio':>7}"
-          f"{'top-1':>7}{'KL':>8}")  # fmt: skip
+          f"{'top-1 (± se)':>15}{'KL':>8}")  # fmt: skip
     for name, row in rows.items():
-        agree = f"{row['top1_agreement']:>7.3f}{row['mean_kl']:>8.4f}" if "top1_agreement" in row else ""
+        agree = ""
+        if "top1_agreement" in row:
+            se = f" ± {row['top1_agreement_se']:.3f}" if "top1_agreement_se" in row else ""
+            agree = f"{row['top1_agreement']:>7.3f}{se}{row['mean_kl']:>8.4f}"
         print(f"  {name:<12}{row['packets_per_s']:>11.2f}{row['packets_per_s'] / PACKET_RATE:>8.2f}"
               f"{row['bytes_per_packet'] / 1e6:>11.0f}{row['bound_packets_per_s']:>8.1f}"
               f"{row['ratio_to_bound']:>7.2f}{agree}")  # fmt: skip

@@ -515,7 +515,14 @@ def agreement(
                 ]
         packet = torch.stack(codes, dim=1)
         hs = [m.temporal.step(cache, packet) for m, cache in zip(models, caches, strict=True)]
-    return {"top1_agreement": same / n, "mean_kl": kls / n, "steps": n}
+    p = same / n
+    # the standard error of the agreement as a proportion of n steps (binomial)
+    return {
+        "top1_agreement": p,
+        "top1_agreement_se": (p * (1 - p) / n) ** 0.5,
+        "mean_kl": kls / n,
+        "steps": n,
+    }
 
 
 __all__ = ["ALL_PRECISIONS", "PRECISIONS", "DynamicInt8Linear", "FastDualAxisLM", "Int8Linear", "agreement",
