@@ -2,7 +2,8 @@
 # instead of the teacher's 2 s), without dropout, for 200 steps on one CPU core.
 # The evaluator embeds the first max_seconds of a clip; at 2 s it would see only a clip's opening
 # (synthetic clips start in a relaxed stance; "walks forward, then waves" waves after 2 s).
-# Crops, steps and dropout were chosen on the validation split (docs/experiments.md).
+# Crops and dropout were chosen on the validation split (docs/experiments.md); 200 steps is what fits
+# the demo's time beside the teacher: more steps score higher on validation (--max-steps 600).
 # Validated every 50 steps, so that the last step is validated too. Dropout 0 (tiny.yaml's 0.1 on
 # the residual and feed-forward paths; the teacher keeps it): the tiny evaluator underfits in this budget.
 seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the teacher's
