@@ -131,11 +131,8 @@ class LoadResult:
     seconds: dict[str, float] = field(default_factory=dict)
 
 
-#: The phases of a corpus build whose seconds the build reports (``timings.json`` in the corpus):
-#: parsing the sources into work items (with an archive's unpacking), generating synthetic clips,
-#: reading input files, retargeting them to SOMA77, standardising and encoding to UMR (with FK
-#: joints and the staged arrays), and writing the shards (with the de-duplication, the splits and
-#: the normalisation statistics).
+#: The phases of a corpus build whose seconds it reports in ``timings.json``
+#: (:mod:`semoco_motion.corpus.build` says what each covers).
 BUILD_PHASES: tuple[str, ...] = ("sources", "synthesize", "import", "retarget", "umr", "shards")
 
 
