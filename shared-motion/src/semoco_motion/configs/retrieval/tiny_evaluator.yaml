@@ -1,9 +1,9 @@
 # The demo's EVALUATOR: tiny.yaml's model trained on whole clips (crops of up to 10 s, paper.yaml's,
-# instead of the teacher's 2 s), without dropout, for 200 steps on one CPU core.
+# instead of the teacher's 2 s), without dropout, for 400 steps on one CPU core.
 # The evaluator embeds the first max_seconds of a clip; at 2 s it would see only a clip's opening
 # (synthetic clips start in a relaxed stance; "walks forward, then waves" waves after 2 s).
-# Crops and dropout were chosen on the validation split (docs/experiments.md); 200 steps is what fits
-# the demo's time beside the teacher: more steps score higher on validation (--max-steps 600).
+# Crops, dropout and steps were chosen on the validation split (docs/experiments.md); 600 steps score
+# higher still, at twice the demo time beside the teacher (--max-steps 600).
 # Validated every 50 steps, so that the last step is validated too. Dropout 0 (tiny.yaml's 0.1 on
 # the residual and feed-forward paths; the teacher keeps it): the tiny evaluator underfits in this budget.
 seed: 1234   # the evaluator's seed: load_evaluator refuses a model with the teacher's
@@ -50,7 +50,7 @@ checkpoint:
   every_n_steps: 1000
 
 trainer:
-  max_steps: 200
+  max_steps: 400
   precision: 32-true
   gradient_clip_val: 1.0
   val_check_interval: 50
