@@ -31,7 +31,8 @@ Pipeline:
 :data:`~semoco_motion.corpus.sources.BUILD_PHASES`, the seconds spent: ``synthesize``, ``import``
 (reading the input files), ``retarget`` and ``umr`` summed over the items (so over the workers:
 with two workers they add up to about twice the import loop's wall time); ``sources`` (step 1,
-with the labels' checks and an archive's unpacking) and ``shards`` (steps 3-5) on the wall clock. It is apart from the manifest, which depends on the inputs only.
+with the labels' checks and an archive's unpacking) and ``shards`` (steps 3-5) on the wall clock.
+It is apart from the manifest, which depends on the inputs only.
 
 Determinism: the same inputs, seed and options give byte-identical shards
 for any ``workers`` (items are imported with one torch thread each and
@@ -66,7 +67,7 @@ import semoco_motion
 from semoco_motion.atomic import atomic_write_text
 from semoco_motion.canonical import CORPUS_FPS
 from semoco_motion.corpus.shards import ShardInfo, ShardWriter, json_bytes
-from semoco_motion.corpus.sources import BUILD_PHASES, Source, WorkItem, parse_source, timed
+from semoco_motion.corpus.sources import BUILD_PHASES, Source, WorkItem, parse_source
 from semoco_motion.corpus.splits import DEFAULT_RATIOS, SPLITS, assign_splits, carve_windows, order_key
 from semoco_motion.corpus.staging import (
     HASH_QUANTUM,
@@ -262,12 +263,12 @@ def build_corpus(
                     bar.update(1)
         bar.close()
         import_s = time.perf_counter() - started - resolved_s
-        seconds: dict[str, float] = {}
-        with timed(seconds, "shards"):
-            manifest = _finish(building, stage, srcs, results, seed, shard_mb, split_ratios, window_s,
-                               overlap_s, progress, say)  # fmt: skip
-        timings = build_timings(results, workers, resolved_s, import_s, seconds["shards"],
-                                time.perf_counter() - started)  # fmt: skip
+        manifest = _finish(building, stage, srcs, results, seed, shard_mb, split_ratios, window_s, overlap_s,
+                           progress, say)  # fmt: skip
+        shards_s = time.perf_counter() - started - resolved_s - import_s
+        timings = build_timings(
+            results, workers, resolved_s, import_s, shards_s, time.perf_counter() - started
+        )
         atomic_write_text(building / TIMINGS, _pretty(timings))
         say("corpus: " + timings_line(timings))
         shutil.rmtree(stage)

@@ -226,7 +226,7 @@ def load_amass(
     (reported as such): a text-motion corpus has no use for it, and leaving it
     out keeps the pair tables honest.
     """
-    from semoco_motion.io.amass import SMPL22_TO_SOMA77, amass_info, read_amass
+    from semoco_motion.io.amass import SMPL22_TO_SOMA77, read_amass_with_info
     from semoco_motion.retarget import retarget_to_soma77
 
     root_p = Path(root)
@@ -236,7 +236,7 @@ def load_amass(
         result.skipped.append({"file": rel, "reason": f"no caption file in {Path(texts_dir).name}/"})
         return result
     with timed(result.seconds, "import"):
-        source_motion, info = read_amass(path), amass_info(path)
+        source_motion, info = read_amass_with_info(path)
     with timed(result.seconds, "retarget"):
         motion, report = retarget_to_soma77(source_motion, dict(SMPL22_TO_SOMA77))
     motion.source = rel

@@ -249,12 +249,17 @@ def read_amass_soma77(path: str | Path):
     """
     from semoco_motion.retarget import retarget_to_soma77
 
-    path = Path(path)
-    data = _load_npz(path)
-    source = _motion_from_data(data, path)
+    source, info = read_amass_with_info(path)
     motion, report = retarget_to_soma77(source, dict(SMPL22_TO_SOMA77))
     motion.source = source.source
-    return motion, report, _info_from_data(data)
+    return motion, report, info
+
+
+def read_amass_with_info(path: str | Path) -> tuple[Motion, dict]:
+    """:func:`read_amass` and :func:`amass_info` from one read of the file: ``(SMPL-22 motion, info)``."""
+    path = Path(path)
+    data = _load_npz(path)
+    return _motion_from_data(data, path), _info_from_data(data)
 
 
 def smpl22_positions_soma77(joints: np.ndarray | torch.Tensor, fps: float, source: str = ""):
@@ -269,4 +274,4 @@ def smpl22_positions_soma77(joints: np.ndarray | torch.Tensor, fps: float, sourc
 
 
 __all__ = ["SMPL22_TO_SOMA77", "Z_UP_TO_Y_UP", "amass_info", "read_amass", "read_amass_soma77",
-           "smpl22_from_positions", "smpl22_positions_soma77"]  # fmt: skip
+           "read_amass_with_info", "smpl22_from_positions", "smpl22_positions_soma77"]  # fmt: skip
