@@ -13,7 +13,7 @@ pass (the reader's ``AUGMENT_CHUNK``) against window by window.
 The shard reader itself: the WebDataset pipeline (:mod:`semoco_motion.corpus.stream`) against the
 project's earlier ``tarfile`` loop (``iter_shard`` below, kept here only for this comparison), in the
 same run, from local disk (target: the pipeline within 15% of the loop) and from a loopback HTTP
-server; both figures go to ``runs/bench/reader.json`` (rendered by ``make results``).
+server; both figures go to ``runs/bench/reader.json`` (``scripts/results.py render --bench runs/bench`` shows them).
 
 Run: ``python -m benchmarks bench_reader`` or ``python -m benchmarks.bench_reader [--corpus DIR]``.
 """

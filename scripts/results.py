@@ -8,10 +8,12 @@ Two steps, so that the docs never carry a hand-typed measurement:
     ``corpus_build.json`` (the corpus's ``timings.json``), ``.timings.tsv`` or ``timings.md``) and writes one small JSON file per report: the figures,
     the model ids, the git commit and the date only (no paths, no per-clip rows).
 
-``python scripts/results.py render [--check]``
-    reads ``docs/results/*.json`` (and ``runs/bench/*.json`` where present) and writes the block
+``python scripts/results.py render [--check] [--bench runs/bench]``
+    reads ``docs/results/*.json`` and writes the block
     between ``<!-- results:begin -->`` and ``<!-- results:end -->`` in ``README.md`` and the whole
-    of ``docs/results.md``. ``--check`` writes nothing and exits 1 when either differs.
+    of ``docs/results.md``. ``--check`` writes nothing and exits 1 when either differs. ``--bench``
+    adds a folder of ``make bench`` figures to the page for a local look; the committed page never
+    has them (they are this machine's, and the extract is the demo's).
 
 Standard library only: it runs before anything is installed.
 """
@@ -597,7 +599,7 @@ def render(
 ) -> int:
     """Render (or with ``check`` compare) the README block and ``docs/results.md``; 1 when they differ."""
     r = load(results or repo / "docs" / "results")
-    benches = load_bench(bench or repo / "runs" / "bench")
+    benches = load_bench(bench) if bench else []
     readme_path, page_path = repo / "README.md", repo / "docs" / "results.md"
     readme = readme_path.read_text()
     new_readme, new_page = replace_block(readme, render_block(r)), render_page(r, benches)
@@ -623,7 +625,7 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("--date", help="YYYY-MM-DD (default: the reports' own)")
     rd = sub.add_parser("render", help="docs/results/*.json -> README block + docs/results.md")
     rd.add_argument("--check", action="store_true", help="write nothing; exit 1 when the docs differ")
-    rd.add_argument("--bench", type=Path, help="benchmark JSON folder (default: runs/bench)")
+    rd.add_argument("--bench", type=Path, help="add this folder of benchmark JSON (runs/bench) to the page; not for commits")
     args = parser.parse_args(argv)
     if args.command == "extract":
         for path in extract(args.reports, args.out, args.commit, args.date):

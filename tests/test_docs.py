@@ -42,8 +42,7 @@ def test_readme_results_block_is_the_render_of_the_committed_extract():
         "README.md's results block differs from `python scripts/results.py render` of docs/results/*.json"
     )
     page = (REPO / "docs" / "results.md").read_text()
-    if not (REPO / "runs" / "bench").is_dir():  # a local `make bench` adds its figures to the page
-        assert page == results.render_page(figures, []), "docs/results.md differs from its render"
+    assert page == results.render_page(figures, []), "docs/results.md differs from its render"
 
 
 def test_committed_extract_holds_no_paths_and_no_per_clip_rows():
