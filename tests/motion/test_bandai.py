@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from semoco_motion import MotionInputError
 from semoco_motion.corpus import iter_corpus_samples, parse_source
@@ -388,6 +389,29 @@ def test_build_from_the_archive_carries_labels_captions_and_the_split(tmp_path, 
             assert a.read_bytes() == b.read_bytes()
 
 
+def test_a_take_travels_with_its_hips_position_channels(tmp_path):
+    """The takes move Hips under a fixed joint_Root: the SOMA77 root follows the Hips channels,
+    scaled as the bones are, and the viewer draws the file's own joints there too."""
+    from semoco_motion.io.bvh import read_bvh_full
+    from semoco_motion.retarget import retarget_bvh, retarget_to_soma77
+    from semoco_motion.viewer.clips import load_clip
+
+    write_take(tmp_path / "take.bvh", frames=36)
+    data = read_bvh_full(tmp_path / "take.bvh", 0.01)
+    motion, report = retarget_bvh(data, "bandai")
+    t = np.arange(36) / 30.0
+    hips = np.stack([np.zeros(36), 0.95 + 0.02 * np.sin(6 * t), 1.0 * t], axis=1)  # metres, as written
+    np.testing.assert_allclose(motion.root_translation.double().numpy(), hips * report.scale, atol=1e-4)
+    # the pose does not depend on the translation: the same rotations as from the fixed offsets,
+    # whose root stands still
+    still, _ = retarget_to_soma77(data.to_motion(), "bandai")
+    torch.testing.assert_close(motion.local_rotations, still.local_rotations, atol=1e-5, rtol=0)
+    assert float(np.ptp(still.root_translation[:, 2].numpy())) < 1e-6
+    clip = load_clip(tmp_path / "take.bvh")
+    # the viewer draws in file units (cm here)
+    assert clip.frame(35)[1, 2] - clip.frame(0)[1, 2] == pytest.approx(100 * 35 / 30.0, abs=1e-3)
+
+
 # --- the real dataset (skipped when absent) --------------------------------------------------------
 
 
@@ -398,17 +422,20 @@ def _real_archive() -> Path:
 
 
 def test_real_take_retargets_with_the_builtin_map(tmp_path):
-    from semoco_motion.io.bvh import read_bvh
-    from semoco_motion.retarget import retarget_to_soma77
+    from semoco_motion.io.bvh import read_bvh_full
+    from semoco_motion.retarget import retarget_bvh
 
-    with tarfile.open(_real_archive(), "r|xz") as tar:  # stream: stop at the first take
+    with tarfile.open(_real_archive(), "r|xz") as tar:  # stream: stop at the first walk or run
         for member in tar:
-            if member.name.endswith(".bvh"):
+            if member.name.endswith(".bvh") and ("_walk" in member.name or "_run" in member.name):
                 (tmp_path / "take.bvh").write_bytes(tar.extractfile(member).read())
                 break
-    _, report = retarget_to_soma77(read_bvh(tmp_path / "take.bvh", 0.01), "bandai")
+    motion, report = retarget_bvh(read_bvh_full(tmp_path / "take.bvh", 0.01), "bandai")
     assert len(report.mapped_joints) == 21
     assert report.mean_bone_direction_error_deg < 2.0
+    # a walk or a run covers ground: the root travels with the Hips channels
+    path = motion.root_translation[:, [0, 2]].double()
+    assert float((path[-1] - path[0]).norm()) > 2.0
 
 
 @pytest.mark.slow

@@ -8,7 +8,7 @@ HumanML3D caption file's time ranges (AMASS), its timeline file, fixed windows, 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from semoco_motion.corpus.sources import LoadResult, RawClip, display_path, jsonable, timed
 from semoco_motion.errors import MotionInputError
@@ -23,6 +23,9 @@ from semoco_motion.io.timeline import (
     segment_frames,
 )
 from semoco_motion.motion import Motion
+
+if TYPE_CHECKING:
+    from semoco_motion.io.bvh import BVHData
 
 #: Built-in BVH joint maps tried, in this order, when a bvh source names none.
 BVH_MAP_CANDIDATES = ("cmu", "lafan1", "mixamo", "boxing", "bandai")
@@ -144,15 +147,15 @@ def retarget_summary(report: Any) -> dict:
     return out
 
 
-def _retarget_guessing(motion: Motion):
+def _retarget_guessing(data: BVHData):
     """Retarget with the first built-in map whose joint names the skeleton has."""
-    from semoco_motion.retarget import retarget_to_soma77
+    from semoco_motion.retarget import retarget_bvh
 
     errors = []
     for candidate in BVH_MAP_CANDIDATES:
         try:
             # name resolution runs first and fails fast on a foreign rig
-            return retarget_to_soma77(motion, candidate)
+            return retarget_bvh(data, candidate)
         except MotionInputError as e:
             errors.append(f"{candidate}: {e}")
     raise MotionInputError(
@@ -178,7 +181,7 @@ def load_bvh(
     built-in map that fits.
     """
     from semoco_motion.io.bvh import read_bvh_full
-    from semoco_motion.retarget import retarget_to_soma77, soma77_as_is
+    from semoco_motion.retarget import retarget_bvh, soma77_as_is
 
     root_p = Path(root)
     path = root_p / rel
@@ -191,9 +194,9 @@ def load_bvh(
         if as_is is not None:
             motion, report = as_is, None
         elif joint_map is None:
-            motion, report = _retarget_guessing(source_motion)
+            motion, report = _retarget_guessing(data)
         else:
-            motion, report = retarget_to_soma77(source_motion, joint_map)
+            motion, report = retarget_bvh(data, joint_map)
     motion.source = rel
     segments, method, annotation_file = _segments_for(
         motion, path, root_p, timeline_dir, window, overlap, result
@@ -270,16 +273,18 @@ def load_bandai(root: str, name: str, content: str, style: str, captions: tuple[
     mislabelled take stops the build instead of becoming a skipped entry.
     """
     from semoco_motion.io.bvh import read_bvh_full
-    from semoco_motion.retarget import retarget_to_soma77
+    from semoco_motion.retarget import retarget_bvh
 
     rel = f"data/{name}.bvh"
     path = Path(root) / rel
     result = LoadResult(inputs={f"bandai:{rel}": file_sha256(path)})
     # centimetres; retargeting rescales to the SOMA77 template's leg length anyway
     with timed(result.seconds, "import"):
-        source_motion = read_bvh_full(path, 0.01).to_motion()
+        data = read_bvh_full(path, 0.01)
+        source_motion = data.to_motion()
     with timed(result.seconds, "retarget"):
-        motion, report = retarget_to_soma77(source_motion, "bandai")
+        # the takes walk their Hips under a fixed joint_Root: the Hips position channels carry the path
+        motion, report = retarget_bvh(data, "bandai")
     motion.source = rel
     labels = {"content": content, "style": style}
     result.clips.append(

@@ -50,12 +50,15 @@ twist (LAFAN1's rest pose is not a T-pose at all):
    rotation between the rest bones; otherwise the mean over the clip of the
    rotation from the source joint to the position-based solution. A joint
    without bones takes its nearest mapped ancestor's calibration.
-5. The root translation is the matched source root position times ``scale``.
+5. The root translation is the matched source root position times ``scale``; where a
+   BVH animates translations below its root (Bandai-Namco-2's ``Hips`` under a fixed
+   ``joint_Root``), :func:`retarget_bvh` hands the solver the joints where the file's
+   position channels put them, so the root travels as the source's does.
 
 The source world must be y-up like SOMA77 (BVH files usually are).
 """
 
-from semoco_motion.retarget.bvh import DEFAULT_BVH_MAP, import_bvh, soma77_as_is
+from semoco_motion.retarget.bvh import DEFAULT_BVH_MAP, import_bvh, retarget_bvh, soma77_as_is
 from semoco_motion.retarget.maps import (
     BUILTIN_JOINT_MAPS,
     JointMap,
@@ -73,6 +76,7 @@ __all__ = [
     "get_joint_map",
     "import_bvh",
     "load_joint_map",
+    "retarget_bvh",
     "retarget_to_soma77",
     "save_joint_map",
     "soma77_as_is",

@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from semoco_motion.motion import Motion
-from semoco_motion.retarget.maps import get_joint_map
+from semoco_motion.retarget.maps import JointMap, get_joint_map
 from semoco_motion.retarget.solver import RetargetReport, retarget_to_soma77
 from semoco_motion.skeleton import soma77
 
 if TYPE_CHECKING:
     from semoco_motion.io.bvh import BVHData
 
-__all__ = ["DEFAULT_BVH_MAP", "import_bvh", "soma77_as_is"]
+__all__ = ["DEFAULT_BVH_MAP", "import_bvh", "retarget_bvh", "soma77_as_is"]
 
 
 #: The map for a BVH file when none is named and its joints are not SOMA77's.
@@ -35,6 +36,19 @@ def soma77_as_is(data: BVHData) -> Motion | None:
     from semoco_motion.io.bvh import has_joints_of, motion_on_skeleton
 
     return motion_on_skeleton(data, soma77()) if has_joints_of(data, soma77()) else None
+
+
+def retarget_bvh(
+    data: BVHData, joint_map: JointMap | str | Path | Mapping[str, str]
+) -> tuple[Motion, RetargetReport]:
+    """A BVH file's motion retargeted onto SOMA77, its joints placed where its position channels put them.
+
+    :meth:`~semoco_motion.io.bvh.BVHData.to_motion` keeps fixed offsets; a file that animates
+    a translation below its root (Bandai-Namco-2 moves ``Hips`` under a fixed ``joint_Root``)
+    hands the solver its true joint positions, so that the SOMA77 root travels as the source does.
+    """
+    positions = data.joints() if data.joint_translations is not None else None
+    return retarget_to_soma77(data.to_motion(), joint_map, positions)
 
 
 def import_bvh(
@@ -60,4 +74,4 @@ def import_bvh(
         return as_is, None
     if joint_map == "none":
         return data.to_motion(), None
-    return retarget_to_soma77(data.to_motion(), get_joint_map(joint_map or DEFAULT_BVH_MAP))
+    return retarget_bvh(data, get_joint_map(joint_map or DEFAULT_BVH_MAP))

@@ -83,7 +83,9 @@ class _Bone:
 
 
 def retarget_to_soma77(
-    motion: Motion, joint_map: JointMap | str | Path | Mapping[str, str]
+    motion: Motion,
+    joint_map: JointMap | str | Path | Mapping[str, str],
+    positions: Tensor | None = None,
 ) -> tuple[Motion, RetargetReport]:
     """Retarget ``motion`` (any skeleton, y up) onto SOMA77.
 
@@ -92,6 +94,11 @@ def retarget_to_soma77(
             [N, J, 3, 3]`` in the source's units (e.g. from ``read_bvh`` with scale 1).
         joint_map: a :class:`JointMap`, a built-in map name, a JSON path or a dict
             ``{SOMA77 name: source name}``.
+        positions: ``[N, J, 3]`` the source joints' positions, where they are not the
+            forward kinematics of ``motion``: a BVH that animates translations below its
+            root (Bandai-Namco-2 walks its ``Hips`` under a fixed ``joint_Root``) has them
+            from :meth:`~semoco_motion.io.bvh.BVHData.joints`; ``motion`` keeps its fixed
+            offsets, so without them such a take would walk on the spot.
 
     Returns:
         ``(motion on soma77() at the source fps, with root_translation [N, 3] metres and
@@ -108,6 +115,10 @@ def retarget_to_soma77(
     g_src, p_src = forward_kinematics(
         src, motion.root_translation.detach().double(), motion.local_rotations.detach().double()
     )
+    if positions is not None:
+        if tuple(positions.shape) != tuple(p_src.shape):
+            raise ValueError(f"positions {tuple(positions.shape)}; expected {tuple(p_src.shape)}")
+        p_src = positions.detach().double()
     rest_t = torch.from_numpy(tgt.rest_positions())
     rest_s = torch.from_numpy(src.rest_positions())
     extent = float((rest_s.max(0).values - rest_s.min(0).values).norm())

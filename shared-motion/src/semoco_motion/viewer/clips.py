@@ -115,7 +115,7 @@ def load_clip(path: str | Path) -> ViewClip:
     Raises:
         MotionInputError: no such file, another format, or a file the readers refuse.
     """
-    from semoco_motion.io.bvh import read_bvh
+    from semoco_motion.io.bvh import read_bvh_full
     from semoco_motion.io.npz import load_motion
 
     path = Path(path)
@@ -127,4 +127,7 @@ def load_clip(path: str | Path) -> ViewClip:
     if suffix == ".npz":  # its recorded source (the file it was imported from, the generator, ...)
         motion = load_motion(path)
         return ViewClip.from_motion(motion, source=motion.source or path.name)
-    return ViewClip.from_motion(read_bvh(path), source=path.name)
+    # the file's own joints, its position channels below the root honoured (a take that moves
+    # its Hips under a fixed root walks; the fixed-offset Motion would walk on the spot)
+    data = read_bvh_full(path)
+    return ViewClip(data.skeleton, data.fps, source=path.name, positions=data.joints().numpy())
