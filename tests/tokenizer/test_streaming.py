@@ -147,3 +147,42 @@ def test_streaming_with_fewer_levels_equals_offline(codec_and_stats) -> None:
     root = torch.cat([m.root_translation for m in parts])
     expected = materialize_motion(offline, canonical_anchor(soma77()), soma77(), codec.config.fps)
     assert (root - expected.root_translation).abs().max() < 1e-5
+
+
+# --- the decoder's optional output smoothing ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def smoothed_codec(codec_and_stats) -> SeMoCo:
+    """The fixture's codec with a [1, 2, 1] output filter (tiny.yaml's), the same weights."""
+    codec, _ = codec_and_stats
+    out = SeMoCo(CodecConfig.tiny(output_smoothing=(1.0, 2.0, 1.0))).eval()
+    out.load_state_dict(codec.state_dict())  # the filter is not in the state dict
+    return out
+
+
+def test_output_smoothing_is_the_plain_decode_filtered_over_frames(codec_and_stats, smoothed_codec) -> None:
+    codec, _ = codec_and_stats
+    codes = _codes(codec, 12, 5)
+    with torch.no_grad():
+        plain, smooth = codec.decode(codes[None])[0], smoothed_codec.decode(codes[None])[0]
+    padded = torch.nn.functional.pad(plain.T, (1, 1))  # zeros beyond the ends, as every decoder conv pads
+    expected = (0.25 * padded[:, :-2] + 0.5 * padded[:, 1:-1] + 0.25 * padded[:, 2:]).T
+    torch.testing.assert_close(smooth, expected, atol=1e-5, rtol=1e-5)
+    field = receptive_field(smoothed_codec.decoder)
+    assert field.frame_reach == receptive_field(codec.decoder).frame_reach + 1
+    assert not any("smooth" in k for k in smoothed_codec.state_dict())
+    assert all(p.requires_grad for p in smoothed_codec.parameters())  # nothing fixed among the parameters
+    with pytest.raises(ValueError, match="output_smoothing"):
+        CodecConfig.tiny(output_smoothing=(1.0, 1.0))
+
+
+@pytest.mark.parametrize("chunks", [[1] * 20, [3, 9, 8]])
+def test_streaming_with_output_smoothing_equals_offline(codec_and_stats, smoothed_codec, chunks) -> None:
+    _, stats = codec_and_stats
+    anchor = canonical_anchor(soma77())
+    codes = _codes(smoothed_codec, 20, 2)
+    offline = _offline(smoothed_codec, stats, codes, anchor)
+    _, root, rot = _streamed(smoothed_codec, stats, codes, anchor, chunks)
+    assert (root - offline.root_translation).abs().max() < 1e-5
+    assert (rot - offline.local_rotations).abs().max() < 1e-4

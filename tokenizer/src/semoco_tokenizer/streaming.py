@@ -9,6 +9,7 @@ depends on packets ``p - 14 .. p + 15`` at most::
     packet rate   conv_in k3 (+-1), residual convs k3 at dilations 9, 3, 1 (+-13)   -> +-14 packets
     nearest upsampling x4
     frame rate    conv_up, conv_mid, conv_out k3 (+-1 frame each)                   -> +-3 frames
+                  (an OutputSmoothing of k taps adds +-(k - 1) / 2 frames)
 
 so frame ``f`` needs packets ``floor((f - 3) / 4) - 14 .. floor((f + 3) / 4) + 14``
 and the last frame of packet ``p`` (``f = 4p + 3``) is final once packet
@@ -54,6 +55,7 @@ from semoco_motion.stats import NormStats
 from semoco_motion.umr import UMRLayout, materialize_root_and_rotations
 from semoco_tokenizer.inference import check_packets, denormalise
 from semoco_tokenizer.models import Decoder, SeMoCo
+from semoco_tokenizer.models.codec import OutputSmoothing
 
 
 @dataclass(frozen=True)
@@ -103,7 +105,7 @@ def receptive_field(decoder: Decoder) -> ReceptiveField:
     """
     packet_reach, frame_reach, upsample = 0, 0, None
     for name, m in decoder.named_modules():
-        if isinstance(m, nn.Conv1d):
+        if isinstance(m, nn.Conv1d | OutputSmoothing):
             (k,), (d,), (stride,), (pad,) = m.kernel_size, m.dilation, m.stride, m.padding
             reach = d * (k - 1) // 2
             if stride != 1 or pad != reach or (k - 1) % 2:
@@ -122,13 +124,14 @@ def receptive_field(decoder: Decoder) -> ReceptiveField:
 
 
 class _StreamingConv:
-    """One stride-1 "same" ``Conv1d`` over a growing sequence: each output position computed once.
+    """One stride-1 "same" ``Conv1d`` (or :class:`OutputSmoothing`) over a growing sequence: each
+    output position computed once.
 
     ``push(x [1, C, m])`` returns the outputs whose inputs have all arrived;
     ``push(x, final=True)`` also the rest, with the right zero padding.
     """
 
-    def __init__(self, conv: nn.Conv1d) -> None:
+    def __init__(self, conv: nn.Conv1d | OutputSmoothing) -> None:
         self.conv = conv
         self.reach = conv.dilation[0] * (conv.kernel_size[0] - 1) // 2
         self.buffer: Tensor | None = None  # inputs from position self.start to self.received
@@ -144,7 +147,9 @@ class _StreamingConv:
         lo, hi = self.done - r, upto + r  # inputs of outputs [done, upto)
         window = self.buffer[..., max(lo, 0) - self.start : min(hi, self.received) - self.start]
         window = F.pad(window, (max(0, -lo), max(0, hi - self.received)))  # the offline zero padding
-        y = F.conv1d(window, self.conv.weight, self.conv.bias, dilation=self.conv.dilation)
+        y = F.conv1d(
+            window, self.conv.weight, self.conv.bias, dilation=self.conv.dilation, groups=self.conv.groups
+        )
         self.done = upto
         keep = max(self.start, upto - r)  # the next outputs' first input
         self.buffer, self.start = self.buffer[..., keep - self.start :], keep
@@ -182,6 +187,7 @@ class _StreamingDecoderLayers:
         self.scale = int(decoder.up.scale_factor)
         self.conv_up, self.conv_mid = _StreamingConv(decoder.conv_up), _StreamingConv(decoder.conv_mid)
         self.conv_out = _StreamingConv(decoder.conv_out)
+        self.smooth = None if decoder.smooth is None else _StreamingConv(decoder.smooth)
 
     def push(self, latents: Tensor, final: bool = False) -> Tensor:
         x = F.relu(self.conv_in.push(latents, final))
@@ -189,7 +195,8 @@ class _StreamingDecoderLayers:
             x = block.push(x, final)
         x = self.conv_up.push(x.repeat_interleave(self.scale, dim=-1), final)  # nearest upsampling
         x = F.relu(self.conv_mid.push(x, final))
-        return self.conv_out.push(x, final)
+        x = self.conv_out.push(x, final)
+        return x if self.smooth is None else self.smooth.push(x, final)
 
 
 class StreamingDecoder:

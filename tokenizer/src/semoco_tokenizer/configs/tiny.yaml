@@ -2,7 +2,7 @@
 # Same topology, objective, optimiser and schedule as semoco.yaml (16 codes per packet,
 # stride 4, dilated residual blocks, EMA codebooks, quantizer dropout 0.2, AdamW (0.9, 0.95)
 # with warm-up + cosine, clip 1.0, seed 3407); smaller width (64), 64-entry codebooks,
-# batch 32, float32 on the CPU. Beside the paper's loss it uses the optional terms below and
+# batch 32, float32 on the CPU, and a fixed low-pass filter at the decoder's end (below). Beside the paper's loss it uses the optional terms below and
 # heading and pose augmentation of the training windows, because the tiny codec underfits the
 # pose and the few real recordings; docs/experiments.md gives the measurement behind each
 # setting, docs/tokenizer.md what each term is. DEMO_TOKENIZER_STEPS=N make demo trains fewer steps.
@@ -32,6 +32,9 @@ model:
       local_acceleration: 2.0
     # not the paper's (0.2): the tiny codec underfits, so dropout only slows it
     dropout: 0.0
+    # not the paper's (none): a fixed [1, 2, 1] low-pass over frames at the decoder's end, against
+    # the frame-to-frame jitter of the nearest upsampling
+    output_smoothing: [1.0, 2.0, 1.0]
   teacher_dir: runs/demo/teacher
   lr: 3.0e-3
   weight_decay: 1.0e-4

@@ -14,6 +14,7 @@ Decoder D, the mirror:
     nearest upsampling x4 + Conv1d k3
     Conv1d k3 + ReLU
     Conv1d k3 (W -> 499)
+    (not the paper's, off by default: a fixed low-pass filter over frames, OutputSmoothing)
 
 The strided convolution pads (k - s) / 2 = 2 frames on each side: its output
 length is floor((T + 4 - 8) / 4) + 1 = T / 4 for T divisible by 4, and packet
@@ -78,6 +79,30 @@ class Encoder(nn.Module):
         return self.conv_out(x).transpose(1, 2)
 
 
+class OutputSmoothing(nn.Module):
+    """A fixed (not learned) low-pass filter over frames, the same taps on every channel: ``[B, C, T]``.
+
+    A "same" convolution that pads with zeros as the decoder's convolutions do (so that the
+    streaming decoder streams it as one of them: it has their ``weight``, ``bias``, ``dilation``,
+    ``kernel_size``, ``groups`` and ``out_channels``). The taps come from the config and are
+    normalised to sum 1; they are not in the state dict.
+    """
+
+    def __init__(self, channels: int, taps: tuple[float, ...]) -> None:
+        super().__init__()
+        k = torch.tensor(taps, dtype=torch.float32)
+        self.register_buffer("weight", (k / k.sum()).expand(channels, 1, -1).clone(), persistent=False)
+        self.bias = None
+        self.kernel_size, self.dilation, self.padding = (len(taps),), (1,), ((len(taps) - 1) // 2,)
+        self.stride, self.groups, self.out_channels = (1,), channels, channels
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.conv1d(x, self.weight.to(x.dtype), padding=self.padding, groups=self.groups)
+
+    def extra_repr(self) -> str:
+        return f"channels={self.groups}, taps={self.weight[0, 0].tolist()}"
+
+
 class Decoder(nn.Module):
     """Latents ``[B, T/4, latent]`` -> records ``[B, T, 499]`` (the encoder's mirror)."""
 
@@ -90,12 +115,15 @@ class Decoder(nn.Module):
         self.conv_up = _conv(c.width, c.width, 3)
         self.conv_mid = _conv(c.width, c.width, 3)
         self.conv_out = _conv(c.width, c.input_dim, 3)
+        taps = tuple(c.output_smoothing)
+        self.smooth = OutputSmoothing(c.input_dim, taps) if taps else None
 
     def forward(self, latents: Tensor) -> Tensor:
         x = F.relu(self.conv_in(latents.transpose(1, 2)))
         x = self.conv_up(self.up(self.blocks(x)))
         x = F.relu(self.conv_mid(x))
-        return self.conv_out(x).transpose(1, 2)
+        x = self.conv_out(x)
+        return (x if self.smooth is None else self.smooth(x)).transpose(1, 2)
 
 
 class CodecOutput(NamedTuple):

@@ -108,6 +108,11 @@ class CodecConfig:
             quantizer always uses its semantic branch.
         semantic_hidden: hidden width of the head G.
         semantic_dim: width of the teacher descriptor (TMR latent, 256).
+        output_smoothing: taps of a fixed low-pass filter over frames that ends the
+            decoder, the same on every channel, normalised to sum 1; ``()`` (the paper's)
+            for none. Not learned: it removes the frame-to-frame jitter of the nearest
+            upsampling that the three frame-rate convolutions leave (``configs/tiny.yaml``
+            uses ``[1, 2, 1]``; docs/experiments.md gives the measurement).
         loss: the loss weights.
     """
 
@@ -132,6 +137,7 @@ class CodecConfig:
     semantic_levels: tuple[int, ...] = (0,)
     semantic_hidden: int = 512
     semantic_dim: int = 256
+    output_smoothing: tuple[float, ...] = ()
     loss: LossWeights = field(default_factory=LossWeights)
 
     def __post_init__(self) -> None:
@@ -158,6 +164,11 @@ class CodecConfig:
         if not levels or levels != tuple(range(len(levels))) or len(levels) > self.num_codes - 1:
             raise ValueError(
                 f"semantic_levels {levels}: must be a prefix (0,), (0, 1), ... that leaves a kinematic level"
+            )
+        taps = tuple(float(x) for x in self.output_smoothing)
+        if taps and (len(taps) % 2 == 0 or min(taps) < 0 or sum(taps) <= 0):
+            raise ValueError(
+                f"output_smoothing {list(taps)}: expected an odd number of non-negative taps, not all 0"
             )
         if self.quantizer == "single_chain" and self.code_dim != self.latent_dim:
             raise ValueError(
