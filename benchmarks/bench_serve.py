@@ -152,16 +152,10 @@ def page_first_frame_seconds(browser, app, timeout_s: float = 120.0) -> float:
     ``browser`` on ``app``'s page; the request is then cancelled and the tab closed."""
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
+    from semoco_motion.viewer.headless import loopback_only
+
     context = browser.new_context(viewport={"width": 960, "height": 600})
-
-    def route(r) -> None:  # the page loads nothing from the network
-        url = r.request.url
-        if url.startswith(("http://127.0.0.1:", "ws://127.0.0.1:", "data:", "blob:")):
-            r.continue_()
-        else:
-            r.abort()
-
-    context.route("**/*", route)
+    loopback_only(context)  # the page loads nothing from the network
     context.add_init_script(FIRST_FRAME_OBSERVER)
     try:
         page = context.new_page()
@@ -181,14 +175,6 @@ def page_first_frame_seconds(browser, app, timeout_s: float = 120.0) -> float:
         return float(seconds)
     finally:
         context.close()
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def _page_driver():
@@ -237,6 +223,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     from benchmarks.bench_sampling import write_json
     from semoco_generator.models import DualAxisLM, GeneratorConfig
+    from semoco_motion.viewer.headless import free_port
     from semoco_tokenizer.streaming import StreamingDecoder
 
     torch.set_num_threads(args.threads)
@@ -264,7 +251,7 @@ def main(argv: list[str] | None = None) -> dict:
                 apps = {pr: _app(name, pr, reference) for pr in precisions}
                 for app in apps.values():
                     if page:
-                        app.open("127.0.0.1", _free_port())
+                        app.open("127.0.0.1", free_port())
                     first_frame_seconds(app)  # warm-up (allocations, int8's first-call packing)
                     if page:
                         page_first_frame_seconds(browser, app)

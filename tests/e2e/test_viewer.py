@@ -28,7 +28,7 @@ import pytest
 from semoco_motion.io.bvh import read_bvh, write_bvh
 from semoco_motion.io.npz import save_motion
 from semoco_motion.motion import Motion
-from semoco_motion.viewer.headless import HEADLESS_CHROMIUM_ARGS, find_chromium
+from semoco_motion.viewer.headless import HEADLESS_CHROMIUM_ARGS, find_chromium, free_port, loopback_only
 from tests.conftest import ASSIMP_BVH, random_motion
 
 pytestmark = pytest.mark.slow
@@ -56,12 +56,6 @@ new MutationObserver(() => {
   if (m && window.__status[window.__status.length - 1] !== m[0]) window.__status.push(m[0]);
 }).observe(document, {subtree: true, childList: true, characterData: true});
 """
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Server:
@@ -143,16 +137,7 @@ def browser() -> Iterator[tuple]:
 def new_page(browser_and_blocked, *, observe: bool = False):
     b, blocked = browser_and_blocked
     context = b.new_context(viewport=VIEWPORT, accept_downloads=True)
-
-    def route(r) -> None:
-        url = r.request.url
-        if url.startswith(("http://127.0.0.1:", "ws://127.0.0.1:", "data:", "blob:")):
-            r.continue_()
-        else:
-            blocked.append(url)
-            r.abort()
-
-    context.route("**/*", route)
+    loopback_only(context, blocked)
     if observe:
         context.add_init_script(STATUS_OBSERVER)
     return context, context.new_page()
