@@ -9,7 +9,7 @@ depends on packets ``p - 14 .. p + 15`` at most::
     packet rate   conv_in k3 (+-1), residual convs k3 at dilations 9, 3, 1 (+-13)   -> +-14 packets
     nearest upsampling x4
     frame rate    conv_up, conv_mid, conv_out k3 (+-1 frame each)                   -> +-3 frames
-                  (an OutputSmoothing of k taps adds +-(k - 1) / 2 frames)
+                  (the optional OutputSmoothing of k taps adds +-(k - 1) / 2 frames)
 
 so frame ``f`` needs packets ``floor((f - 3) / 4) - 14 .. floor((f + 3) / 4) + 14``
 and the last frame of packet ``p`` (``f = 4p + 3``) is final once packet
@@ -55,7 +55,6 @@ from semoco_motion.stats import NormStats
 from semoco_motion.umr import UMRLayout, materialize_root_and_rotations
 from semoco_tokenizer.inference import check_packets, denormalise
 from semoco_tokenizer.models import Decoder, SeMoCo
-from semoco_tokenizer.models.codec import OutputSmoothing
 
 
 @dataclass(frozen=True)
@@ -105,7 +104,7 @@ def receptive_field(decoder: Decoder) -> ReceptiveField:
     """
     packet_reach, frame_reach, upsample = 0, 0, None
     for name, m in decoder.named_modules():
-        if isinstance(m, nn.Conv1d | OutputSmoothing):
+        if isinstance(m, nn.Conv1d):
             (k,), (d,), (stride,), (pad,) = m.kernel_size, m.dilation, m.stride, m.padding
             reach = d * (k - 1) // 2
             if stride != 1 or pad != reach or (k - 1) % 2:
@@ -124,14 +123,14 @@ def receptive_field(decoder: Decoder) -> ReceptiveField:
 
 
 class _StreamingConv:
-    """One stride-1 "same" ``Conv1d`` (or :class:`OutputSmoothing`) over a growing sequence: each
-    output position computed once.
+    """One stride-1 "same" ``Conv1d`` (grouped ones too) over a growing sequence: each output
+    position computed once.
 
     ``push(x [1, C, m])`` returns the outputs whose inputs have all arrived;
     ``push(x, final=True)`` also the rest, with the right zero padding.
     """
 
-    def __init__(self, conv: nn.Conv1d | OutputSmoothing) -> None:
+    def __init__(self, conv: nn.Conv1d) -> None:
         self.conv = conv
         self.reach = conv.dilation[0] * (conv.kernel_size[0] - 1) // 2
         self.buffer: Tensor | None = None  # inputs from position self.start to self.received

@@ -2,10 +2,11 @@
 # Same topology, objective, optimiser and schedule as semoco.yaml (16 codes per packet,
 # stride 4, dilated residual blocks, EMA codebooks, quantizer dropout 0.2, AdamW (0.9, 0.95)
 # with warm-up + cosine, clip 1.0, seed 3407); smaller width (64), 64-entry codebooks,
-# batch 32, float32 on the CPU, and a fixed low-pass filter at the decoder's end (below). Beside the paper's loss it uses the optional terms below and
-# heading and pose augmentation of the training windows, because the tiny codec underfits the
-# pose and the few real recordings; docs/experiments.md gives the measurement behind each
-# setting, docs/tokenizer.md what each term is. DEMO_TOKENIZER_STEPS=N make demo trains fewer steps.
+# batch 32, float32 on the CPU, and a fixed low-pass filter at the decoder's end (below). Beside
+# the paper's loss it uses the optional terms below and heading and pose augmentation of the
+# training windows, because the tiny codec underfits the pose and the few real recordings;
+# docs/experiments.md gives the measurement behind each setting, docs/tokenizer.md what each
+# term is. DEMO_TOKENIZER_STEPS=N make demo trains fewer steps.
 #   semoco-tokenizer fit --config tiny.yaml --data.corpus_dir runs/demo/corpus \
 #       --model.teacher_dir runs/demo/teacher
 seed_everything: 3407

@@ -79,25 +79,22 @@ class Encoder(nn.Module):
         return self.conv_out(x).transpose(1, 2)
 
 
-class OutputSmoothing(nn.Module):
+class OutputSmoothing(nn.Conv1d):
     """A fixed (not learned) low-pass filter over frames, the same taps on every channel: ``[B, C, T]``.
 
-    A "same" convolution that pads with zeros as the decoder's convolutions do (so that the
-    streaming decoder streams it as one of them: it has their ``weight``, ``bias``, ``dilation``,
-    ``kernel_size``, ``groups`` and ``out_channels``). The taps come from the config and are
-    normalised to sum 1; they are not in the state dict.
+    A depthwise "same" ``Conv1d`` without bias, zero-padded as the decoder's convolutions are (so
+    that the receptive field and the streaming decoder treat it as one of them), whose weight is
+    a buffer outside the state dict: the taps come from the config, normalised to sum 1.
     """
 
     def __init__(self, channels: int, taps: tuple[float, ...]) -> None:
-        super().__init__()
-        k = torch.tensor(taps, dtype=torch.float32)
-        self.register_buffer("weight", (k / k.sum()).expand(channels, 1, -1).clone(), persistent=False)
-        self.bias = None
-        self.kernel_size, self.dilation, self.padding = (len(taps),), (1,), ((len(taps) - 1) // 2,)
-        self.stride, self.groups, self.out_channels = (1,), channels, channels
-
-    def forward(self, x: Tensor) -> Tensor:
-        return F.conv1d(x, self.weight.to(x.dtype), padding=self.padding, groups=self.groups)
+        k = len(taps)
+        super().__init__(channels, channels, k, padding=(k - 1) // 2, groups=channels, bias=False)
+        kernel = torch.tensor(taps, dtype=torch.float32)
+        del self.weight
+        self.register_buffer(
+            "weight", (kernel / kernel.sum()).expand(channels, 1, -1).clone(), persistent=False
+        )
 
     def extra_repr(self) -> str:
         return f"channels={self.groups}, taps={self.weight[0, 0].tolist()}"
