@@ -188,7 +188,6 @@ def load_bvh(
     result = LoadResult(inputs={rel: file_sha256(path)})
     with timed(result.seconds, "import"):
         data = read_bvh_full(path, scale)
-        source_motion = data.to_motion()
     with timed(result.seconds, "retarget"):
         as_is = soma77_as_is(data) if joint_map is None else None
         if as_is is not None:
@@ -204,9 +203,9 @@ def load_bvh(
     provenance = {
         "importer": "bvh",
         "file": rel,
-        "source_fps": float(source_motion.fps),
-        "source_frames": source_motion.num_frames,
-        "source_skeleton": source_motion.skeleton.name,
+        "source_fps": float(data.fps),
+        "source_frames": data.num_frames,
+        "source_skeleton": data.skeleton.name,
         "file_scale": scale,
         "retarget": None if report is None else retarget_summary(report),
     }
@@ -281,7 +280,6 @@ def load_bandai(root: str, name: str, content: str, style: str, captions: tuple[
     # centimetres; retargeting rescales to the SOMA77 template's leg length anyway
     with timed(result.seconds, "import"):
         data = read_bvh_full(path, 0.01)
-        source_motion = data.to_motion()
     with timed(result.seconds, "retarget"):
         # the takes walk their Hips under a fixed joint_Root: the Hips position channels carry the path
         motion, report = retarget_bvh(data, "bandai")
@@ -298,9 +296,9 @@ def load_bandai(root: str, name: str, content: str, style: str, captions: tuple[
             provenance={
                 "importer": "bandai",
                 "file": rel,
-                "source_fps": float(source_motion.fps),
-                "source_frames": source_motion.num_frames,
-                "source_skeleton": source_motion.skeleton.name,
+                "source_fps": float(data.fps),
+                "source_frames": data.num_frames,
+                "source_skeleton": data.skeleton.name,
                 "file_scale": 0.01,
                 "retarget": retarget_summary(report),
                 "cut": "whole",
