@@ -208,7 +208,7 @@ def bench_precisions(config, packets: int, repeats: int, threads: int, agreement
                              "bytes_per_module": per_module}  # fmt: skip
                 print(f"  [lite {name}] {pps:.2f} packets/s, {total / 1e6:.0f} MB/packet, "
                       f"bound {bound:.1f} packets/s at {bandwidth:.1f} GB/s: {pps / bound:.2f}x", flush=True)  # fmt: skip
-            for name in ("bf16", "int8", "int8-weight"):
+            for name in ("bf16", "int8", "int8-dynamic"):
                 out[name].update(agreement(models["fp32"], models[name], text, mask, agreement_packets))
     finally:
         torch.set_num_threads(before)
@@ -297,7 +297,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--precision-packets", type=int, default=25, help="packets of each per-precision Lite run")
     p.add_argument("--precision-repeats", type=int, default=3, help="interleaved rounds (best of each taken)")
     p.add_argument("--agreement-packets", type=int, default=32,
-                   help="packets over which bf16 / int8 / int8-weight are compared with fp32 (x 16 codes each)")  # fmt: skip
+                   help="packets over which bf16 / int8 / int8-dynamic are compared with fp32 (x 16 codes each)")  # fmt: skip
     p.add_argument("--precision-only", action="store_true", help="only the per-precision Lite table")
     p.add_argument("--json", default="runs/bench/sampling.json", help="where the figures are written")
     args = p.parse_args(argv if argv is not None else [])
@@ -374,7 +374,7 @@ def main(argv: list[str] | None = None) -> dict:
             ok = value >= bound if op == ">=" else value <= bound
             results["targets"][label] = ok
             print(f"{'PASS' if ok else 'FAIL'}  {label}: {value:.2f} ({op} {bound:g})")
-        print_precisions({k: r[k] for k in ("baseline", "fp32", "bf16", "int8", "int8-weight")}, args)
+        print_precisions({k: r[k] for k in ("baseline", "fp32", "bf16", "int8", "int8-dynamic")}, args)
         results["targets"].update(precision_targets(r))
     write_json(results, args.json)
     return results
@@ -383,7 +383,7 @@ def main(argv: list[str] | None = None) -> dict:
 def precision_targets(r: dict) -> dict[str, bool]:
     """The fast path's targets (PASS/FAIL): fp32 and int8 at >= 0.7x their bandwidth bound, int8 at
     real time (or, where 0.7x its bound is below 12.5 packets/s, at >= 0.7x the bound), int8 agreeing
-    with fp32 on >= 0.9 of the steps at a mean KL <= 0.05 (random Lite weights; int8-weight's
+    with fp32 on >= 0.9 of the steps at a mean KL <= 0.05 (random Lite weights; int8-dynamic's
     agreement reported beside it)."""
     int8 = r["int8"]
     need = min(PACKET_RATE, 0.7 * int8["bound_packets_per_s"])
@@ -393,14 +393,14 @@ def precision_targets(r: dict) -> dict[str, bool]:
         (f"Lite int8 end to end (batch 1, CFG 3) >= {need:.1f} packets/s (min(12.5, 0.7x bound))",
          int8["packets_per_s"], need),
     ]  # fmt: skip
-    for name in ("int8", "int8-weight"):
+    for name in ("int8", "int8-dynamic"):
         checks.append((f"Lite {name} top-1 agreement with fp32 >= 0.9 (random weights, reported)",
                        r[name]["top1_agreement"], 0.9))  # fmt: skip
     out = {}
     for label, value, bound in checks:
         out[label] = value >= bound
         print(f"{'PASS' if value >= bound else 'FAIL'}  {label}: {value:.2f} (>= {bound:g})")
-    for name in ("int8", "int8-weight"):
+    for name in ("int8", "int8-dynamic"):
         ok = r[name]["mean_kl"] <= 0.05
         out[f"Lite {name} mean KL against fp32 <= 0.05 (random weights, reported)"] = ok
         print(
@@ -426,7 +426,7 @@ def print_precisions(rows: dict, args) -> None:
               f"{row['ratio_to_bound']:>7.2f}{agree}")  # fmt: skip
     print("  bytes per packet by module (MB): " + "; ".join(
         f"{name}: " + ", ".join(f"{k} {v / 1e6:.1f}" for k, v in row["bytes_per_module"].items())
-        for name, row in rows.items() if name in ("baseline", "int8", "int8-weight")))  # fmt: skip
+        for name, row in rows.items() if name in ("baseline", "int8", "int8-dynamic")))  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--threads", type=int, default=2,
                    help="intra-op threads (the sampling benchmark's two; 1 where something else holds a core)")  # fmt: skip
     p.add_argument("--repeats", type=int, default=3, help="interleaved rounds (best of each taken)")
-    p.add_argument("--precisions", default="reference,fp32,int8,int8-weight", help="comma-separated paths")
+    p.add_argument("--precisions", default="reference,fp32,int8,int8-dynamic", help="comma-separated paths")
     p.add_argument("--precision", default="demo=fp32,lite=int8",
                    help="the fast path each model's target is checked on (MODEL=PRECISION,...): the demo model "
                         "on serve's default fp32 (its matrices are too small for int8 to pay), Lite on int8")  # fmt: skip

@@ -7,7 +7,9 @@ import torch
 
 from semoco_generator.infer.fast import (
     DynamicInt8Linear,
+    FusedBlock,
     Int8Linear,
+    PackedLinear,
     agreement,
     bytes_per_packet,
     check_precision,
@@ -106,7 +108,7 @@ def test_fp32_nucleus_sampling_with_cfg_and_eos_matches_the_reference():
         assert torch.equal(a, b)
 
 
-@pytest.mark.parametrize("precision", ["bf16", "int8", "int8-weight"])
+@pytest.mark.parametrize("precision", ["bf16", "int8", "int8-dynamic"])
 def test_low_precision_samples_valid_codes_and_is_measured(precision):
     model = tiny_model()
     fast = fast_model(model, precision)
@@ -122,20 +124,72 @@ def test_low_precision_samples_valid_codes_and_is_measured(precision):
     assert low["depth blocks (x15)"] < 0.6 * full["depth blocks (x15)"]
 
 
-def test_int8_linear_matches_its_dequantised_weights_and_the_fp32_layer():
+@pytest.mark.parametrize("shape", [(48, 32), (1030, 1000), (7, 20)])  # whole blocks, padded rows and inputs
+def test_packed_linear_equals_the_fp32_layer(shape):
     torch.manual_seed(3)
-    w = torch.randn(48, 32)
+    w = torch.randn(*shape)
+    layer = PackedLinear(w)
+    assert layer.weight_bytes == w.numel() * 4
+    for rows in (1, 2, 3, 130):  # the matrix-vector shapes, an odd row and a prefill's
+        x = torch.randn(rows, 1, shape[1])
+        y, ref = layer(x), x @ w.T
+        assert y.shape == (rows, 1, shape[0]) and y.dtype == torch.float32
+        torch.testing.assert_close(y, ref, rtol=1e-5, atol=1e-5 * float(ref.abs().max()))
+
+
+@pytest.mark.parametrize("shape", [(48, 32), (1030, 1000), (7, 20)])
+def test_int8_linear_is_its_own_rounding_exactly(shape):
+    torch.manual_seed(3)
+    w = torch.randn(*shape)
     layer = Int8Linear(w)
-    assert layer.weight.dtype == torch.int8 and int(layer.weight.abs().max()) == 127
-    x = torch.randn(2, 3, 32)
+    assert layer.weight_bytes == w.numel() + 4 * shape[0]
+    x = torch.randn(3, 2, shape[1]) * torch.logspace(-2, 2, shape[1])  # a spread of magnitudes
     y = layer(x)
-    assert y.shape == (2, 3, 48) and y.dtype == torch.float32
-    # the kernel equals its own arithmetic: bf16 input times the dequantised rows, to bf16 rounding
-    dequant = layer.weight.float() * layer.scale.float()[:, None]
-    torch.testing.assert_close(y, x.bfloat16().float() @ dequant.T, rtol=1e-2, atol=1e-2)
-    # and the layer it replaces to within int8 rounding of the weights (~1% of the output's scale)
+    assert y.shape == (3, 2, shape[0]) and y.dtype == torch.float32
+    # what the kernel computes: weights rounded per row to int8, activations per row to int16, and
+    # the products summed exactly; the simulation in float64 gives it to fp32 rounding
+    scale = w.abs().amax(1, keepdim=True) / 127
+    qw = ((w / scale).round().clamp(-127, 127) * scale).double()
+    flat = x.reshape(-1, shape[1])
+    xs = flat.abs().amax(1, keepdim=True) / 32767
+    qx = ((flat / xs).round() * xs).double()
+    expected = (qx @ qw.T).float().view_as(y)
+    torch.testing.assert_close(y, expected, rtol=1e-5, atol=1e-5 * float(expected.abs().max()))
+    # and the layer it replaces to within the weights' int8 rounding (~1% of the output's scale)
     ref = x @ w.T
     assert float((y - ref).abs().max()) < 0.03 * float(ref.abs().max())
+
+
+@pytest.mark.parametrize("layer", [PackedLinear, Int8Linear])
+def test_block_step_kernel_equals_the_block(layer):
+    """One-position steps in the kernel's block_step against the same fused block in torch ops: the
+    temporal axis's masked keys and per-row rotary rows, and the depth axis's unmasked ones."""
+    model = tiny_model()
+    block = model.temporal.blocks[0]
+    torch.manual_seed(5)
+    ops, kernel = FusedBlock(block), FusedBlock(block)
+    for fused in (ops, kernel):
+        for name in ("qkv", "o_proj", "gate_up", "down"):
+            setattr(fused, name, layer(getattr(fused, name).weight))
+    kernel.use_kernel_step()
+    b, c = 2, model.config
+    caches = [model.temporal.new_cache(b, 9).layers[0] for _ in range(2)]
+    valid = torch.ones(b, 9, dtype=torch.bool)
+    valid[0, 1] = False  # a padded text position: never attended
+    for step in range(6):
+        x = torch.randn(b, 1, c.width)
+        cos, sin = torch.randn(b, 1, 1, c.head_dim // 2), torch.randn(b, 1, 1, c.head_dim // 2)
+        mask = valid[:, None, None, : step + 1] if step % 2 else None
+        a = ops(x, cos, sin, caches[0], mask, False)
+        k = kernel(x, cos, sin, caches[1], mask, False)
+        torch.testing.assert_close(k, a, rtol=1e-5, atol=1e-5 * float(a.abs().max()))
+    assert caches[1].length == caches[0].length == 6
+    torch.testing.assert_close(caches[1].k, caches[0].k, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(caches[1].v, caches[0].v, rtol=1e-5, atol=1e-6)
+    with pytest.raises(RuntimeError, match="KV cache full"):
+        full = model.temporal.new_cache(b, 1).layers[0]
+        full.length = 1
+        kernel(x, cos, sin, full, None, False)
 
 
 def test_dynamic_int8_linear_matches_the_fp32_layer_within_its_rounding():
@@ -163,14 +217,23 @@ def test_full_range_probe_sees_a_saturating_kernel():
     assert out.stdout.strip() == "False", out.stderr
 
 
-def test_weight_only_int8_is_closer_to_fp32_than_dynamic():
+def test_int8_with_int16_activations_is_closer_to_fp32_than_dynamic_int8():
     model = tiny_model()
     text, mask = prompts()
     fp32 = fast_model(model, "fp32")
-    weight, dynamic = (
-        agreement(fp32, fast_model(model, p), text, mask, packets=4) for p in ("int8-weight", "int8")
+    int8, dynamic = (
+        agreement(fp32, fast_model(model, p), text, mask, packets=4) for p in ("int8", "int8-dynamic")
     )
-    assert weight["mean_kl"] < dynamic["mean_kl"]
+    assert int8["mean_kl"] < dynamic["mean_kl"]
+
+
+def test_fp32_and_int8_run_their_steps_in_the_kernel():
+    model = tiny_model()
+    for precision, layer in (("fp32", PackedLinear), ("int8", Int8Linear)):
+        fast = fast_model(model, precision)
+        blocks = [*fast.temporal.blocks, *fast.code_predictor.blocks]
+        assert all(isinstance(b.qkv, layer) and b.kernel_weights is not None for b in blocks)
+    assert all(b.kernel_weights is None for b in fast_model(model, "int8-dynamic").temporal.blocks)
 
 
 def test_agreement_is_one_for_the_same_model_and_below_for_another():

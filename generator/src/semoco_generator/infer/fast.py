@@ -15,21 +15,24 @@ less Python work per layer:
 * the 16 packet embedding tables of the temporal axis are one table read
   at offset codes (one gather instead of 16 and 15 adds); the depth axis's
   15 output heads are 15 linear layers, so that they quantise like the rest;
+* ``precision="fp32"`` on the CPU: every linear layer of both axes a
+  :class:`PackedLinear` (the weights packed for the matrix-vector kernel of
+  :mod:`~semoco_generator.infer.kernels`, which streams them near the memory's
+  bandwidth; torch's own ``nn.Linear`` where the kernel cannot be built);
 * ``precision="bf16"``: every matrix and the activations in bfloat16 (half
   the bytes; on an AVX2 CPU without native bf16 arithmetic the conversion
   can cost what the bytes save: ``bench_sampling`` measures it);
-* ``precision="int8"``: dynamic int8 for the linear layers
-  (:class:`DynamicInt8Linear`: int8 weights per output channel, activations
-  quantised per call; torch's ``quantized::linear_dynamic``, the ``x86``
-  engine); the embeddings, norms, EOS head and text projection stay fp32. The
-  fastest path here. Its activations get the full 8 bits where the kernel
-  sums without saturating (VNNI's 32-bit dot products: :func:`full_range_int8`
-  probes it), else 7 bits (``reduce_range``: AVX2's pairwise 16-bit sums
-  would saturate), which costs it agreement with fp32;
-* ``precision="int8-weight"``: weight-only int8 (:class:`Int8Linear`, torch's
-  ``_weight_int8pack_mm``) with bf16 activations: the same weight bytes and
-  far closer to fp32, slower than ``int8`` at CFG's two rows (the kernel's
-  cost grows with the rows; ``bench_sampling`` measures both).
+* ``precision="int8"``: int8 weights (one scale per output row) against int16
+  activations (one scale per row and call) in the same kernel
+  (:class:`Int8Linear`): a quarter of fp32's bytes, and the activations keep
+  15 bits; the embeddings, norms, EOS head and text projection stay fp32. The
+  fastest path here and the closest to fp32 of the int8 ones;
+* ``precision="int8-dynamic"``: torch's dynamic int8 (:class:`DynamicInt8Linear`,
+  ``quantized::linear_dynamic``, the ``x86`` engine), which needs no compiler:
+  its activations get 8 bits where the kernel sums without saturating (VNNI's
+  32-bit dot products: :func:`full_range_int8` probes it), else 7 bits
+  (``reduce_range``: AVX2's pairwise 16-bit sums would saturate), which costs
+  it agreement with fp32.
 
 The KV caches are the model's own (:class:`~semoco_generator.models.KVCache`,
 preallocated to the sequence's length, written in place), and the sampling
@@ -54,6 +57,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from semoco_generator.infer import kernels
 from semoco_generator.models import (
     CodePredictor,
     DualAxisLM,
@@ -65,7 +69,7 @@ from semoco_generator.models import (
 from semoco_motion.errors import MotionInputError
 
 #: ``precision`` values: ``reference`` is the unfused DualAxisLM itself (what training evaluates).
-PRECISIONS: tuple[str, ...] = ("fp32", "bf16", "int8", "int8-weight")
+PRECISIONS: tuple[str, ...] = ("fp32", "bf16", "int8", "int8-dynamic")
 ALL_PRECISIONS: tuple[str, ...] = ("reference", *PRECISIONS)
 
 
@@ -88,31 +92,58 @@ def _linear(*weights: Tensor) -> nn.Linear:
     return layer
 
 
-class Int8Linear(nn.Module):
-    """A bias-free linear layer with int8 weights (symmetric, one scale per output row) and bf16
-    activations: ``torch._weight_int8pack_mm``, torch's weight-only int8 CPU kernel.
+class PackedLinear(nn.Module):
+    """A bias-free fp32 linear layer whose weight is packed for matrix-vector products
+    (:mod:`~semoco_generator.infer.kernels`: blocks of four output rows read as one sequential
+    stream, AVX2 fused multiply-adds). Input ``[..., in]`` -> output ``[..., out]`` fp32.
 
-    The kernel reads the int8 matrix and dequantises it in registers, so a matrix-vector product
-    streams a quarter of fp32's bytes. Its fp32-activation variant is not vectorised on AVX2 (ten
-    times slower than fp32 here), so the input is rounded to bf16 (8 mantissa bits, no clipping:
-    finer than dynamic quantisation's per-call 7-8-bit activations) and the output returned in the
-    input's dtype. The scales are rounded to bf16 before the weights are quantised against them, so
-    the kernel's bf16 scales are exactly the ones the weights were rounded with.
+    The same products as ``nn.Linear`` in another summation order (within float rounding); at batch 1-2
+    it streams the weights near the memory's bandwidth, where the BLAS matrix-vector product does not.
+    """
+
+    def __init__(self, weight: Tensor) -> None:
+        super().__init__()
+        w = weight.detach().float().contiguous()
+        self.out_features, self.in_features = w.shape
+        self.register_buffer("packed", kernels.gemv().pack(w), persistent=False)
+        self.weight_bytes = w.numel() * 4
+
+    def forward(self, x: Tensor) -> Tensor:
+        y = kernels.gemv().linear(x.reshape(-1, self.in_features), self.packed, self.out_features, None)
+        return y.view(*x.shape[:-1], self.out_features)
+
+    def extra_repr(self) -> str:
+        return f"in_features={self.in_features}, out_features={self.out_features}"
+
+
+class Int8Linear(nn.Module):
+    """A bias-free linear layer with int8 weights (symmetric, one fp32 scale per output row) and int16
+    activations (symmetric, one scale per row per call): :mod:`~semoco_generator.infer.kernels`.
+
+    The weights are packed as :class:`PackedLinear`'s (a quarter of its bytes); the activations keep
+    15 bits, where dynamic int8 on AVX2 keeps 7, and the int8 x int16 products are summed exactly in
+    int32 (``vpmaddwd``), so the only roundings are the weights' and the activations' own.
+    Input ``[..., in]`` -> output ``[..., out]`` fp32.
     """
 
     def __init__(self, weight: Tensor) -> None:
         super().__init__()
         w = weight.detach().float()
-        scale = (w.abs().amax(dim=1).clamp_min(1e-12) / 127.0).to(torch.bfloat16)
-        q = (w / scale.float()[:, None]).round().clamp(-127, 127).to(torch.int8)
         self.out_features, self.in_features = w.shape
-        self.register_buffer("weight", q.contiguous())
-        self.register_buffer("scale", scale)
+        scale = w.abs().amax(dim=1).clamp_min(1e-12) / 127.0
+        q = (w / scale[:, None]).round().clamp(-127, 127).to(torch.int8)
+        self.register_buffer("packed", kernels.gemv().pack(q), persistent=False)
+        self.register_buffer("scale", scale.contiguous(), persistent=False)
+        #: bytes one call streams: the int8 matrix and its per-row scales
+        self.weight_bytes = q.numel() + 4 * self.out_features
 
     def forward(self, x: Tensor) -> Tensor:
-        flat = x.reshape(-1, self.in_features).to(torch.bfloat16)
-        y = torch._weight_int8pack_mm(flat, self.weight, self.scale)
-        return y.to(x.dtype).view(*x.shape[:-1], self.out_features)
+        flat = x.reshape(-1, self.in_features).float()
+        y = kernels.gemv().linear(flat, self.packed, self.out_features, self.scale)
+        return y.view(*x.shape[:-1], self.out_features)
+
+    def extra_repr(self) -> str:
+        return f"in_features={self.in_features}, out_features={self.out_features}"
 
 
 @functools.cache
@@ -203,11 +234,23 @@ class FusedBlock(nn.Module):
         self.gate_up = _linear(block.ffn.gate.weight, block.ffn.up.weight)
         self.down = _linear(block.ffn.down.weight)
         self.hidden = block.ffn.gate.weight.shape[0]
+        self.kernel_weights: tuple | None = None
+
+    def use_kernel_step(self) -> None:
+        """Run one-position steps as one call of the kernel's ``block_step`` (the four matrices must be
+        :class:`PackedLinear` or :class:`Int8Linear`): the same arithmetic without the per-op Python
+        and dispatch work, which at batch 1-2 costs about what the small ops compute."""
+        layers = (self.qkv, self.o_proj, self.gate_up, self.down)
+        if not all(isinstance(m, PackedLinear | Int8Linear) for m in layers):
+            raise TypeError("block_step needs packed or int8 matrices")
+        self.kernel_weights = tuple(x for m in layers for x in (m.packed, getattr(m, "scale", None)))
 
     def forward(
         self, x: Tensor, cos: Tensor, sin: Tensor, cache: KVCache, mask: Tensor | None, is_causal: bool
     ) -> Tensor:
         b, s, _ = x.shape
+        if s == 1 and self.kernel_weights is not None:
+            return self._kernel_step(x, cos, sin, cache, mask)
         h = F.rms_norm(x, (self.width,), self.attn_norm, self.eps)
         qk, v = (
             self.qkv(h)
@@ -230,6 +273,21 @@ class FusedBlock(nn.Module):
             self.hidden, dim=-1
         )
         return x + self.down(F.silu(gate) * up)
+
+    def _kernel_step(self, x: Tensor, cos: Tensor, sin: Tensor, cache: KVCache, mask: Tensor | None) -> Tensor:
+        """:meth:`forward` at one position ``x [B, 1, W]``, in the kernel (``mask [B, 1, 1, slot + 1]``)."""
+        b, slot = x.shape[0], cache.length
+        if slot >= cache.capacity:
+            raise RuntimeError(f"KV cache full: {slot} + 1 > {cache.capacity}")
+        valid = None if mask is None else mask.reshape(b, -1)
+        half = cos.shape[-1]
+        y = kernels.gemv().block_step(
+            x.reshape(b, -1), self.attn_norm, self.ffn_norm, self.qk_norm, self.eps, self.qk_eps,
+            *self.kernel_weights, cos.reshape(-1, half), sin.reshape(-1, half), cache.k, cache.v, slot, valid,
+            self.heads, self.kv_heads, self.head_dim, self.hidden,
+        )  # fmt: skip
+        cache.length = slot + 1
+        return y.view(b, 1, -1)
 
 
 class FastTemporal(nn.Module):
@@ -365,12 +423,17 @@ class FastDualAxisLM(nn.Module):
             for m in (*self.temporal.blocks, *self.code_predictor.blocks, *self.code_predictor.heads,
                       self.code_predictor.bridge):  # fmt: skip
                 m.to(dtype)
-        if precision == "int8":
+        if precision == "fp32" and self.semantic_head.weight.device.type == "cpu" and kernels.available():
+            _swap_linears(self, PackedLinear)
+        elif precision == "int8":
+            _swap_linears(self, Int8Linear)
+        if isinstance(self.semantic_head, PackedLinear | Int8Linear):
+            for block in (*self.temporal.blocks, *self.code_predictor.blocks):
+                block.use_kernel_step()
+        elif precision == "int8-dynamic":
             if "x86" in torch.backends.quantized.supported_engines:
                 torch.backends.quantized.engine = "x86"
             _swap_linears(self, DynamicInt8Linear)
-        elif precision == "int8-weight":
-            _swap_linears(self, Int8Linear)
 
     forward = _cached_only
 
@@ -405,12 +468,15 @@ def fast_model(model: DualAxisLM, precision: str = "fp32") -> DualAxisLM | FastD
     ``model`` itself. The reference model is left as it was (the fast one copies its weights).
 
     Raises:
-        MotionInputError: an unknown precision.
+        MotionInputError: an unknown precision, or int8 where its kernel cannot be built.
     """
     check_precision(precision)
     if precision == "reference":
         return model
-    return FastDualAxisLM(model.eval(), precision).eval().requires_grad_(False)
+    try:
+        return FastDualAxisLM(model.eval(), precision).eval().requires_grad_(False)
+    except kernels.KernelBuildError as err:
+        raise MotionInputError(f"precision {precision}: {err}; int8-dynamic needs no compiler") from err
 
 
 # --- what the fast path costs and what it changes ---------------------------------------------
@@ -421,9 +487,7 @@ def _weight_bytes(module: nn.Module) -> int:
     scales and zero points)."""
     total = 0
     for m in module.modules():
-        if isinstance(m, Int8Linear):
-            total += m.weight.numel() + m.scale.numel() * m.scale.element_size()
-        elif isinstance(m, DynamicInt8Linear):
+        if isinstance(m, PackedLinear | Int8Linear | DynamicInt8Linear):
             total += m.weight_bytes
         elif isinstance(m, nn.Linear):
             total += m.weight.numel() * m.weight.element_size()
@@ -525,5 +589,5 @@ def agreement(
     }
 
 
-__all__ = ["ALL_PRECISIONS", "PRECISIONS", "DynamicInt8Linear", "FastDualAxisLM", "Int8Linear", "agreement",
+__all__ = ["ALL_PRECISIONS", "PRECISIONS", "DynamicInt8Linear", "FastDualAxisLM", "Int8Linear", "PackedLinear", "agreement",
            "bytes_per_packet", "check_precision", "fast_model", "full_range_int8", "precision_of"]  # fmt: skip
