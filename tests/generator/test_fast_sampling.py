@@ -142,14 +142,16 @@ def test_int8_linear_is_its_own_rounding_exactly(shape):
     torch.manual_seed(3)
     w = torch.randn(*shape)
     layer = Int8Linear(w)
-    assert layer.weight_bytes == w.numel() + 4 * shape[0]
+    groups = -(-shape[1] // 64)
+    assert layer.weight_bytes == w.numel() + 4 * shape[0] * groups
     x = torch.randn(3, 2, shape[1]) * torch.logspace(-2, 2, shape[1])  # a spread of magnitudes
     y = layer(x)
     assert y.shape == (3, 2, shape[0]) and y.dtype == torch.float32
-    # what the kernel computes: weights rounded per row to int8, activations per row to int16, and
-    # the products summed exactly; the simulation in float64 gives it to fp32 rounding
-    scale = w.abs().amax(1, keepdim=True) / 127
-    qw = ((w / scale).round().clamp(-127, 127) * scale).double()
+    # what the kernel computes: weights rounded to int8 per row and 64 inputs, activations per row to
+    # int16, and the products summed exactly; the simulation in float64 gives it to fp32 rounding
+    padded = torch.nn.functional.pad(w, (0, groups * 64 - shape[1])).view(shape[0], groups, 64)
+    scale = padded.abs().amax(2, keepdim=True).clamp_min(1e-12) / 127
+    qw = ((padded / scale).round().clamp(-127, 127) * scale).view(shape[0], -1)[:, : shape[1]].double()
     flat = x.reshape(-1, shape[1])
     xs = flat.abs().amax(1, keepdim=True) / 32767
     qx = ((flat / xs).round() * xs).double()

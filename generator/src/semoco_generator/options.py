@@ -47,8 +47,9 @@ def add_precision_option(parser: argparse.ArgumentParser) -> None:
     """``--precision`` of the commands that sample (semoco_generator.infer.fast)."""
     parser.add_argument("--precision", choices=ALL_PRECISIONS, default="fp32",
                         help="sampling path: fp32 (fused, the model's own logits), bf16, int8 (CPU only: int8 "
-                        "weights, about a quarter of the bytes per packet, int8 activations), int8-weight (CPU only: "
-                        "int8 weights, bf16 activations: slower, closer to fp32), reference (the unfused model)")  # fmt: skip
+                        "weights, about a quarter of the bytes per packet, int16 activations; its kernel is built "
+                        "on first use), int8-dynamic (CPU only: torch's dynamic int8, 7-8-bit activations, no "
+                        "compiler needed), reference (the unfused model)")  # fmt: skip
 
 
 def check_seed(seed: int, high: int = MAX_SEED) -> None:
@@ -84,7 +85,7 @@ class SampleOptions:
         seed: seeds the one random generator of the run.
         text_encoder: encoder spec when its weights live in a local folder (``t5:/path``).
         precision: sampling path (:func:`~semoco_generator.infer.fast.fast_model`): ``fp32`` (fused, the
-            reference's logits), ``bf16``, ``int8`` / ``int8-weight`` (CPU only), or ``reference`` (the unfused model).
+            reference's logits), ``bf16``, ``int8`` / ``int8-dynamic`` (CPU only), or ``reference`` (the unfused model).
     """
 
     model_dir: str | Path
@@ -126,7 +127,7 @@ class PredictOptions:
         joint_map, scale: how a BVH file is retargeted (``semoco-motion import``).
         sampling: temperature and top-p; no guidance (the predictor reads no text).
         precision: sampling path (:func:`~semoco_generator.infer.fast.fast_model`): ``fp32`` (fused, the
-            reference's logits), ``bf16``, ``int8`` / ``int8-weight`` (CPU only), or ``reference`` (the unfused model).
+            reference's logits), ``bf16``, ``int8`` / ``int8-dynamic`` (CPU only), or ``reference`` (the unfused model).
     """
 
     model_dir: str | Path
@@ -214,7 +215,7 @@ class EvaluateOptions:
         batch_size: prompts per sampling call.
         sampling: the evaluation protocol's settings (:meth:`SamplingConfig.evaluation`).
         precision: sampling path (:func:`~semoco_generator.infer.fast.fast_model`): ``fp32`` (fused, the
-            reference's logits), ``bf16``, ``int8`` / ``int8-weight`` (CPU only), or ``reference`` (the unfused model).
+            reference's logits), ``bf16``, ``int8`` / ``int8-dynamic`` (CPU only), or ``reference`` (the unfused model).
     """
 
     model_dir: str | Path
@@ -322,7 +323,7 @@ class ServeOptions:
         host, port: where the page is served (loopback by default).
         text_encoder: encoder spec when its weights live in a local folder.
         precision: sampling path (:func:`~semoco_generator.infer.fast.fast_model`): ``fp32`` (fused, the
-            reference's logits), ``bf16``, ``int8`` / ``int8-weight`` (CPU only), or ``reference`` (the unfused model).
+            reference's logits), ``bf16``, ``int8`` / ``int8-dynamic`` (CPU only), or ``reference`` (the unfused model).
     """
 
     model_dir: str | Path

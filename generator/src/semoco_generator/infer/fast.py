@@ -117,25 +117,32 @@ class PackedLinear(nn.Module):
 
 
 class Int8Linear(nn.Module):
-    """A bias-free linear layer with int8 weights (symmetric, one fp32 scale per output row) and int16
-    activations (symmetric, one scale per row per call): :mod:`~semoco_generator.infer.kernels`.
+    """A bias-free linear layer with int8 weights (symmetric, one fp32 scale per output row and 64
+    inputs) and int16 activations (symmetric, one scale per row per call):
+    :mod:`~semoco_generator.infer.kernels`.
 
-    The weights are packed as :class:`PackedLinear`'s (a quarter of its bytes); the activations keep
-    15 bits, where dynamic int8 on AVX2 keeps 7, and the int8 x int16 products are summed exactly in
-    int32 (``vpmaddwd``), so the only roundings are the weights' and the activations' own.
-    Input ``[..., in]`` -> output ``[..., out]`` fp32.
+    The weights are packed as :class:`PackedLinear`'s (a quarter of its bytes, plus 1/16 for the
+    scales); the activations keep 15 bits, where dynamic int8 on AVX2 keeps 7, and the int8 x int16
+    products are summed exactly in int32 (``vpmaddwd``), so the only roundings are the weights' and
+    the activations' own. Input ``[..., in]`` -> output ``[..., out]`` fp32.
     """
 
     def __init__(self, weight: Tensor) -> None:
         super().__init__()
+        kernel = kernels.gemv()
+        group = kernel.INT8_GROUP
         w = weight.detach().float()
-        self.out_features, self.in_features = w.shape
-        scale = w.abs().amax(dim=1).clamp_min(1e-12) / 127.0
-        q = (w / scale[:, None]).round().clamp(-127, 127).to(torch.int8)
-        self.register_buffer("packed", kernels.gemv().pack(q), persistent=False)
-        self.register_buffer("scale", scale.contiguous(), persistent=False)
-        #: bytes one call streams: the int8 matrix and its per-row scales
-        self.weight_bytes = q.numel() + 4 * self.out_features
+        self.out_features, self.in_features = n, k = w.shape
+        w = F.pad(w, (0, -k % group)).view(n, -1, group)  # [N, groups, 64], zero inputs past K
+        scale = w.abs().amax(dim=2).clamp_min(1e-12) / 127.0  # [N, groups]
+        q = (w / scale[..., None]).round().clamp(-127, 127).to(torch.int8).view(n, -1)
+        self.register_buffer("packed", kernel.pack(q), persistent=False)
+        # the scales in the packed blocks' order: [blocks, groups, 4 rows]
+        blocks = self.packed.shape[0]
+        scale = F.pad(scale, (0, 0, 0, 4 * blocks - n)).view(blocks, 4, -1).transpose(1, 2).contiguous()
+        self.register_buffer("scale", scale, persistent=False)
+        #: bytes one call streams: the int8 matrix and its scales
+        self.weight_bytes = n * k + 4 * n * scale.shape[1]
 
     def forward(self, x: Tensor) -> Tensor:
         flat = x.reshape(-1, self.in_features).float()
@@ -274,7 +281,9 @@ class FusedBlock(nn.Module):
         )
         return x + self.down(F.silu(gate) * up)
 
-    def _kernel_step(self, x: Tensor, cos: Tensor, sin: Tensor, cache: KVCache, mask: Tensor | None) -> Tensor:
+    def _kernel_step(
+        self, x: Tensor, cos: Tensor, sin: Tensor, cache: KVCache, mask: Tensor | None
+    ) -> Tensor:
         """:meth:`forward` at one position ``x [B, 1, W]``, in the kernel (``mask [B, 1, 1, slot + 1]``)."""
         b, slot = x.shape[0], cache.length
         if slot >= cache.capacity:
@@ -387,11 +396,20 @@ class FastCodePredictor(nn.Module):
         return [KVCache(batch, c.depth_kv_heads, c.num_codes, c.depth_head_dim, p.device, self.dtype)
                 for _ in self.blocks]  # fmt: skip
 
-    def _run(self, x: Tensor, first: int, cache: list[KVCache], is_causal: bool, level: int) -> Tensor:
+    def _stack(self, x: Tensor, first: int, cache: list[KVCache], is_causal: bool) -> Tensor:
         s = x.shape[1]
         cos, sin = self.cos[:, :, first : first + s], self.sin[:, :, first : first + s]
         for block, layer_cache in zip(self.blocks, cache, strict=True):
             x = block(x, cos, sin, layer_cache, None, is_causal)
+        return x
+
+    def _run(self, x: Tensor, first: int, cache: list[KVCache], is_causal: bool, level: int) -> Tensor:
+        if x.shape[1] > 1 and is_causal and self.blocks[0].kernel_weights is not None:
+            # causal positions one at a time attend to what they would together: each a kernel step
+            for i in range(x.shape[1] - 1):
+                self._stack(x[:, i : i + 1], first + i, cache, False)
+            first, x, is_causal = first + x.shape[1] - 1, x[:, -1:], False
+        x = self._stack(x, first, cache, is_causal)
         return self.heads[level](self.norm(x[:, -1].float()).to(self.dtype)).float()
 
     def start(self, cache: list[KVCache], h: Tensor, semantic: Tensor) -> Tensor:

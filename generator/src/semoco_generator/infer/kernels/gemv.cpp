@@ -6,9 +6,9 @@
 // output rows, their next 16 or 8 inputs side by side: one 64-byte line of int8, two of fp32), with
 // a software prefetch ahead of it; and the arithmetic per byte is small enough for AVX2 to keep up.
 //
-// int8: weights symmetric per output row, activations rounded per call to int16 with one symmetric
-// scale per row (15 bits, where dynamic int8 kernels on AVX2 keep 7); products widened by vpmaddwd
-// and summed exactly in int32 for up to 4,096 inputs at a time. fp32: fused multiply-adds.
+// int8: weights symmetric with one scale per output row and 64 inputs, activations rounded per call
+// to int16 with one symmetric scale per row (15 bits, where dynamic int8 kernels on AVX2 keep 7);
+// products widened by vpmaddwd and summed exactly in int32 within a group. fp32: fused multiply-adds.
 // Without AVX2 the same packing is read by plain loops (correct, not fast).
 #include <torch/extension.h>
 #include <ATen/Parallel.h>
@@ -26,7 +26,11 @@ namespace {
 constexpr int64_t kRows = 4;          // output rows per packed block
 constexpr int64_t kChunk8 = 16;       // int8 inputs per row per step: the block's step is one 64-byte line
 constexpr int64_t kChunk32 = 8;       // fp32 inputs per row per step: two lines
-constexpr int64_t kFlush = 4096;      // |int8 x int16| products an int32 lane sums exactly (2 x 127 x 32767 each)
+#ifndef SEMOCO_GROUP
+#define SEMOCO_GROUP 64
+#endif
+constexpr int64_t kGroup = SEMOCO_GROUP;       // int8 inputs per weight scale (an int32 lane sums them exactly)
+constexpr int64_t kFlush = 4096;      // fp32 inputs summed per pass of the plain loops
 constexpr int64_t kPrefetch = 2048;   // bytes read ahead of the stream
 constexpr int64_t kGrain = 8;         // blocks per task of the thread pool
 
@@ -76,18 +80,18 @@ inline float hsum(__m256 v) {
   return _mm_cvtss_f32(s);
 }
 
-// One block of four int8 rows against MB activation rows -> acc [4][MB] (unscaled).
+// One block of four int8 rows (their scales sb [groups][4]) against MB activation rows -> acc [4][MB]
+// (without the activations' scales).
 template <int MB>
-void block_int8(const int8_t* wb, const int16_t* xq, int64_t Kp, float* acc) {
+void block_int8(const int8_t* wb, const float* sb, const int16_t* xq, int64_t Kp, float* acc) {
   __m256 total[kRows][MB];
   for (auto& r : total)
     for (auto& v : r) v = _mm256_setzero_ps();
-  for (int64_t k0 = 0; k0 < Kp; k0 += kFlush) {
-    const int64_t k1 = std::min(Kp, k0 + kFlush);
+  for (int64_t g = 0; g < Kp / kGroup; ++g) {
     __m256i sum[kRows][MB];
     for (auto& r : sum)
       for (auto& v : r) v = _mm256_setzero_si256();
-    for (int64_t k = k0; k < k1; k += kChunk8) {
+    for (int64_t k = g * kGroup; k < (g + 1) * kGroup; k += kChunk8) {
       const int8_t* line = wb + k * kRows;
       _mm_prefetch(reinterpret_cast<const char*>(line) + kPrefetch, _MM_HINT_T0);
       __m256i a[MB];
@@ -97,8 +101,10 @@ void block_int8(const int8_t* wb, const int16_t* xq, int64_t Kp, float* acc) {
         for (int j = 0; j < MB; ++j) sum[i][j] = _mm256_add_epi32(sum[i][j], _mm256_madd_epi16(w, a[j]));
       }
     }
-    for (int i = 0; i < kRows; ++i)
-      for (int j = 0; j < MB; ++j) total[i][j] = _mm256_add_ps(total[i][j], _mm256_cvtepi32_ps(sum[i][j]));
+    for (int i = 0; i < kRows; ++i) {
+      const __m256 scale = _mm256_set1_ps(sb[g * kRows + i]);
+      for (int j = 0; j < MB; ++j) total[i][j] = _mm256_fmadd_ps(_mm256_cvtepi32_ps(sum[i][j]), scale, total[i][j]);
+    }
   }
   for (int i = 0; i < kRows; ++i)
     for (int j = 0; j < MB; ++j) acc[i * MB + j] = hsum(total[i][j]);
@@ -125,42 +131,46 @@ void block_fp32(const float* wb, const float* x, int64_t Kp, float* acc) {
 }
 #endif
 
-// The packed layout [blocks, Kp / chunk, 4, chunk] read by plain loops.
+// The packed layout [blocks, Kp / chunk, 4, chunk] read by plain loops; int8 scaled per group (sb).
 template <typename W, typename X>
-void block_plain(const W* wb, const X* x, int64_t Kp, int64_t chunk, int MB, float* acc) {
+void block_plain(const W* wb, const float* sb, const X* x, int64_t Kp, int64_t chunk, int MB, float* acc) {
+  const int64_t group = sb ? kGroup : kFlush;
   for (int i = 0; i < kRows; ++i)
     for (int j = 0; j < MB; ++j) {
       double total = 0.0;
-      for (int64_t k0 = 0; k0 < Kp; k0 += kFlush) {
+      for (int64_t k0 = 0; k0 < Kp; k0 += group) {
         double sum = 0.0;
-        for (int64_t k = k0; k < std::min(Kp, k0 + kFlush); ++k)
+        for (int64_t k = k0; k < std::min(Kp, k0 + group); ++k)
           sum += double(wb[(k / chunk) * chunk * kRows + i * chunk + k % chunk]) * double(x[j * Kp + k]);
-        total += sum;
+        total += sb ? sum * sb[(k0 / kGroup) * kRows + i] : sum;
       }
       acc[i * MB + j] = float(total);
     }
 }
 
-// weight [N, K] -> [ceil(N / 4), Kp / chunk, 4, chunk], rows and inputs zero-padded.
+// weight [N, K] -> [ceil(N / 4), Kp / chunk, 4, chunk], rows and inputs zero-padded (int8: Kp a
+// multiple of the scale group, fp32: of the chunk).
 torch::Tensor pack(const torch::Tensor& weight) {
   TORCH_CHECK(weight.dim() == 2, "pack: weight must be [N, K], got ", weight.sizes());
   const bool int8 = weight.scalar_type() == torch::kInt8;
   TORCH_CHECK(int8 || weight.scalar_type() == torch::kFloat32, "pack: weight must be int8 or float32");
   const int64_t chunk = int8 ? kChunk8 : kChunk32;
-  const int64_t N = weight.size(0), K = weight.size(1), Np = round_up(N, kRows), Kp = round_up(K, chunk);
+  const int64_t N = weight.size(0), K = weight.size(1), Np = round_up(N, kRows);
+  const int64_t Kp = round_up(K, int8 ? kGroup : chunk);
   auto padded = torch::zeros({Np, Kp}, weight.options());
   padded.narrow(0, 0, N).narrow(1, 0, K).copy_(weight);
   return padded.view({Np / kRows, kRows, Kp / chunk, chunk}).permute({0, 2, 1, 3}).contiguous();
 }
 
-// y [M, N] = x [M, K] fp32 (contiguous) against a packed weight of N rows (int8: with its scales [N]).
+// y [M, N] = x [M, K] fp32 (contiguous) against a packed weight of N rows (int8: with its scales
+// packed as [blocks, Kp / 64, 4]).
 void linear_into(const float* x, int64_t M, int64_t K, const torch::Tensor& packed, int64_t N,
                  const float* scale, float* y) {
   TORCH_CHECK(packed.dim() == 4 && packed.size(2) == kRows, "linear: not a packed weight");
   const bool int8 = packed.scalar_type() == torch::kInt8;
   TORCH_CHECK(int8 == (scale != nullptr), "linear: an int8 weight needs its scales, an fp32 one none");
   const int64_t blocks = packed.size(0), chunk = packed.size(3), Kp = packed.size(1) * chunk;
-  TORCH_CHECK(K <= Kp && Kp - K < chunk && N <= blocks * kRows && N > (blocks - 1) * kRows,
+  TORCH_CHECK(K <= Kp && Kp - K < (int8 ? kGroup : chunk) && N <= blocks * kRows && N > (blocks - 1) * kRows,
               "linear: x [", M, ", ", K, "] does not match the packed weight of ", N, " rows");
   if (M == 0) return;
   std::vector<int16_t> xq;
@@ -182,11 +192,12 @@ void linear_into(const float* x, int64_t M, int64_t K, const torch::Tensor& pack
         const int MB = m + 1 < M ? 2 : 1;
         if (int8) {
           const int8_t* wb = static_cast<const int8_t*>(w) + b * kRows * Kp;
+          const float* sb = scale + b * kRows * (Kp / kGroup);
           const int16_t* xr = xq.data() + m * Kp;
 #ifdef __AVX2__
-          MB == 2 ? block_int8<2>(wb, xr, Kp, acc) : block_int8<1>(wb, xr, Kp, acc);
+          MB == 2 ? block_int8<2>(wb, sb, xr, Kp, acc) : block_int8<1>(wb, sb, xr, Kp, acc);
 #else
-          block_plain(wb, xr, Kp, chunk, MB, acc);
+          block_plain(wb, sb, xr, Kp, chunk, MB, acc);
 #endif
         } else {
           const float* wb = static_cast<const float*>(w) + b * kRows * Kp;
@@ -194,13 +205,13 @@ void linear_into(const float* x, int64_t M, int64_t K, const torch::Tensor& pack
 #ifdef __AVX2__
           MB == 2 ? block_fp32<2>(wb, xr, Kp, acc) : block_fp32<1>(wb, xr, Kp, acc);
 #else
-          block_plain(wb, xr, Kp, chunk, MB, acc);
+          block_plain(wb, static_cast<const float*>(nullptr), xr, Kp, chunk, MB, acc);
 #endif
         }
         for (int i = 0; i < kRows && b * kRows + i < N; ++i) {
           const int64_t o = b * kRows + i;
           for (int j = 0; j < MB; ++j)
-            y[(m + j) * N + o] = int8 ? acc[i * MB + j] * scale[o] * xs[m + j] : acc[i * MB + j];
+            y[(m + j) * N + o] = int8 ? acc[i * MB + j] * xs[m + j] : acc[i * MB + j];
         }
         m += MB;
       }
@@ -212,7 +223,7 @@ const float* scale_ptr(const c10::optional<torch::Tensor>& scale) {
   return scale.has_value() ? scale->data_ptr<float>() : nullptr;
 }
 
-// x [M, K] fp32 @ a packed weight (N rows; int8: scale [N]) -> [M, N] fp32.
+// x [M, K] fp32 @ a packed weight (N rows; int8: its packed scales) -> [M, N] fp32.
 torch::Tensor linear(const torch::Tensor& x, const torch::Tensor& packed, int64_t N,
                      const c10::optional<torch::Tensor>& scale) {
   TORCH_CHECK(x.dim() == 2 && x.scalar_type() == torch::kFloat32, "linear: x must be [M, K] float32");
@@ -332,6 +343,7 @@ torch::Tensor block_step(const torch::Tensor& x_in, const torch::Tensor& attn_no
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("pack", &pack, "weight [N, K] int8 or fp32 -> the packed layout");
-  m.def("linear", &linear, "x [M, K] fp32 @ packed weight (N rows, int8 scales [N]) -> [M, N] fp32");
+  m.def("linear", &linear, "x [M, K] fp32 @ packed weight (N rows, int8: packed scales) -> [M, N] fp32");
+  m.attr("INT8_GROUP") = kGroup;
   m.def("block_step", &block_step, "one transformer block at one new position per row: x [B, W] -> [B, W]");
 }
