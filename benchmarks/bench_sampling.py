@@ -169,6 +169,23 @@ def triad_bandwidth(threads: int, mb: int = 256, repeats: int = 5) -> float:
     return 3 * n * 4 / t / 1e9
 
 
+def read_bandwidth(threads: int, mb: int = 1024, repeats: int = 5) -> float:
+    """Read-only bandwidth: the sum of one fp32 array of ``mb`` MB, ``threads`` intra-op threads (GB/s,
+    best of ``repeats``). Reported beside the triad: a matrix-vector product only reads its weights,
+    and a machine's read stream and its triad can differ by half."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        x = torch.rand(mb * 1024 * 1024 // 4)
+        x.sum()
+        t = _best(lambda: x.sum(), repeats)
+    finally:
+        torch.set_num_threads(before)
+    return x.numel() * 4 / t / 1e9
+
+
 def bench_precisions(config, packets: int, repeats: int, threads: int, agreement_packets: int) -> dict:
     """Lite at batch 1, CFG 3, forced ``packets``: the reference path (``baseline``) and the fast path
     per precision, timed interleaved (``repeats`` rounds, best of each), with the bytes each reads per
@@ -198,6 +215,7 @@ def bench_precisions(config, packets: int, repeats: int, threads: int, agreement
                         best[name], _best(partial(end_to_end, m, text, mask, packets, 3.0, True), 1)
                     )
             bandwidth = max(bandwidth, triad_bandwidth(threads))  # before and after the timed runs
+            reading = read_bandwidth(threads)
             for name, m in models.items():
                 per_module = bytes_per_packet(m)
                 total = sum(per_module.values())
@@ -205,6 +223,8 @@ def bench_precisions(config, packets: int, repeats: int, threads: int, agreement
                 bound = bandwidth * 1e9 / total
                 out[name] = {"packets_per_s": pps, "bytes_per_packet": total, "bandwidth_gb_s": bandwidth,
                              "bound_packets_per_s": bound, "ratio_to_bound": pps / bound,
+                             "read_bandwidth_gb_s": reading,
+                             "ratio_to_read_bound": pps * total / (reading * 1e9),
                              "bytes_per_module": per_module}  # fmt: skip
                 print(f"  [lite {name}] {pps:.2f} packets/s, {total / 1e6:.0f} MB/packet, "
                       f"bound {bound:.1f} packets/s at {bandwidth:.1f} GB/s: {pps / bound:.2f}x", flush=True)  # fmt: skip
@@ -412,9 +432,11 @@ def precision_targets(r: dict) -> dict[str, bool]:
 def print_precisions(rows: dict, args) -> None:
     """The per-precision table: packets/s, x real time, MB per packet, the bound and the ratio to it."""
     bw = rows["fp32"]["bandwidth_gb_s"]
+    read = rows["fp32"].get("read_bandwidth_gb_s")
     print(f"Lite, batch 1, CFG 3, {args.precision_packets} packets, {args.precision_threads} threads; "
-          f"triad bandwidth {bw:.1f} GB/s ({args.precision_threads} threads, 3 x 256 MB)")  # fmt: skip
-    print(f"  {'path':<12}{'packets/s':>11}{'x real':>8}{'MB/packet':>11}{'bound':>8}{'ratio':>7}"
+          f"triad bandwidth {bw:.1f} GB/s ({args.precision_threads} threads, 3 x 256 MB)"
+          + (f"; read-only {read:.1f} GB/s (sum of 1 GB; 'read' = the ratio to its bound)" if read else ""))  # fmt: skip
+    print(f"  {'path':<12}{'packets/s':>11}{'x real':>8}{'MB/packet':>11}{'bound':>8}{'ratio':>7}{'read':>6}"
           f"{'top-1 (± se)':>15}{'KL':>8}")  # fmt: skip
     for name, row in rows.items():
         agree = ""
@@ -423,7 +445,7 @@ def print_precisions(rows: dict, args) -> None:
             agree = f"{row['top1_agreement']:>7.3f}{se}{row['mean_kl']:>8.4f}"
         print(f"  {name:<12}{row['packets_per_s']:>11.2f}{row['packets_per_s'] / PACKET_RATE:>8.2f}"
               f"{row['bytes_per_packet'] / 1e6:>11.0f}{row['bound_packets_per_s']:>8.1f}"
-              f"{row['ratio_to_bound']:>7.2f}{agree}")  # fmt: skip
+              f"{row['ratio_to_bound']:>7.2f}{row.get('ratio_to_read_bound', float('nan')):>6.2f}{agree}")  # fmt: skip
     print("  bytes per packet by module (MB): " + "; ".join(
         f"{name}: " + ", ".join(f"{k} {v / 1e6:.1f}" for k, v in row["bytes_per_module"].items())
         for name, row in rows.items() if name in ("baseline", "int8", "int8-dynamic")))  # fmt: skip

@@ -625,7 +625,11 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("--date", help="YYYY-MM-DD (default: the reports' own)")
     rd = sub.add_parser("render", help="docs/results/*.json -> README block + docs/results.md")
     rd.add_argument("--check", action="store_true", help="write nothing; exit 1 when the docs differ")
-    rd.add_argument("--bench", type=Path, help="add this folder of benchmark JSON (runs/bench) to the page; not for commits")
+    rd.add_argument(
+        "--bench",
+        type=Path,
+        help="add this folder of benchmark JSON (runs/bench) to the page; not for commits",
+    )
     args = parser.parse_args(argv)
     if args.command == "extract":
         for path in extract(args.reports, args.out, args.commit, args.date):

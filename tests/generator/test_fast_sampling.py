@@ -267,3 +267,26 @@ def test_precision_is_checked_and_a_fast_model_only_samples_cached():
     text, mask = prompts()
     with pytest.raises(TypeError, match="KV caches"):
         sample_packets(fast, text, mask, SamplingConfig(use_cache=False), lengths=[2, 2, 2])
+
+
+def test_without_the_kernel_fp32_falls_back_and_int8_says_why(monkeypatch):
+    from semoco_generator.infer import kernels
+
+    def broken():
+        raise kernels.KernelBuildError("building gemv.cpp failed: no compiler")
+
+    monkeypatch.setattr(kernels, "gemv", broken)
+    kernels.available.cache_clear()
+    try:
+        model = tiny_model()
+        fast = fast_model(model, "fp32")
+        assert isinstance(fast.temporal.blocks[0].qkv, torch.nn.Linear)
+        assert fast.temporal.blocks[0].kernel_weights is None
+        text, mask = prompts()
+        settings = SamplingConfig(cfg_scale=3.0, temperature=0.0)
+        out = [sample_packets(m, text, mask, settings, lengths=[3, 3, 3]) for m in (model, fast)]
+        assert all(torch.equal(a, b) for a, b in zip(*out, strict=True))
+        with pytest.raises(MotionInputError, match="precision int8: building gemv.cpp failed: no compiler"):
+            fast_model(model, "int8")
+    finally:
+        kernels.available.cache_clear()

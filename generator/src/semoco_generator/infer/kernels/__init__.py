@@ -2,9 +2,9 @@
 
 torch's ``cpp_extension`` compiles it once per machine into its extension cache
 (``TORCH_EXTENSIONS_DIR``, default ``~/.cache/torch_extensions``; about 30 s on two
-cores) and loads the cached build afterwards; a changed source or flag set
-rebuilds. It needs a C++ compiler and ninja (``ninja`` is a dependency of this
-package). AVX2 and FMA are used where the CPU has them
+cores; ``make install`` does it) and loads the cached build afterwards; a changed
+source or flag set rebuilds. It needs a C++ compiler and ninja (``ninja`` is a
+dependency of this package). AVX2 and FMA are used where the CPU has them
 (``torch.backends.cpu.get_cpu_capability()``), plain loops elsewhere.
 """
 
@@ -20,6 +20,7 @@ from types import ModuleType
 import torch
 
 SOURCE = Path(__file__).with_name("gemv.cpp")
+NAME = "semoco_gemv"
 log = logging.getLogger(__name__)
 
 
@@ -34,6 +35,17 @@ def _flags() -> list[str]:
     if torch.backends.openmp.is_available():  # torch's thread pool is OpenMP: at::parallel_for needs the flag
         flags += ["-fopenmp"]
     return flags
+
+
+def _built() -> bool:
+    """Whether the extension cache holds a build (a changed source still rebuilds, without the notice)."""
+    from torch.utils import cpp_extension
+
+    try:
+        folder = Path(cpp_extension._get_build_directory(NAME, verbose=False))
+    except Exception:  # a private helper of torch's: when it moves, say nothing rather than fail
+        return True
+    return (folder / f"{NAME}.so").exists()
 
 
 @functools.cache
@@ -52,11 +64,12 @@ def gemv() -> ModuleType:
     except ImportError:
         pass
     flags = _flags()
-    print(f"semoco: loading the CPU sampling kernel (built once per machine, about 30 s): {SOURCE.name}",
-          file=sys.stderr, flush=True)  # fmt: skip
+    if not _built():
+        print(f"semoco: building the CPU sampling kernel {SOURCE.name} (once per machine, about 30 s)",
+              file=sys.stderr, flush=True)  # fmt: skip
     try:
         return cpp_extension.load(
-            "semoco_gemv", [str(SOURCE)], extra_cflags=flags,
+            NAME, [str(SOURCE)], extra_cflags=flags,
             extra_ldflags=["-fopenmp"] if "-fopenmp" in flags else [],
         )  # fmt: skip
     except Exception as err:  # a compiler's or ninja's failure arrives as RuntimeError, OSError, ...

@@ -26,10 +26,7 @@ namespace {
 constexpr int64_t kRows = 4;          // output rows per packed block
 constexpr int64_t kChunk8 = 16;       // int8 inputs per row per step: the block's step is one 64-byte line
 constexpr int64_t kChunk32 = 8;       // fp32 inputs per row per step: two lines
-#ifndef SEMOCO_GROUP
-#define SEMOCO_GROUP 64
-#endif
-constexpr int64_t kGroup = SEMOCO_GROUP;       // int8 inputs per weight scale (an int32 lane sums them exactly)
+constexpr int64_t kGroup = 64;         // int8 inputs per weight scale (an int32 lane sums them exactly)
 constexpr int64_t kFlush = 4096;      // fp32 inputs summed per pass of the plain loops
 constexpr int64_t kPrefetch = 2048;   // bytes read ahead of the stream
 constexpr int64_t kGrain = 8;         // blocks per task of the thread pool
