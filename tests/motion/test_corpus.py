@@ -400,7 +400,9 @@ def test_corrupt_inputs_are_reported_in_skipped_json(tmp_path):
     assert list(phases) == ["sources", "synthesize", "import", "retarget", "umr", "shards"]
     assert phases["synthesize"] == 0.0 and all(phases[k] > 0 for k in ("import", "retarget", "umr", "shards"))
     assert sum(timings["phase_share"].values()) == pytest.approx(1.0, abs=1e-3)
-    assert timings["wall_s"] >= timings["steps_wall_s"]["import_loop"] + timings["steps_wall_s"]["shards"]
+    # each figure is rounded to the millisecond on its own: the two parts may exceed the whole by that
+    steps = timings["steps_wall_s"]
+    assert timings["wall_s"] >= steps["import_loop"] + steps["shards"] - 0.0015
     assert "timings" not in manifest and "phase_s" not in json.dumps(manifest)
 
 
