@@ -22,7 +22,7 @@ less Python work per layer:
 * ``precision="bf16"``: every matrix and the activations in bfloat16 (half
   the bytes; on an AVX2 CPU without native bf16 arithmetic the conversion
   can cost what the bytes save: ``bench_sampling`` measures it);
-* ``precision="int8"``: int8 weights (one scale per output row) against int16
+* ``precision="int8"``: int8 weights (one scale per output row and 64 inputs) against int16
   activations (one scale per row and call) in the same kernel
   (:class:`Int8Linear`): a quarter of fp32's bytes, and the activations keep
   15 bits; the embeddings, norms, EOS head and text projection stay fp32. The
@@ -334,13 +334,15 @@ class FastDualAxisLM(nn.Module):
             _swap_linears(self, PackedLinear)
         elif precision == "int8":
             _swap_linears(self, Int8Linear)
-        if isinstance(self.semantic_head, PackedLinear | Int8Linear):
-            for block in (*self.temporal.blocks, *self.code_predictor.blocks):
-                block.use_kernel_step()
         elif precision == "int8-dynamic":
             if "x86" in torch.backends.quantized.supported_engines:
                 torch.backends.quantized.engine = "x86"
             _swap_linears(self, DynamicInt8Linear)
+        if isinstance(
+            self.semantic_head, PackedLinear | Int8Linear
+        ):  # the kernel's layers: its block steps too
+            for block in (*self.temporal.blocks, *self.code_predictor.blocks):
+                block.use_kernel_step()
 
     forward = _cached_only
 
